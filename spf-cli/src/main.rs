@@ -1,0 +1,2 @@
+//! `spf`: the command line of the Semantic Pointcloud Filter.
+fn main() {}
