@@ -1,1 +1,36 @@
-//! Leg forward kinematics, foot trajectories and foothold detection (paper III-B.1).
+//! Leg kinematics, foot trajectories and foothold detection (paper III-B.1).
+//!
+//! `spf-footholds` turns an ANYmal-like robot's joint states and base poses into foot
+//! trajectories in the world (`odom`) frame, and extracts the footholds (foot samples in ground
+//! contact) that `spf-gp` turns into a support surface.
+//!
+//! # Frames and units
+//!
+//! `base`: x forward, y left, z up. `odom`: world, z up. Metres, radians, [`spf_types::Stamp`]
+//! nanoseconds; windows are configured in seconds. Leg geometry and joint-angle conventions are
+//! documented in [`kinematics`].
+//!
+//! ```
+//! use spf_footholds::{Leg, LegModel};
+//!
+//! let model = LegModel::default(); // ANYmal C
+//! let q = [0.0, 0.4, -0.8]; // LF_HAA, LF_HFE, LF_KFE (rad): nominal stance
+//! let p_base = model.foot_in_base(Leg::LF, q);
+//! let q_back = model.joints_for_foot(Leg::LF, p_base)?;
+//! assert!((q_back[2] - q[2]).abs() < 1e-9);
+//! # Ok::<(), spf_footholds::FootholdError>(())
+//! ```
+
+/// Leg geometry, forward and analytic inverse kinematics.
+pub mod kinematics;
+/// The four legs, joint names, knee configuration.
+pub mod leg;
+/// Foot trajectories in the odom frame from joint states and base poses.
+pub mod trajectory;
+
+mod error;
+
+pub use error::{FootholdError, Result};
+pub use kinematics::LegModel;
+pub use leg::{JOINT_NAMES, KneeConfiguration, KneeDirection, Leg};
+pub use trajectory::{FootTrajectories, FootTrajectory, foot_trajectories, foot_trajectories_with};
