@@ -21,16 +21,28 @@
 //! # Ok::<(), spf_footholds::FootholdError>(())
 //! ```
 
+/// The paper's foothold rule (windows in seconds), O(N) per foot.
+pub mod detect;
 /// Leg geometry, forward and analytic inverse kinematics.
 pub mod kinematics;
 /// The four legs, joint names, knee configuration.
 pub mod leg;
+/// The authors' sample-count foothold algorithm (reference-compatible mode).
+pub mod reference;
+/// Stance phases and evaluation against true contacts.
+pub mod stance;
+/// Seeded synthetic trot trajectories with known stance phases.
+pub mod synthetic;
 /// Foot trajectories in the odom frame from joint states and base poses.
 pub mod trajectory;
 
 mod error;
+mod window;
 
+pub use detect::{Foothold, FootholdConfig, detect_footholds};
 pub use error::{FootholdError, Result};
 pub use kinematics::LegModel;
 pub use leg::{JOINT_NAMES, KneeConfiguration, KneeDirection, Leg};
+pub use reference::{ReferenceFootholdConfig, detect_footholds_reference};
+pub use stance::{FootholdEvaluation, StancePhase, evaluate_against_truth, stance_phases};
 pub use trajectory::{FootTrajectories, FootTrajectory, foot_trajectories, foot_trajectories_with};

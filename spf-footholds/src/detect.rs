@@ -1,0 +1,380 @@
+//! Foothold detection as the paper defines it (III-B.1), with windows in seconds.
+//!
+//! # The rule
+//!
+//! For one foot's contact-point heights `z(t)` (odom frame):
+//!
+//! - **Big windows** `W_B` tile the trajectory in time: block `k` holds the samples with
+//!   `t0 + k·t_B ≤ t < t0 + (k+1)·t_B` (`t0` = first stamp). `mean_B` is the mean height of the
+//!   block's samples. "After evaluating all points, `W_B` is moved forward": the blocks do not
+//!   overlap. The trailing block is usually cut short by the end of the recording: if it spans
+//!   less than `t_B / 2` (last stamp − block start) it is too short for a reliable reference and
+//!   takes the previous block's `mean_B` (the authors' code likewise keeps the previous reference
+//!   for its incomplete last window, notes A2); a recording shorter than that uses its own mean.
+//! - **Short window** `W_S` "built around a point within `W_B`": centred on the sample,
+//!   `[t − t_S/2, t + t_S/2]` (both ends inclusive), drawing on all samples of the trajectory
+//!   (it may reach across a block boundary, as the authors' windows do). Samples whose short
+//!   window would extend before the first or after the last stamp are not evaluated (an
+//!   incomplete window has no trustworthy range).
+//! - The sample is a **foothold** when `mean_S ≤ mean_B` and `r_S ≤ r_t`, with `mean_S` the mean
+//!   and `r_S = max − min` the height range over `W_S`.
+//!
+//! Windows are durations, so the result does not depend on the joint-state rate, and irregular
+//! stamps or dropped samples are handled. Cost: O(N) per foot (prefix sums for `mean_S`, one
+//! sequential pass per block for `mean_B`, monotonic deques for the range).
+//!
+//! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
+
+use serde::{Deserialize, Serialize};
+use spf_types::Stamp;
+
+use crate::window::MonotonicExtrema;
+use crate::{FootTrajectory, FootholdError, Leg, Result};
+
+/// One foot sample classified as in ground contact.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Foothold {
+    /// Foot it belongs to.
+    pub leg: Leg,
+    /// Index of the sample in the foot's [`FootTrajectory`].
+    pub index: usize,
+    /// Stamp of that sample.
+    pub stamp: Stamp,
+    /// Contact point in the odom frame, m.
+    pub position_odom: [f64; 3],
+}
+
+/// Parameters of the paper's foothold rule. `Default` = the paper's values (Sec. IV-A).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FootholdConfig {
+    /// Duration `t_B` of the big window `W_B`, s (paper: 1.5).
+    pub big_window_s: f64,
+    /// Duration `t_S` of the short window `W_S` centred on each sample, s (paper: 0.07).
+    pub short_window_s: f64,
+    /// Height-range threshold `r_t` within `W_S`, m (paper: 0.015).
+    pub range_threshold_m: f64,
+}
+
+impl Default for FootholdConfig {
+    fn default() -> Self {
+        Self {
+            big_window_s: 1.5,
+            short_window_s: 0.07,
+            range_threshold_m: 0.015,
+        }
+    }
+}
+
+impl FootholdConfig {
+    /// Checks that both windows are positive and finite and the threshold is ≥ 0.
+    ///
+    /// # Errors
+    /// [`FootholdError::InvalidParameter`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("big_window_s", self.big_window_s),
+            ("short_window_s", self.short_window_s),
+        ] {
+            if !(value.is_finite() && value >= 1e-9) {
+                return Err(FootholdError::InvalidParameter {
+                    name,
+                    value,
+                    expected: ">= 1 ns and finite",
+                });
+            }
+        }
+        if !(self.range_threshold_m.is_finite() && self.range_threshold_m >= 0.0) {
+            return Err(FootholdError::InvalidParameter {
+                name: "range_threshold_m",
+                value: self.range_threshold_m,
+                expected: ">= 0 m and finite",
+            });
+        }
+        Ok(())
+    }
+
+    /// Big-window length in nanoseconds.
+    pub(crate) fn big_window_ns(&self) -> i64 {
+        ((self.big_window_s * 1e9).round() as i64).max(1)
+    }
+
+    /// Half the short window in nanoseconds.
+    pub(crate) fn half_short_window_ns(&self) -> i64 {
+        (self.short_window_s * 0.5e9).round() as i64
+    }
+}
+
+/// The paper's foothold samples of one foot, in sample order (see the [module docs](self)).
+///
+/// # Errors
+/// [`FootholdError::InvalidParameter`] when `config` fails [`FootholdConfig::validate`].
+pub fn detect_footholds(
+    trajectory: &FootTrajectory,
+    config: &FootholdConfig,
+) -> Result<Vec<Foothold>> {
+    config.validate()?;
+    let n = trajectory.len();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let stamps = trajectory.stamps();
+    let points = trajectory.points_odom();
+    let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
+    let big_means = big_window_means(stamps, &z, config.big_window_ns());
+
+    // Prefix sums of z − z[0] (offset keeps the sums small and well conditioned).
+    let z0 = z[0];
+    let mut prefix = Vec::with_capacity(n + 1);
+    prefix.push(0.0);
+    let mut acc = 0.0;
+    for &v in &z {
+        acc += v - z0;
+        prefix.push(acc);
+    }
+
+    let half = config.half_short_window_ns();
+    let (t_first, t_last) = (stamps[0].ns(), stamps[n - 1].ns());
+    let mut extrema = MonotonicExtrema::default();
+    let (mut lo, mut next) = (0usize, 0usize); // window = [lo, next)
+    let mut footholds = Vec::new();
+    for i in 0..n {
+        let t = stamps[i].ns();
+        while next < n && stamps[next].ns() <= t + half {
+            extrema.push(&z, next);
+            next += 1;
+        }
+        while stamps[lo].ns() < t - half {
+            lo += 1;
+        }
+        extrema.advance_start(lo);
+        if t - half < t_first || t + half > t_last {
+            continue;
+        }
+        let count = (next - lo) as f64;
+        let mean_s = (prefix[next] - prefix[lo]) / count + z0;
+        let Some((min_s, max_s)) = extrema.extrema(&z) else {
+            continue;
+        };
+        if mean_s <= big_means[i] && max_s - min_s <= config.range_threshold_m {
+            footholds.push(Foothold {
+                leg: trajectory.leg(),
+                index: i,
+                stamp: stamps[i],
+                position_odom: points[i],
+            });
+        }
+    }
+    Ok(footholds)
+}
+
+/// `mean_B` for every sample: the mean height of its big-window block, with the short-trailing-
+/// block rule of the module docs.
+pub(crate) fn big_window_means(stamps: &[Stamp], z: &[f64], big_ns: i64) -> Vec<f64> {
+    let n = z.len();
+    let t0 = stamps[0].ns();
+    // (first index, end index, block start ns, mean)
+    let mut blocks: Vec<(usize, usize, i64, f64)> = Vec::new();
+    let mut start = 0;
+    while start < n {
+        let k = (stamps[start].ns() - t0) / big_ns;
+        let block_end_ns = t0 + (k + 1) * big_ns;
+        let mut end = start;
+        let mut sum = 0.0;
+        while end < n && stamps[end].ns() < block_end_ns {
+            sum += z[end];
+            end += 1;
+        }
+        blocks.push((start, end, t0 + k * big_ns, sum / (end - start) as f64));
+        start = end;
+    }
+    if blocks.len() >= 2 {
+        let last = blocks.len() - 1;
+        let span = stamps[n - 1].ns() - blocks[last].2;
+        if 2 * span < big_ns {
+            blocks[last].3 = blocks[last - 1].3;
+        }
+    }
+    let mut means = vec![0.0; n];
+    for (first, end, _, mean) in blocks {
+        means[first..end].fill(mean);
+    }
+    means
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{SyntheticTrotConfig, synthetic_trot};
+
+    /// The paper rule written out directly, O(N·W): for every sample, scan for its block and its
+    /// short window. Independent of the O(N) code's pointers, deques and prefix sums.
+    fn brute_force(traj: &FootTrajectory, cfg: &FootholdConfig) -> Vec<usize> {
+        let t: Vec<i64> = traj.stamps().iter().map(|s| s.ns()).collect();
+        let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();
+        let n = t.len();
+        let big = cfg.big_window_ns();
+        let half = cfg.half_short_window_ns();
+        let block_of = |i: usize| (t[i] - t[0]) / big;
+        let block_mean = |k: i64| {
+            let members: Vec<f64> = (0..n).filter(|&j| block_of(j) == k).map(|j| z[j]).collect();
+            members.iter().sum::<f64>() / members.len() as f64
+        };
+        let last_block = block_of(n - 1);
+        let previous_block = (0..n).rev().map(block_of).find(|&k| k < last_block);
+        let trailing_short = 2 * (t[n - 1] - (t[0] + last_block * big)) < big;
+        let mut out = Vec::new();
+        for i in 0..n {
+            if t[i] - half < t[0] || t[i] + half > t[n - 1] {
+                continue;
+            }
+            let k = block_of(i);
+            let mean_b = match previous_block {
+                Some(p) if k == last_block && trailing_short => block_mean(p),
+                _ => block_mean(k),
+            };
+            let w: Vec<f64> = (0..n)
+                .filter(|&j| (t[j] - t[i]).abs() <= half)
+                .map(|j| z[j])
+                .collect();
+            let mean_s = w.iter().sum::<f64>() / w.len() as f64;
+            let max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+            if mean_s <= mean_b && max - min <= cfg.range_threshold_m {
+                out.push(i);
+            }
+        }
+        out
+    }
+
+    fn indices(f: &[Foothold]) -> Vec<usize> {
+        f.iter().map(|f| f.index).collect()
+    }
+
+    #[test]
+    fn linear_time_equals_brute_force() {
+        // Irregular stamps (±1 ms jitter at 400 Hz) over 4.3 s: the trailing block is 1.3 s
+        // (own mean) for t_B = 1.5 and 0.3 s (previous mean) for t_B = 2.0.
+        let trot = synthetic_trot(&SyntheticTrotConfig {
+            duration_s: 4.3,
+            stamp_jitter_s: 0.001,
+            noise_m: 0.002,
+            ..Default::default()
+        })
+        .unwrap();
+        let configs = [
+            FootholdConfig::default(),
+            FootholdConfig {
+                big_window_s: 2.0,
+                ..Default::default()
+            },
+            FootholdConfig {
+                big_window_s: 0.5,
+                short_window_s: 0.02,
+                range_threshold_m: 0.005,
+            },
+            FootholdConfig {
+                big_window_s: 3.0,
+                short_window_s: 0.2,
+                range_threshold_m: 0.03,
+            },
+        ];
+        let mut total = 0;
+        for cfg in &configs {
+            for traj in &trot.feet.feet {
+                let fast = detect_footholds(traj, cfg).unwrap();
+                let slow = brute_force(traj, cfg);
+                assert_eq!(indices(&fast), slow, "{:?} {cfg:?}", traj.leg());
+                total += slow.len();
+            }
+        }
+        assert!(total > 1000, "the comparison must not be vacuous: {total}");
+    }
+
+    #[test]
+    fn gaps_in_the_stamps_are_handled_like_brute_force() {
+        // Drop 0.4 s (a whole block of 0.3 s included) from the middle of a trajectory.
+        let trot = synthetic_trot(&SyntheticTrotConfig {
+            duration_s: 3.0,
+            ..Default::default()
+        })
+        .unwrap();
+        let traj = trot.feet.foot(Leg::LH);
+        let keep: Vec<usize> = (0..traj.len())
+            .filter(|&i| !(400..560).contains(&i))
+            .collect();
+        let gapped = FootTrajectory::new(
+            Leg::LH,
+            keep.iter().map(|&i| traj.stamps()[i]).collect(),
+            keep.iter().map(|&i| traj.points_odom()[i]).collect(),
+        )
+        .unwrap();
+        let cfg = FootholdConfig {
+            big_window_s: 0.3,
+            ..Default::default()
+        };
+        let fast = detect_footholds(&gapped, &cfg).unwrap();
+        assert_eq!(indices(&fast), brute_force(&gapped, &cfg));
+        assert!(!fast.is_empty());
+    }
+
+    #[test]
+    fn flat_stance_is_a_foothold_and_swing_is_not() {
+        // 2 s at 100 Hz: ground at z = 0 for the first second, then a 0.2 m ramp per second.
+        // Paper rule by hand: block 0 (t < 1.5 s) has mean_B = (100·0 + 50·0.1 avg)/150 > 0, so
+        // flat samples with complete short windows are footholds; ramp samples change by 0.2 m/s
+        // · 0.07 s = 14 mm < 15 mm within W_S but lie above mean_B late in the ramp.
+        let stamps: Vec<Stamp> = (0..200).map(|i| Stamp(i * 10_000_000)).collect();
+        let points: Vec<[f64; 3]> = (0..200)
+            .map(|i| {
+                [
+                    0.0,
+                    0.0,
+                    if i < 100 {
+                        0.0
+                    } else {
+                        0.002 * (i - 100) as f64
+                    },
+                ]
+            })
+            .collect();
+        let traj = FootTrajectory::new(Leg::RF, stamps, points).unwrap();
+        let f = detect_footholds(&traj, &FootholdConfig::default()).unwrap();
+        let idx = indices(&f);
+        // Half window 35 ms at 10 ms spacing: the first evaluated sample is index 4 (t = 40 ms).
+        assert_eq!(idx.first(), Some(&4));
+        assert!(idx.contains(&99));
+        assert!(!idx.iter().any(|&i| i > 190));
+        assert_eq!(idx, brute_force(&traj, &FootholdConfig::default()));
+    }
+
+    #[test]
+    fn invalid_config_is_rejected_and_toml_parses() {
+        let traj = FootTrajectory::new(Leg::LF, vec![Stamp(0)], vec![[0.0; 3]]).unwrap();
+        let bad = FootholdConfig {
+            short_window_s: 0.0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            detect_footholds(&traj, &bad),
+            Err(FootholdError::InvalidParameter {
+                name: "short_window_s",
+                ..
+            })
+        ));
+        let cfg: FootholdConfig = toml::from_str("range_threshold_m = 0.02").unwrap();
+        assert_eq!(
+            cfg,
+            FootholdConfig {
+                range_threshold_m: 0.02,
+                ..Default::default()
+            }
+        );
+        let empty = FootTrajectory::new(Leg::LF, vec![], vec![]).unwrap();
+        assert!(
+            detect_footholds(&empty, &FootholdConfig::default())
+                .unwrap()
+                .is_empty()
+        );
+    }
+}

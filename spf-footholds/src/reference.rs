@@ -1,0 +1,253 @@
+//! Reference-compatible foothold extraction: the authors' `GFT.getContactPoints` as described
+//! in the reference notes (A2), in O(N).
+//!
+//! Windows count **samples**, not seconds (500 ≈ 1.25 s and 40 ≈ 0.1 s at ANYmal's 400 Hz), and
+//! the rule differs from the paper's in three ways: the small window *starts* at the sample
+//! instead of being centred on it, the window **minimum** (not its mean) is compared with the
+//! big-window mean, and both comparisons are strict. With `N` samples, `B` = big and `S` = small
+//! window, per foot on z only:
+//!
+//! ```text
+//! for k = 0, 1, 2, …:                              big window [B·k, B·k + B)
+//!     if B·k + B < N − 1: ref = mean(z[B·k .. B·k + B])   (else keep the previous ref)
+//!     for s = B·k ..= B·k + B:                     (inclusive: the boundary sample is visited twice)
+//!         if s + S ≥ N − 1: stop
+//!         w = z[s .. s + S]
+//!         if max(w) − min(w) < r_t and min(w) < ref: emit sample s
+//! ```
+//!
+//! The output is exactly that list, in that order, **including duplicates**: sample `B·(k+1)`
+//! is tested once with block `k`'s reference and once with block `k+1`'s, and is emitted once
+//! per passing test. The authors' code crashes on trajectories shorter than `B + 2` samples
+//! (no reference yet); here that is [`FootholdError::TooShortForReference`].
+//!
+//! The small-window extrema come from a van Herk / Gil-Werman pass, each block mean from one
+//! sequential sum: O(N) overall.
+
+use serde::{Deserialize, Serialize};
+
+use crate::window::fixed_width_extrema;
+use crate::{FootTrajectory, Foothold, FootholdError, Result};
+
+/// Parameters of the reference algorithm. `Default` = the authors' code constants (notes A2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReferenceFootholdConfig {
+    /// Big window, samples (authors: 500).
+    pub big_window_samples: usize,
+    /// Small window, samples (authors: 40).
+    pub small_window_samples: usize,
+    /// Strict height-range threshold, m (authors: 0.015).
+    pub range_threshold_m: f64,
+}
+
+impl Default for ReferenceFootholdConfig {
+    fn default() -> Self {
+        Self {
+            big_window_samples: 500,
+            small_window_samples: 40,
+            range_threshold_m: 0.015,
+        }
+    }
+}
+
+impl ReferenceFootholdConfig {
+    /// Checks that both windows hold at least one sample and the threshold is finite.
+    ///
+    /// # Errors
+    /// [`FootholdError::InvalidParameter`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("big_window_samples", self.big_window_samples),
+            ("small_window_samples", self.small_window_samples),
+        ] {
+            if value == 0 {
+                return Err(FootholdError::InvalidParameter {
+                    name,
+                    value: 0.0,
+                    expected: ">= 1 sample",
+                });
+            }
+        }
+        if !self.range_threshold_m.is_finite() {
+            return Err(FootholdError::InvalidParameter {
+                name: "range_threshold_m",
+                value: self.range_threshold_m,
+                expected: "finite",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The reference algorithm's contacts of one foot (see the [module docs](self)); each foothold's
+/// position is the sample at the small window's **start**.
+///
+/// # Errors
+/// - [`FootholdError::InvalidParameter`] when `config` fails validation;
+/// - [`FootholdError::TooShortForReference`] for fewer than `big_window_samples + 2` samples.
+pub fn detect_footholds_reference(
+    trajectory: &FootTrajectory,
+    config: &ReferenceFootholdConfig,
+) -> Result<Vec<Foothold>> {
+    config.validate()?;
+    let n = trajectory.len();
+    let (big, small) = (config.big_window_samples, config.small_window_samples);
+    if n < big + 2 {
+        return Err(FootholdError::TooShortForReference {
+            samples: n,
+            required: big + 2,
+        });
+    }
+    let points = trajectory.points_odom();
+    let stamps = trajectory.stamps();
+    let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
+    // Valid window starts: s + S < N − 1.
+    let Some(last_start) = n.checked_sub(small + 2) else {
+        return Ok(Vec::new());
+    };
+    let (mins, maxs) = fixed_width_extrema(&z, small);
+    let mut footholds = Vec::new();
+    let mut reference = f64::NAN; // set at k = 0 because n ≥ big + 2
+    let mut k = 0;
+    while big * k <= last_start {
+        let first = big * k;
+        if first + big < n - 1 {
+            reference = z[first..first + big].iter().sum::<f64>() / big as f64;
+        }
+        for s in first..=(first + big).min(last_start) {
+            if maxs[s] - mins[s] < config.range_threshold_m && mins[s] < reference {
+                footholds.push(Foothold {
+                    leg: trajectory.leg(),
+                    index: s,
+                    stamp: stamps[s],
+                    position_odom: points[s],
+                });
+            }
+        }
+        k += 1;
+    }
+    Ok(footholds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Leg;
+    use crate::synthetic::{SyntheticTrotConfig, synthetic_trot};
+    use spf_types::Stamp;
+
+    /// The reference algorithm exactly as notes A2 write it: O(N·W), slices rescanned per sample.
+    fn brute_force(z: &[f64], cfg: &ReferenceFootholdConfig) -> Vec<usize> {
+        let n = z.len();
+        let (big, small) = (cfg.big_window_samples, cfg.small_window_samples);
+        let mut out = Vec::new();
+        let mut reference = None;
+        let mut k = 0;
+        'outer: while big * k < n {
+            if big * k + big < n - 1 {
+                reference = Some(z[big * k..big * k + big].iter().sum::<f64>() / big as f64);
+            }
+            for s in big * k..=big * k + big {
+                if s + small >= n - 1 {
+                    break 'outer;
+                }
+                let w = &z[s..s + small];
+                let max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+                let r = reference.expect("the authors' code crashes here");
+                if max - min < cfg.range_threshold_m && min < r {
+                    out.push(s);
+                }
+            }
+            k += 1;
+        }
+        out
+    }
+
+    #[test]
+    fn linear_time_equals_the_reference_loop() {
+        let trot = synthetic_trot(&SyntheticTrotConfig {
+            duration_s: 13.0,
+            noise_m: 0.002,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut duplicates = 0;
+        // Lengths around the block arithmetic: N = B + 2 (minimum), N ≡ 0, 1, 41, 42 (mod 500).
+        for n in [502, 1000, 1001, 1041, 1042, 2543, 5200] {
+            for traj in &trot.feet.feet {
+                let cut = FootTrajectory::new(
+                    traj.leg(),
+                    traj.stamps()[..n].to_vec(),
+                    traj.points_odom()[..n].to_vec(),
+                )
+                .unwrap();
+                let z: Vec<f64> = cut.points_odom().iter().map(|p| p[2]).collect();
+                let cfg = ReferenceFootholdConfig::default();
+                let fast: Vec<usize> = detect_footholds_reference(&cut, &cfg)
+                    .unwrap()
+                    .iter()
+                    .map(|f| f.index)
+                    .collect();
+                let slow = brute_force(&z, &cfg);
+                assert_eq!(fast, slow, "{:?} n = {n}", traj.leg());
+                duplicates += fast.windows(2).filter(|w| w[0] == w[1]).count();
+            }
+        }
+        // Stance phases cover some block boundaries, so boundary samples come out twice.
+        assert!(duplicates > 0);
+        // Other window sizes.
+        let traj = trot.feet.foot(Leg::RH);
+        let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();
+        for (big, small) in [(1, 1), (7, 3), (250, 20), (800, 100)] {
+            let cfg = ReferenceFootholdConfig {
+                big_window_samples: big,
+                small_window_samples: small,
+                ..Default::default()
+            };
+            let fast: Vec<usize> = detect_footholds_reference(traj, &cfg)
+                .unwrap()
+                .iter()
+                .map(|f| f.index)
+                .collect();
+            assert_eq!(fast, brute_force(&z, &cfg), "big {big} small {small}");
+        }
+    }
+
+    #[test]
+    fn short_trajectories_and_bad_configs_are_errors() {
+        let traj = FootTrajectory::new(
+            Leg::LF,
+            (0..501).map(|i| Stamp(i * 2_500_000)).collect(),
+            vec![[0.0; 3]; 501],
+        )
+        .unwrap();
+        let err =
+            detect_footholds_reference(&traj, &ReferenceFootholdConfig::default()).unwrap_err();
+        assert_eq!(
+            err,
+            FootholdError::TooShortForReference {
+                samples: 501,
+                required: 502
+            }
+        );
+        let cfg = ReferenceFootholdConfig {
+            small_window_samples: 0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            detect_footholds_reference(&traj, &cfg),
+            Err(FootholdError::InvalidParameter {
+                name: "small_window_samples",
+                ..
+            })
+        ));
+        // Flat ground (z = 0 everywhere): range 0 < r_t, but min = ref = 0 is not < ref.
+        let cfg = ReferenceFootholdConfig {
+            big_window_samples: 100,
+            ..Default::default()
+        };
+        assert!(detect_footholds_reference(&traj, &cfg).unwrap().is_empty());
+    }
+}
