@@ -1,2 +1,32 @@
 //! `spf`: the command line of the Semantic Pointcloud Filter.
-fn main() {}
+//!
+//! One file per subcommand under `cmd/`; each parses its own arguments (clap derive) and calls
+//! the library crates. Errors are reported with their whole chain (`anyhow`).
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Semantic Pointcloud Filter: support-surface learning for legged robots in vegetation.
+#[derive(Debug, Parser)]
+#[command(name = "spf", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Topics, types, counts, time range and a decode check of a recording.
+    Inspect(cmd::inspect::Args),
+    /// One exact Gaussian process on CSV points (tooling and parity checks).
+    Gp(cmd::gp::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    match Cli::parse().command {
+        Command::Inspect(a) => cmd::inspect::run(a),
+        Command::Gp(a) => cmd::gp::run(a),
+    }
+}

@@ -1,2 +1,57 @@
-//! `cargo xtask`: project automation.
-fn main() {}
+//! `cargo xtask`: project automation (rust-analyzer style: a plain binary, no build scripts).
+//!
+//! - `cargo xtask bench <crate>`: the crate's criterion benchmarks (`cargo bench -p spf-<crate>`),
+//!   then its Python peer, if it has one (`spf-<crate>/bench/run_peer.sh`), so both are measured
+//!   in the same run on the same machine.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, bail};
+
+const HELP: &str = "\
+cargo xtask <command>
+
+commands:
+  bench <crate>   criterion benchmarks of spf-<crate> and its Python peer (if any), same run
+                  crates: io, footholds, gp, project, sim
+";
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_owned()
+}
+
+fn run(cmd: &mut Command) -> anyhow::Result<()> {
+    eprintln!("$ {cmd:?}");
+    let status = cmd.status().with_context(|| format!("running {cmd:?}"))?;
+    if !status.success() {
+        bail!("{cmd:?} failed with {status}");
+    }
+    Ok(())
+}
+
+fn bench(krate: &str) -> anyhow::Result<()> {
+    let dir = root().join(format!("spf-{krate}"));
+    if !dir.join("Cargo.toml").exists() {
+        bail!("no crate spf-{krate} (looked in {})", dir.display());
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    run(Command::new(&cargo).current_dir(root()).args(["bench", "-p", &format!("spf-{krate}")]))?;
+    let peer = dir.join("bench/run_peer.sh");
+    if peer.exists() {
+        run(Command::new("bash").arg(&peer).current_dir(&dir))?;
+    }
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+        ["bench", krate] => bench(krate),
+        [] | ["help"] | ["--help"] | ["-h"] => {
+            print!("{HELP}");
+            Ok(())
+        }
+        other => bail!("unknown command {other:?}\n\n{HELP}"),
+    }
+}

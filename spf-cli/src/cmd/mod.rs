@@ -1,0 +1,6 @@
+//! Subcommands.
+
+/// `spf gp`.
+pub mod gp;
+/// `spf inspect`.
+pub mod inspect;
