@@ -5,6 +5,12 @@ use serde::{Deserialize, Serialize};
 
 use super::surface::{BLOCK_QUADS, SupportSurface};
 
+/// Padding of the height slab a ray is clipped to, m: a ray meeting a flat map exactly at its
+/// height must keep a non-empty interval despite rounding.
+const SLAB_PAD_M: f64 = 1e-6;
+/// Padding of the block and quad height-bound tests, m (rounding of the ray height).
+const BOUND_PAD_M: f64 = 1e-9;
+
 /// Result of casting one ray.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum RayHit {
@@ -59,7 +65,7 @@ impl SupportSurface {
         for (oi, di, lo, hi) in [
             (o[0], d[0], 0.0, extent[0]),
             (o[1], d[1], 0.0, extent[1]),
-            (oz, dz, self.z_min, self.z_max),
+            (oz, dz, self.z_min - SLAB_PAD_M, self.z_max + SLAB_PAD_M),
         ] {
             if di == 0.0 {
                 if oi < lo || oi > hi {
@@ -88,7 +94,10 @@ impl SupportSurface {
             |bx, by, ta, tb| {
                 let b = self.blocks[by as usize * self.block_cols + bx as usize];
                 let (lo, hi) = ray.z_range(ta, tb);
-                if !b.has_unknown && (hi < f64::from(b.z_min) || lo > f64::from(b.z_max)) {
+                if !b.has_unknown
+                    && (hi < f64::from(b.z_min) - BOUND_PAD_M
+                        || lo > f64::from(b.z_max) + BOUND_PAD_M)
+                {
                     return None;
                 }
                 let q_lo = [bx * BLOCK_QUADS as isize, by * BLOCK_QUADS as isize];
@@ -134,7 +143,7 @@ impl SupportSurface {
         let q_min = h[0].min(h[1]).min(h[2].min(h[3]));
         let q_max = h[0].max(h[1]).max(h[2].max(h[3]));
         let (lo, hi) = ray.z_range(ta, tb);
-        if hi < f64::from(q_min) || lo > f64::from(q_max) {
+        if hi < f64::from(q_min) - BOUND_PAD_M || lo > f64::from(q_max) + BOUND_PAD_M {
             return None;
         }
         let h = h.map(f64::from);

@@ -235,3 +235,6 @@ pub fn raycast_support_with(
         report,
     })
 }
+
+#[cfg(test)]
+mod tests;
