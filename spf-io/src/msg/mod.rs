@@ -132,7 +132,13 @@ pub(crate) fn quat_from(v: &Value<'_>) -> Result<UnitQuaternion<f64>, FieldError
             format!("quaternion {:?} has norm {n}", q.coords.as_slice()),
         ));
     }
-    Ok(UnitQuaternion::from_quaternion(q))
+    // Keep already-unit quaternions bit-exact (what was written is what is read); renormalise
+    // only those that drifted.
+    if (n - 1.0).abs() <= 1e-9 {
+        Ok(UnitQuaternion::new_unchecked(q))
+    } else {
+        Ok(UnitQuaternion::from_quaternion(q))
+    }
 }
 
 pub(crate) fn quat_value(q: &UnitQuaternion<f64>) -> Value<'static> {
