@@ -1,0 +1,282 @@
+//! Camera image formation: one ray per pixel against the opaque scene and the grass blades, sun
+//! and sky lighting with shadows, haze, exposure, vignetting, noise and sRGB encoding; plus the
+//! per-pixel ground truth.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use spf_types::{ImageF32, ImageU8, Isometry, Stamp};
+
+use crate::camera::{CameraConfig, FisheyeCamera};
+use crate::hit::{HitClass, MASK_NONE};
+use crate::noise::value_fbm2;
+use crate::rng::{Rng, hash2, mix64};
+use crate::texture::{grass_albedo, surface_albedo};
+use crate::world::World;
+
+/// One rendered camera frame with its ground truth.
+///
+/// - `rgb`: 8-bit sRGB, 3 channels (R, G, B), row-major.
+/// - `gt_range_m`: per pixel, the Euclidean range (m) from the camera centre along the pixel ray
+///   to the first support-surface or rigid-obstacle hit, IGNORING vegetation; **NaN** where the
+///   ray meets nothing within `max_range_m` (sky).
+/// - `gt_class`: per pixel, **0** rigid obstacle, **1** support surface, **255** sky/none.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFrame {
+    /// Rendered image.
+    pub rgb: ImageU8,
+    /// True range to the support surface or rigid obstacle (NaN: none), metres.
+    pub gt_range_m: ImageF32,
+    /// True class: 0 rigid, 1 support, 255 none.
+    pub gt_class: ImageU8,
+}
+
+type Rgb = [f64; 3];
+
+/// Everything the per-pixel shader needs.
+pub(crate) struct RenderJob<'a> {
+    pub world: &'a World,
+    pub cfg: &'a CameraConfig,
+    pub camera: &'a FisheyeCamera,
+    pub rays: &'a [[f32; 3]],
+    pub odom_from_camera: Isometry,
+    pub seed: u64,
+    pub t_s: f64,
+    pub stamp: Stamp,
+}
+
+fn sky(world: &World, d: &Vector3<f64>) -> Rgb {
+    let l = world.sun_direction();
+    let e = d.z.clamp(-1.0, 1.0);
+    let up = e.max(0.0);
+    let zenith = [0.22, 0.4, 0.8];
+    let horizon = [0.7, 0.78, 0.9];
+    let k = (1.0 - up).powi(4);
+    let mut c = [
+        1.3 * (zenith[0] + k * (horizon[0] - zenith[0])),
+        1.3 * (zenith[1] + k * (horizon[1] - zenith[1])),
+        1.3 * (zenith[2] + k * (horizon[2] - zenith[2])),
+    ];
+    let cd = d.dot(&l).max(0.0);
+    let glow = 0.5 * cd.powi(8) + 25.0 * cd.powi(600);
+    for v in &mut c {
+        *v += glow;
+    }
+    let cover = world.desc().lighting.cloud_cover;
+    if cover > 0.0 && e > 0.02 {
+        let (px, py) = (d.x / e, d.y / e);
+        let n = value_fbm2(world.desc().seed ^ 0xc10d, px * 1.3, py * 1.3);
+        let a = ((n - (1.0 - cover)) / 0.15).clamp(0.0, 1.0) * (e * 8.0).min(1.0);
+        let w = 1.5 + 0.4 * n;
+        for v in &mut c {
+            *v += a * (w - *v);
+        }
+    }
+    c
+}
+
+impl RenderJob<'_> {
+    fn shade_pixel(&self, idx: usize, rng_seed: u64) -> (Rgb, f32, u8) {
+        let w = self.world;
+        let r = self.rays[idx];
+        let rc = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+        let o = self.odom_from_camera.translation.vector;
+        let d = self.odom_from_camera.rotation * rc;
+        let hit = w.cast(&o, &d, self.cfg.max_range_m);
+        let (gt_r, gt_c) = hit.map_or((f32::NAN, MASK_NONE), |h| {
+            (h.range_m as f32, h.class.mask_code())
+        });
+        let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
+        let footprint = 1.0 / self.camera.fx;
+        let (near, blade_far) = (
+            self.cfg.vegetation_near_clip_m,
+            self.cfg.blade_range_m.max(self.cfg.vegetation_near_clip_m),
+        );
+        let veg = w
+            .vegetation()
+            .blade_hit(
+                w.terrain(),
+                &o,
+                &d,
+                near,
+                t_opaque.min(blade_far),
+                footprint,
+                rng_seed,
+            )
+            .or_else(|| {
+                if t_opaque > blade_far {
+                    // Beyond the blade range: the same blades' free path (memoryless, so it joins on).
+                    let tau = -(1.0 - crate::rng::unit_f64(mix64(rng_seed ^ 0x7a0))).ln();
+                    w.vegetation().free_path_hit(
+                        w.terrain(),
+                        &o,
+                        &d,
+                        blade_far,
+                        t_opaque,
+                        tau,
+                        0.15,
+                    )
+                } else {
+                    None
+                }
+            });
+        let light = &w.desc().lighting;
+        let l = w.sun_direction();
+        let sky_e = light.sky_irradiance * w.sky_openness();
+        let v = &w.desc().vegetation;
+        let sigma_unit = 2.0 * v.blade_radius_m * v.blade_density_per_m2;
+        let (radiance, dist) = if let Some(vh) = veg {
+            let p = o + d * vh.t;
+            let s = vh.sample;
+            let depth = (1.0 - vh.z_rel) * s.height_m;
+            let lean = w.vegetation().lean();
+            let horiz_l = (l.x - lean[0] * l.z).hypot(l.y - lean[1] * l.z);
+            let sig = sigma_unit * s.density;
+            let t_sun = (-sig * 0.6 * horiz_l * depth / l.z.max(0.05)).exp();
+            let ao = (-sig * 0.45 * depth).exp();
+            let vis = if t_sun > 0.02 {
+                w.sun_visibility(&p)
+            } else {
+                0.0
+            };
+            let nb = if vh.normal.dot(&d) > 0.0 {
+                -vh.normal
+            } else {
+                vh.normal
+            };
+            let facing = nb.dot(&l).abs();
+            let alb = grass_albedo(vh.blade, vh.along_blade, s.dry, s.bush, vh.z_rel);
+            // Thin blades: diffuse on the lit side plus transmitted light (translucency).
+            let sun = light.sun_irradiance * t_sun * vis * (0.25 + 0.75 * facing);
+            let skyl = sky_e * ao * (0.55 + 0.45 * vh.along_blade);
+            (
+                [
+                    alb[0] * (sun + skyl),
+                    alb[1] * (sun * 1.05 + skyl),
+                    alb[2] * (sun + skyl),
+                ],
+                vh.t,
+            )
+        } else if let Some(h) = hit {
+            let p = h.point;
+            let n = if h.class == HitClass::Support {
+                w.terrain().smooth_normal(p.x, p.y)
+            } else {
+                h.normal
+            };
+            let alb = surface_albedo(h.material, &p, w.desc().seed);
+            let ndl = n.dot(&l).max(0.0);
+            let (mut t_sun, mut ao) = (1.0, 1.0);
+            if h.class == HitClass::Support {
+                let s = w.vegetation_at(p.x, p.y);
+                if s.height_m > 0.0 {
+                    let sig = sigma_unit * s.density;
+                    t_sun = (-sig * 0.75 * s.height_m / l.z.max(0.05)
+                        * (1.0 - l.z * l.z).sqrt().max(0.3))
+                    .exp();
+                    ao = (-sig * 0.5 * s.height_m).exp();
+                }
+            }
+            let vis = if ndl > 0.0 && t_sun > 0.02 {
+                w.sun_visibility(&(p + n * 1e-4))
+            } else {
+                0.0
+            };
+            let e =
+                light.sun_irradiance * ndl * vis * t_sun + sky_e * ao * (0.5 + 0.5 * n.z.max(0.0));
+            ([alb[0] * e, alb[1] * e, alb[2] * e], h.range_m)
+        } else {
+            (sky(w, &d), f64::INFINITY)
+        };
+        // Aerial perspective.
+        let radiance = if dist.is_finite() {
+            let k = 1.0 - (-dist / light.haze_distance_m).exp();
+            let hz = [0.75, 0.82, 0.95];
+            [
+                radiance[0] + k * (hz[0] - radiance[0]),
+                radiance[1] + k * (hz[1] - radiance[1]),
+                radiance[2] + k * (hz[2] - radiance[2]),
+            ]
+        } else {
+            radiance
+        };
+        // Vignetting by the angle from the optical axis.
+        let cos_t = rc.z.clamp(0.0, 1.0);
+        let vig = 1.0 - self.cfg.vignetting * (1.0 - cos_t * cos_t);
+        (
+            [radiance[0] * vig, radiance[1] * vig, radiance[2] * vig],
+            gt_r,
+            gt_c,
+        )
+    }
+
+    /// Render the frame (rows in parallel; deterministic in `seed`).
+    pub fn render(&self) -> CameraFrame {
+        let (wd, ht) = (self.camera.width as usize, self.camera.height as usize);
+        let mut rgb = vec![0u8; wd * ht * 3];
+        let mut range = vec![f32::NAN; wd * ht];
+        let mut class = vec![MASK_NONE; wd * ht];
+        // Frame exposure: slow auto-exposure hunting plus a per-frame jitter.
+        let mut frng = Rng::new(mix64(self.seed ^ 0xe790));
+        let var = self.cfg.exposure_variation;
+        let exposure = self.cfg.exposure
+            * (1.0
+                + var
+                    * (0.6 * (self.t_s * 0.83).sin() + 0.4 * frng.normal().clamp(-2.0, 2.0) * 0.5));
+        let (read, shot) = (self.cfg.read_noise_dn, self.cfg.shot_noise_dn);
+        rgb.par_chunks_mut(wd * 3)
+            .zip(range.par_chunks_mut(wd))
+            .zip(class.par_chunks_mut(wd))
+            .enumerate()
+            .for_each(|(row, ((rgb_row, range_row), class_row))| {
+                let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
+                for col in 0..wd {
+                    let idx = row * wd + col;
+                    let (rad, r, c) = self.shade_pixel(idx, hash2(self.seed, idx as i64, 0x9e1));
+                    range_row[col] = r;
+                    class_row[col] = c;
+                    for ch in 0..3 {
+                        // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
+                        let lin = 1.0 - (-exposure * rad[ch]).exp();
+                        let srgb = if lin <= 0.003_130_8 {
+                            12.92 * lin
+                        } else {
+                            1.055 * lin.powf(1.0 / 2.4) - 0.055
+                        };
+                        let dn = 255.0 * srgb.clamp(0.0, 1.0);
+                        let sd = (read * read + shot * shot * dn / 255.0).sqrt();
+                        rgb_row[col * 3 + ch] =
+                            (dn + sd * rng.normal()).round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            });
+        let frame_id = self.cfg.frame_id.clone();
+        let mk = |channels: u32| (self.camera.width, self.camera.height, channels);
+        let (w, h, _) = mk(3);
+        CameraFrame {
+            rgb: spf_types::Image {
+                stamp: self.stamp,
+                frame_id: frame_id.clone(),
+                width: w,
+                height: h,
+                channels: 3,
+                data: rgb,
+            },
+            gt_range_m: spf_types::Image {
+                stamp: self.stamp,
+                frame_id: frame_id.clone(),
+                width: w,
+                height: h,
+                channels: 1,
+                data: range,
+            },
+            gt_class: spf_types::Image {
+                stamp: self.stamp,
+                frame_id,
+                width: w,
+                height: h,
+                channels: 1,
+                data: class,
+            },
+        }
+    }
+}

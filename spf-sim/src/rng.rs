@@ -1,0 +1,93 @@
+//! Small deterministic random numbers: integer hashes and a SplitMix64 stream (no global state).
+
+/// SplitMix64 finaliser: a bijective 64-bit mix with good avalanche.
+#[inline]
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Hash of a seed and two signed lattice coordinates.
+#[inline]
+pub fn hash2(seed: u64, i: i64, j: i64) -> u64 {
+    mix64(
+        seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            ^ (j as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f),
+    )
+}
+
+/// Hash of a seed and three signed lattice coordinates.
+#[inline]
+pub fn hash3(seed: u64, i: i64, j: i64, k: i64) -> u64 {
+    mix64(hash2(seed, i, j) ^ (k as u64).wrapping_mul(0x1656_67b1_9e37_79f9))
+}
+
+/// Uniform in [0, 1) from the top 53 bits of a hash.
+#[inline]
+pub fn unit_f64(h: u64) -> f64 {
+    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// A SplitMix64 random stream: seeded, `Copy`-free, reproducible.
+#[derive(Debug, Clone)]
+pub struct Rng {
+    state: u64,
+}
+
+impl Rng {
+    /// A stream from a seed (any value, 0 included).
+    pub fn new(seed: u64) -> Self {
+        Rng {
+            state: mix64(seed ^ 0x6a09_e667_f3bc_c909),
+        }
+    }
+
+    /// Next raw 64-bit value.
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        mix64(self.state)
+    }
+
+    /// Uniform in [0, 1).
+    #[inline]
+    pub fn uniform(&mut self) -> f64 {
+        unit_f64(self.next_u64())
+    }
+
+    /// Uniform in [lo, hi).
+    #[inline]
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+
+    /// Standard normal sample (Box–Muller, one of the pair).
+    #[inline]
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform(); // (0, 1]
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn uniform_mean_and_normal_moments_match_their_distributions() {
+        // Mean of U(0,1) is 1/2, of N(0,1) is 0 with variance 1; with 20 000 samples the standard
+        // errors are 0.002 and 0.007, so the tolerances below are > 4 standard errors.
+        let mut rng = Rng::new(7);
+        let n = 20_000;
+        let mean_u = (0..n).map(|_| rng.uniform()).sum::<f64>() / n as f64;
+        assert!((mean_u - 0.5).abs() < 0.01, "{mean_u}");
+        let xs: Vec<f64> = (0..n).map(|_| rng.normal()).collect();
+        let m = xs.iter().sum::<f64>() / n as f64;
+        let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
+        assert!(m.abs() < 0.03 && (v - 1.0).abs() < 0.05, "{m} {v}");
+        assert_eq!(Rng::new(3).next_u64(), Rng::new(3).next_u64());
+        assert_ne!(Rng::new(3).next_u64(), Rng::new(4).next_u64());
+    }
+}

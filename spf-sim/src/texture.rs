@@ -1,0 +1,152 @@
+//! Procedural albedos (linear RGB, 0..1) of the materials and of grass blades.
+
+use nalgebra::Vector3;
+
+use crate::hit::Material;
+use crate::noise::{value_fbm2, value_noise2, value_noise3};
+use crate::rng::{hash2, mix64, unit_f64};
+
+type Rgb = [f64; 3];
+
+#[inline]
+fn scale(c: Rgb, s: f64) -> Rgb {
+    [c[0] * s, c[1] * s, c[2] * s]
+}
+
+#[inline]
+fn mix(a: Rgb, b: Rgb, t: f64) -> Rgb {
+    [
+        a[0] + t * (b[0] - a[0]),
+        a[1] + t * (b[1] - a[1]),
+        a[2] + t * (b[2] - a[2]),
+    ]
+}
+
+/// Albedo of an opaque surface of `material` at `p` (world frame).
+pub fn surface_albedo(material: Material, p: &Vector3<f64>, seed: u64) -> Rgb {
+    match material {
+        Material::Soil => soil(p, seed),
+        Material::Litter => {
+            // Leaves: jittered 6 cm cells, each a leaf of one palette colour, soil between.
+            let c = 0.06;
+            let (i, j) = ((p.x / c).floor() as i64, (p.y / c).floor() as i64);
+            let h = hash2(seed ^ 0x1eaf, i, j);
+            let (fx, fy) = (p.x / c - i as f64 - 0.5, p.y / c - j as f64 - 0.5);
+            let palette: [Rgb; 5] = [
+                [0.32, 0.16, 0.05],
+                [0.42, 0.28, 0.09],
+                [0.22, 0.13, 0.07],
+                [0.46, 0.38, 0.17],
+                [0.16, 0.11, 0.06],
+            ];
+            let leaf = scale(palette[(h % 5) as usize], 0.7 + 0.5 * unit_f64(mix64(h)));
+            let r = fx * fx + 2.5 * fy * fy;
+            if r < 0.2 + 0.1 * unit_f64(mix64(h ^ 9)) {
+                leaf
+            } else {
+                mix(soil(p, seed), leaf, 0.4)
+            }
+        }
+        Material::Gravel => {
+            let c = 0.025;
+            let h = hash2(
+                seed ^ 0x96a,
+                (p.x / c).floor() as i64,
+                (p.y / c).floor() as i64,
+            );
+            scale([0.36, 0.34, 0.3], 0.6 + 0.7 * unit_f64(h))
+        }
+        Material::Pavement => {
+            let n = 0.85 + 0.3 * value_noise2(seed ^ 0x9a4, p.x / 0.02, p.y / 0.02);
+            let stain = 0.8 + 0.3 * value_fbm2(seed ^ 0x9a5, p.x / 1.5, p.y / 1.5);
+            let (fx, fy) = ((p.x / 0.6).rem_euclid(1.0), (p.y / 0.6).rem_euclid(1.0));
+            let joint = if fx < 0.02 || fy < 0.02 { 0.55 } else { 1.0 };
+            scale([0.3, 0.3, 0.31], n * stain * joint)
+        }
+        Material::Bark => {
+            let ridge = value_noise3(seed ^ 0xba4c, p.x / 0.03, p.y / 0.03, p.z / 0.35);
+            let moss = value_noise3(seed ^ 0xba4d, p.x / 0.3, p.y / 0.3, p.z / 0.5);
+            let base = scale([0.2, 0.14, 0.1], 0.45 + 0.8 * ridge);
+            if moss > 0.72 && p.z < 2.0 {
+                mix(base, [0.12, 0.18, 0.05], 0.7)
+            } else {
+                base
+            }
+        }
+        Material::Rock => {
+            let n = value_noise3(seed ^ 0x20c, p.x / 0.08, p.y / 0.08, p.z / 0.08);
+            let f = value_noise3(seed ^ 0x20d, p.x / 0.015, p.y / 0.015, p.z / 0.015);
+            let lichen = value_noise3(seed ^ 0x20e, p.x / 0.12, p.y / 0.12, p.z / 0.12);
+            let base = scale([0.4, 0.39, 0.37], 0.6 + 0.4 * n + 0.2 * f);
+            if lichen > 0.75 {
+                mix(base, [0.5, 0.52, 0.3], 0.6)
+            } else {
+                base
+            }
+        }
+        Material::Wood => {
+            let grain = value_noise3(seed ^ 0x300d, p.x / 0.15, p.y / 0.15, p.z / 0.008);
+            scale([0.42, 0.3, 0.19], 0.7 + 0.45 * grain)
+        }
+        Material::Metal => scale(
+            [0.45, 0.46, 0.48],
+            0.85 + 0.3 * value_noise3(seed ^ 0x3e7a, p.x / 0.2, p.y / 0.2, p.z / 0.2),
+        ),
+        Material::Concrete => {
+            let n = value_noise3(seed ^ 0xc0c, p.x / 0.01, p.y / 0.01, p.z / 0.01);
+            let stain = value_noise3(seed ^ 0xc0d, p.x / 0.5, p.y / 0.5, p.z / 0.3);
+            scale([0.5, 0.49, 0.46], (0.85 + 0.25 * n) * (0.75 + 0.35 * stain))
+        }
+        Material::Grass | Material::Leaves => grass_albedo(0, 0.5, 0.0, 0.0, 0.5),
+    }
+}
+
+fn soil(p: &Vector3<f64>, seed: u64) -> Rgb {
+    let fine = value_noise2(seed ^ 0x5011, p.x / 0.015, p.y / 0.015);
+    let coarse = value_fbm2(seed ^ 0x5012, p.x / 0.5, p.y / 0.5);
+    let c = 0.03;
+    let h = hash2(
+        seed ^ 0x5013,
+        (p.x / c).floor() as i64,
+        (p.y / c).floor() as i64,
+    );
+    let base = mix([0.2, 0.14, 0.09], [0.28, 0.21, 0.14], coarse);
+    let base = scale(base, 0.65 + 0.5 * fine);
+    if unit_f64(h) < 0.04 {
+        scale([0.42, 0.4, 0.36], 0.7 + 0.5 * unit_f64(mix64(h)))
+    } else {
+        base
+    }
+}
+
+/// Albedo of a grass blade: per-blade hue and brightness (`blade` hash), lighter and yellower
+/// tips (`along` 0 base .. 1 tip), straw where `dry`, darker leaves where `bush`; `z_rel` is the
+/// height in the canopy (0..1).
+pub fn grass_albedo(blade: u64, along: f64, dry: f64, bush: f64, z_rel: f64) -> Rgb {
+    let u1 = unit_f64(blade);
+    let u2 = unit_f64(mix64(blade ^ 0x51));
+    let u3 = unit_f64(mix64(blade ^ 0x52));
+    let fresh = [0.085, 0.2, 0.035];
+    let dark = [0.045, 0.12, 0.03];
+    let yellow = [0.2, 0.24, 0.05];
+    let straw = [0.4, 0.34, 0.17];
+    let leaf = [0.05, 0.13, 0.035];
+    let mut c = if u1 < 0.5 {
+        mix(fresh, dark, u1 * 2.0)
+    } else {
+        mix(fresh, yellow, (u1 - 0.5) * 1.4)
+    };
+    // Dry patches: most blades straw, a few green ones left.
+    if u3 < dry * 0.85 {
+        c = mix(c, scale(straw, 0.75 + 0.5 * u2), 0.85);
+    }
+    c = mix(c, leaf, bush * 0.8);
+    // Tips lighter and yellower; the base shaded by the blade's own sheath.
+    let tip = along.powi(3);
+    c = mix(
+        c,
+        [c[0] * 1.6 + 0.05, c[1] * 1.3 + 0.03, c[2] * 1.1],
+        tip * 0.6,
+    );
+    scale(c, (0.7 + 0.6 * u2) * (0.75 + 0.25 * z_rel))
+}

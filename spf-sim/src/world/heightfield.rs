@@ -1,0 +1,494 @@
+//! A bilinear height field over a regular node grid, with exact ray intersection.
+//!
+//! Between nodes the surface is the bilinear interpolant, so it is defined exactly at every
+//! (x, y) and its gradient is analytic inside each cell. Rays are intersected exactly: a 2-D DDA
+//! walks blocks of cells (skipping those whose maximum lies below the ray), then cells, and solves
+//! the quadratic `z_ray(t) = h(x(t), y(t))` in each candidate cell.
+
+use nalgebra::Vector3;
+
+/// Cells per acceleration block along each axis.
+const BLOCK: usize = 8;
+
+/// A height field: `nx × ny` nodes spaced `cell_m`, node (0, 0) at `origin_xy_m`.
+#[derive(Debug, Clone)]
+pub struct HeightField {
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Node heights, row-major (`j * nx + i`), metres.
+    z: Vec<f32>,
+    /// Per block: maximum node height (f32 rounded up).
+    block_max: Vec<f32>,
+    bnx: usize,
+    bny: usize,
+    z_max: f64,
+    z_min: f64,
+}
+
+/// Where a ray meets a height field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceHit {
+    /// Ray parameter (distance for a unit direction), metres.
+    pub t: f64,
+    /// Analytic surface gradient (dz/dx, dz/dy) at the hit.
+    pub gradient: [f64; 2],
+}
+
+impl HeightField {
+    /// A field sampling `f(x, y)` at every node.
+    pub fn from_fn(
+        origin_xy_m: [f64; 2],
+        cell_m: f64,
+        nx: usize,
+        ny: usize,
+        f: impl Fn(f64, f64) -> f64 + Sync,
+    ) -> Self {
+        use rayon::prelude::*;
+        let z: Vec<f32> = (0..ny)
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let f = &f;
+                (0..nx).map(move |i| {
+                    f(
+                        origin_xy_m[0] + i as f64 * cell_m,
+                        origin_xy_m[1] + j as f64 * cell_m,
+                    ) as f32
+                })
+            })
+            .collect();
+        Self::from_nodes(origin_xy_m, cell_m, nx, ny, z)
+    }
+
+    /// A field from node heights (`j * nx + i`).
+    pub fn from_nodes(
+        origin_xy_m: [f64; 2],
+        cell_m: f64,
+        nx: usize,
+        ny: usize,
+        z: Vec<f32>,
+    ) -> Self {
+        assert!(
+            nx >= 2 && ny >= 2 && z.len() == nx * ny,
+            "height field needs ≥ 2×2 nodes"
+        );
+        let bnx = (nx - 1).div_ceil(BLOCK);
+        let bny = (ny - 1).div_ceil(BLOCK);
+        let mut block_max = vec![f32::NEG_INFINITY; bnx * bny];
+        for j in 0..ny {
+            for i in 0..nx {
+                let v = z[j * nx + i];
+                // A node on a block edge belongs to the blocks on both sides.
+                let bi0 = i.saturating_sub(1) / BLOCK;
+                let bj0 = j.saturating_sub(1) / BLOCK;
+                for bj in bj0..=(j / BLOCK).min(bny - 1) {
+                    for bi in bi0..=(i / BLOCK).min(bnx - 1) {
+                        let m = &mut block_max[bj * bnx + bi];
+                        *m = m.max(v);
+                    }
+                }
+            }
+        }
+        let z_max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
+        let z_min = z.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64;
+        HeightField {
+            origin: origin_xy_m,
+            cell: cell_m,
+            nx,
+            ny,
+            z,
+            block_max,
+            bnx,
+            bny,
+            z_max,
+            z_min,
+        }
+    }
+
+    /// Node spacing, metres.
+    pub fn cell_m(&self) -> f64 {
+        self.cell
+    }
+
+    /// Smallest and largest (x, y) covered, metres.
+    pub fn bounds(&self) -> [[f64; 2]; 2] {
+        [
+            self.origin,
+            [
+                self.origin[0] + (self.nx - 1) as f64 * self.cell,
+                self.origin[1] + (self.ny - 1) as f64 * self.cell,
+            ],
+        ]
+    }
+
+    /// Largest node height, metres.
+    pub fn max_height(&self) -> f64 {
+        self.z_max
+    }
+
+    /// Smallest node height, metres.
+    pub fn min_height(&self) -> f64 {
+        self.z_min
+    }
+
+    #[inline]
+    fn node(&self, i: usize, j: usize) -> f64 {
+        f64::from(self.z[j * self.nx + i])
+    }
+
+    /// Cell indices and local coordinates (u, v) in [0, 1] of (x, y), clamped to the grid.
+    #[inline]
+    fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
+        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
+        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
+        let i = (gx as usize).min(self.nx - 2);
+        let j = (gy as usize).min(self.ny - 2);
+        (i, j, gx - i as f64, gy - j as f64)
+    }
+
+    /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
+    #[inline]
+    fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
+        let h00 = self.node(i, j);
+        let h10 = self.node(i + 1, j);
+        let h01 = self.node(i, j + 1);
+        let h11 = self.node(i + 1, j + 1);
+        [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
+    }
+
+    /// Height at (x, y), metres (clamped to the border outside the grid).
+    #[inline]
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let (i, j, u, v) = self.locate(x, y);
+        let [a, b, c, d] = self.coeffs(i, j);
+        a + b * u + c * v + d * u * v
+    }
+
+    /// Height and analytic gradient (dz/dx, dz/dy) at (x, y).
+    #[inline]
+    pub fn height_gradient(&self, x: f64, y: f64) -> (f64, [f64; 2]) {
+        let (i, j, u, v) = self.locate(x, y);
+        let [a, b, c, d] = self.coeffs(i, j);
+        (
+            a + b * u + c * v + d * u * v,
+            [(b + d * v) / self.cell, (c + d * u) / self.cell],
+        )
+    }
+
+    /// A smooth shading normal: node normals by central differences, bilinearly interpolated.
+    pub fn smooth_normal(&self, x: f64, y: f64) -> Vector3<f64> {
+        let (i, j, u, v) = self.locate(x, y);
+        let g = |i: usize, j: usize| {
+            let (il, ir) = (i.saturating_sub(1), (i + 1).min(self.nx - 1));
+            let (jl, jr) = (j.saturating_sub(1), (j + 1).min(self.ny - 1));
+            [
+                (self.node(ir, j) - self.node(il, j)) / ((ir - il) as f64 * self.cell),
+                (self.node(i, jr) - self.node(i, jl)) / ((jr - jl) as f64 * self.cell),
+            ]
+        };
+        let (g00, g10, g01, g11) = (g(i, j), g(i + 1, j), g(i, j + 1), g(i + 1, j + 1));
+        let lerp2 = |k: usize| {
+            let a = g00[k] + u * (g10[k] - g00[k]);
+            let b = g01[k] + u * (g11[k] - g01[k]);
+            a + v * (b - a)
+        };
+        Vector3::new(-lerp2(0), -lerp2(1), 1.0).normalize()
+    }
+
+    /// First intersection of the ray `origin + t · dir` with the surface for `t` in
+    /// `[t_min, t_max]`, or `None`. A ray starting below the surface hits at `t_min`.
+    /// Rays leaving the grid's (x, y) extent miss.
+    pub fn cast(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<SurfaceHit> {
+        let [[x0, y0], [x1, y1]] = self.bounds();
+        // Clip to the grid's xy box and to the slab below z_max.
+        let (mut ta, mut tb) = (t_min, t_max);
+        for (o, d, lo, hi) in [(origin.x, dir.x, x0, x1), (origin.y, dir.y, y0, y1)] {
+            if d.abs() < 1e-300 {
+                if o < lo || o > hi {
+                    return None;
+                }
+            } else {
+                let (t0, t1) = ((lo - o) / d, (hi - o) / d);
+                ta = ta.max(t0.min(t1));
+                tb = tb.min(t0.max(t1));
+            }
+        }
+        if dir.z.abs() > 1e-300 {
+            let tz = (self.z_max - origin.z) / dir.z;
+            if dir.z > 0.0 {
+                tb = tb.min(tz);
+            } else {
+                ta = ta.max(tz);
+            }
+        } else if origin.z > self.z_max {
+            return None;
+        }
+        if ta > tb {
+            return None;
+        }
+        // Started below the surface?
+        let p = origin + dir * ta;
+        let (h0, g0) = self.height_gradient(p.x, p.y);
+        if p.z <= h0 {
+            return Some(SurfaceHit {
+                t: ta,
+                gradient: g0,
+            });
+        }
+        let bsize = self.cell * BLOCK as f64;
+        let mut found = None;
+        dda(
+            self.origin,
+            bsize,
+            self.bnx,
+            self.bny,
+            origin,
+            dir,
+            ta,
+            tb,
+            |bi, bj, t0, t1| {
+                let zmin = (origin.z + dir.z * t0).min(origin.z + dir.z * t1);
+                if zmin > f64::from(self.block_max[bj * self.bnx + bi]) {
+                    return false;
+                }
+                dda(
+                    self.origin,
+                    self.cell,
+                    self.nx - 1,
+                    self.ny - 1,
+                    origin,
+                    dir,
+                    t0,
+                    t1,
+                    |i, j, c0, c1| {
+                        if let Some(t) = self.cell_hit(i, j, origin, dir, c0, c1) {
+                            let p = origin + dir * t;
+                            let (_, g) = self.height_gradient(p.x, p.y);
+                            found = Some(SurfaceHit { t, gradient: g });
+                            true
+                        } else {
+                            false
+                        }
+                    },
+                )
+            },
+        );
+        found
+    }
+
+    /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`.
+    #[inline]
+    fn cell_hit(
+        &self,
+        i: usize,
+        j: usize,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t0: f64,
+        t1: f64,
+    ) -> Option<f64> {
+        let hmax = self
+            .node(i, j)
+            .max(self.node(i + 1, j))
+            .max(self.node(i, j + 1))
+            .max(self.node(i + 1, j + 1));
+        let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
+        if za.min(zb) > hmax {
+            return None;
+        }
+        let [a, b, c, dd] = self.coeffs(i, j);
+        // Local coordinates at t0, and their rates per unit t.
+        let u0 = (o.x + d.x * t0 - self.origin[0]) / self.cell - i as f64;
+        let v0 = (o.y + d.y * t0 - self.origin[1]) / self.cell - j as f64;
+        let (du, dv) = (d.x / self.cell, d.y / self.cell);
+        // f(s) = z(t0 + s) − h(u0 + s du, v0 + s dv) = C + B s + A s².
+        let cc = za - (a + b * u0 + c * v0 + dd * u0 * v0);
+        let bb = d.z - (b * du + c * dv + dd * (u0 * dv + v0 * du));
+        let aa = -dd * du * dv;
+        let len = t1 - t0;
+        let eps = 1e-12 * (1.0 + len);
+        if cc <= 0.0 {
+            return Some(t0);
+        }
+        let root = smallest_root_in(aa, bb, cc, len + eps)?;
+        Some(t0 + root.min(len))
+    }
+}
+
+/// Smallest root `s ∈ [0, s_max]` of `A s² + B s + C` with `C > 0`.
+#[inline]
+fn smallest_root_in(a: f64, b: f64, c: f64, s_max: f64) -> Option<f64> {
+    let scale = a.abs() * s_max * s_max + b.abs() * s_max;
+    if a.abs() * s_max * s_max <= 1e-14 * scale.max(1e-300) || a == 0.0 {
+        if b >= 0.0 {
+            return None;
+        }
+        let s = -c / b;
+        return (s <= s_max).then_some(s);
+    }
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let sq = disc.sqrt();
+    // Numerically stable pair.
+    let q = -0.5 * (b + b.signum() * sq);
+    let (r1, r2) = (q / a, c / q);
+    let (lo, hi) = if r1 < r2 { (r1, r2) } else { (r2, r1) };
+    if lo >= 0.0 && lo <= s_max {
+        Some(lo)
+    } else if hi >= 0.0 && hi <= s_max {
+        Some(hi)
+    } else {
+        None
+    }
+}
+
+/// 2-D DDA over a grid of `nx × ny` cells of edge `cell` with corner `origin`: calls
+/// `visit(i, j, t_enter, t_exit)` for each cell the ray crosses within `[ta, tb]`, in order, until
+/// it returns `true`. Returns whether a visit returned `true`.
+pub(crate) fn dda(
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    o: &Vector3<f64>,
+    d: &Vector3<f64>,
+    ta: f64,
+    tb: f64,
+    mut visit: impl FnMut(usize, usize, f64, f64) -> bool,
+) -> bool {
+    if ta > tb {
+        return false;
+    }
+    let p = [o.x + d.x * ta, o.y + d.y * ta];
+    let gx = (p[0] - origin[0]) / cell;
+    let gy = (p[1] - origin[1]) / cell;
+    let mut i = (gx.floor().max(0.0) as usize).min(nx - 1) as i64;
+    let mut j = (gy.floor().max(0.0) as usize).min(ny - 1) as i64;
+    let axis = |g: i64, dcomp: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
+        if dcomp > 0.0 {
+            (
+                1,
+                (org + (g + 1) as f64 * cell - o_comp) / dcomp,
+                cell / dcomp,
+            )
+        } else if dcomp < 0.0 {
+            (-1, (org + g as f64 * cell - o_comp) / dcomp, -cell / dcomp)
+        } else {
+            (0, f64::INFINITY, f64::INFINITY)
+        }
+    };
+    let (sx, mut tmx, tdx) = axis(i, d.x, o.x, origin[0]);
+    let (sy, mut tmy, tdy) = axis(j, d.y, o.y, origin[1]);
+    let mut t = ta;
+    loop {
+        let t_next = tmx.min(tmy).min(tb).max(t);
+        if visit(i as usize, j as usize, t, t_next) {
+            return true;
+        }
+        if t_next >= tb {
+            return false;
+        }
+        if tmx < tmy {
+            i += sx;
+            tmx += tdx;
+        } else {
+            j += sy;
+            tmy += tdy;
+        }
+        if i < 0 || j < 0 || i >= nx as i64 || j >= ny as i64 {
+            return false;
+        }
+        t = t_next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wavy() -> HeightField {
+        HeightField::from_fn([-5.0, -5.0], 0.1, 101, 101, |x, y| {
+            0.3 * (0.9 * x).sin() * (0.7 * y).cos() + 0.05 * x
+        })
+    }
+
+    #[test]
+    fn ray_hits_lie_on_the_surface_to_a_micrometre() {
+        let hf = wavy();
+        let mut n = 0;
+        for k in 0..400 {
+            let a = k as f64 * 0.0157;
+            let o = Vector3::new(
+                -4.0 + (k % 7) as f64 * 0.3,
+                -3.0 + (k % 5) as f64 * 0.5,
+                1.2,
+            );
+            let d =
+                Vector3::new(a.cos(), a.sin(), -0.15 - 0.4 * ((k % 11) as f64 / 11.0)).normalize();
+            if let Some(hit) = hf.cast(&o, &d, 0.0, 100.0) {
+                let p = o + d * hit.t;
+                // Exact intersection: the only error is f64 rounding.
+                assert!(
+                    (p.z - hf.height(p.x, p.y)).abs() < 1e-6,
+                    "{} vs {}",
+                    p.z,
+                    hf.height(p.x, p.y)
+                );
+                // No earlier crossing: sample the ray densely before the hit.
+                for s in 1..200 {
+                    let q = o + d * (hit.t * s as f64 / 200.0);
+                    assert!(q.z > hf.height(q.x, q.y) - 1e-9);
+                }
+                n += 1;
+            } else {
+                // A miss: the ray stays above the surface until it leaves the grid.
+                for s in 0..2000 {
+                    let q = o + d * (s as f64 * 0.01);
+                    if q.x.abs() > 5.0 || q.y.abs() > 5.0 {
+                        break;
+                    }
+                    assert!(q.z > hf.height(q.x, q.y), "missed a crossing at {q}");
+                }
+            }
+        }
+        assert!(n > 150, "only {n} hits");
+    }
+
+    #[test]
+    fn upward_and_outward_rays_miss() {
+        let hf = wavy();
+        let o = Vector3::new(0.0, 0.0, 1.0);
+        assert!(
+            hf.cast(&o, &Vector3::new(0.0, 0.6, 0.8), 0.0, 100.0)
+                .is_none()
+        );
+        assert!(
+            hf.cast(&o, &Vector3::new(1.0, 0.0, 0.0), 0.0, 100.0)
+                .is_none()
+        );
+        // Straight down hits exactly at the height below.
+        let hit = hf
+            .cast(&o, &Vector3::new(0.0, 0.0, -1.0), 0.0, 100.0)
+            .unwrap();
+        assert!((hit.t - (1.0 - hf.height(0.0, 0.0))).abs() < 1e-9);
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences_inside_a_cell() {
+        let hf = wavy();
+        let (x, y, h) = (1.234, -2.345, 1e-6);
+        let (_, g) = hf.height_gradient(x, y);
+        let dx = (hf.height(x + h, y) - hf.height(x - h, y)) / (2.0 * h);
+        let dy = (hf.height(x, y + h) - hf.height(x, y - h)) / (2.0 * h);
+        assert!((g[0] - dx).abs() < 1e-6 && (g[1] - dy).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,212 @@
+//! The world: support surface, vegetation, rigid obstacles, the robot path and the sun.
+
+/// The TOML world description and the built-in presets.
+pub mod desc;
+/// Bilinear height fields with exact ray intersection.
+pub mod heightfield;
+/// Rigid obstacle primitives.
+pub mod obstacles;
+/// The robot path.
+pub mod path;
+/// Vegetation fields, blades and free paths.
+pub mod vegetation;
+
+mod build;
+mod obstacle_grid;
+
+use nalgebra::Vector3;
+
+pub use desc::{PRESETS, WorldDesc};
+pub use heightfield::HeightField;
+pub use obstacles::{Obstacle, Shape};
+pub use path::{PathPose, RobotPath};
+pub use vegetation::{Vegetation, VegetationHit, VegetationSample};
+
+use crate::hit::{Hit, HitClass, Material};
+use crate::noise::value_fbm2;
+use obstacle_grid::ObstacleGrid;
+
+/// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
+#[derive(Debug, Clone)]
+pub struct World {
+    desc: WorldDesc,
+    terrain: HeightField,
+    vegetation: Vegetation,
+    /// Support-surface material per terrain node (index of [`GROUND_MATERIALS`]).
+    ground_material: Vec<u8>,
+    obstacles: Vec<Obstacle>,
+    grid: ObstacleGrid,
+    path: RobotPath,
+    /// Unit vector towards the sun, world frame.
+    sun_dir: Vector3<f64>,
+    /// Threshold of the crown noise above which the sun is blocked (∞ = no crowns).
+    crown_threshold: f64,
+    /// Highest obstacle top, metres.
+    obstacle_top_m: f64,
+}
+
+/// Materials the support surface can have, by their code in the material grid.
+pub(crate) const GROUND_MATERIALS: [Material; 4] = [
+    Material::Soil,
+    Material::Litter,
+    Material::Gravel,
+    Material::Pavement,
+];
+
+impl World {
+    /// Build the world described by `desc` (deterministic in `desc.seed`).
+    ///
+    /// # Errors
+    /// [`crate::SimError::InvalidParameter`] for an invalid description and
+    /// [`crate::SimError::PathDoesNotFit`] when the path leaves the world.
+    pub fn build(desc: &WorldDesc) -> crate::Result<Self> {
+        build::build(desc)
+    }
+
+    /// Build a built-in preset (see [`PRESETS`]).
+    ///
+    /// # Errors
+    /// As [`WorldDesc::preset`] and [`World::build`].
+    pub fn preset(name: &str) -> crate::Result<Self> {
+        Self::build(&WorldDesc::preset(name)?)
+    }
+
+    /// The description this world was built from.
+    pub fn desc(&self) -> &WorldDesc {
+        &self.desc
+    }
+
+    /// Smallest and largest (x, y) of the world, metres.
+    pub fn bounds(&self) -> [[f64; 2]; 2] {
+        self.terrain.bounds()
+    }
+
+    /// Support-surface height at (x, y), metres (exact: the bilinear surface).
+    pub fn support_height(&self, x: f64, y: f64) -> f64 {
+        self.terrain.height(x, y)
+    }
+
+    /// Support-surface height and analytic gradient (dz/dx, dz/dy) at (x, y).
+    pub fn support_height_gradient(&self, x: f64, y: f64) -> (f64, [f64; 2]) {
+        self.terrain.height_gradient(x, y)
+    }
+
+    /// The support surface.
+    pub fn terrain(&self) -> &HeightField {
+        &self.terrain
+    }
+
+    /// The vegetation.
+    pub fn vegetation(&self) -> &Vegetation {
+        &self.vegetation
+    }
+
+    /// Vegetation state at (x, y).
+    pub fn vegetation_at(&self, x: f64, y: f64) -> VegetationSample {
+        self.vegetation.sample(x, y)
+    }
+
+    /// The rigid obstacles.
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
+    /// The robot path.
+    pub fn path(&self) -> &RobotPath {
+        &self.path
+    }
+
+    /// Unit vector towards the sun, world frame.
+    pub fn sun_direction(&self) -> Vector3<f64> {
+        self.sun_dir
+    }
+
+    /// Material of the support surface at (x, y) (nearest node).
+    pub fn ground_material(&self, x: f64, y: f64) -> Material {
+        let [[x0, y0], [x1, y1]] = self.terrain.bounds();
+        let c = self.terrain.cell_m();
+        let nx = ((x1 - x0) / c).round() as usize + 1;
+        let ny = ((y1 - y0) / c).round() as usize + 1;
+        let i = (((x - x0) / c).round().max(0.0) as usize).min(nx - 1);
+        let j = (((y - y0) / c).round().max(0.0) as usize).min(ny - 1);
+        GROUND_MATERIALS[self.ground_material[j * nx + i] as usize]
+    }
+
+    /// Top of the rigid obstacles on the vertical line through (x, y), metres, if any.
+    pub fn rigid_top(&self, x: f64, y: f64) -> Option<f64> {
+        self.grid
+            .ids_at(x, y)
+            .iter()
+            .filter_map(|&id| self.obstacles[id as usize].shape.top_at(x, y))
+            .reduce(f64::max)
+    }
+
+    /// First hit of the ray `origin + t · dir` (`dir` unit) on the opaque scene — support surface
+    /// and rigid obstacles, vegetation ignored — within `max_range_m`.
+    pub fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<Hit> {
+        let ground = self.terrain.cast(origin, dir, 0.0, max_range_m);
+        let t_lim = ground.map_or(max_range_m, |g| g.t);
+        if let Some((id, t, normal)) = self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim) {
+            return Some(Hit {
+                range_m: t,
+                point: origin + dir * t,
+                class: HitClass::Rigid,
+                material: self.obstacles[id].material,
+                normal,
+            });
+        }
+        let g = ground?;
+        let point = origin + dir * g.t;
+        Some(Hit {
+            range_m: g.t,
+            point,
+            class: HitClass::Support,
+            material: self.ground_material(point.x, point.y),
+            normal: Vector3::new(-g.gradient[0], -g.gradient[1], 1.0).normalize(),
+        })
+    }
+
+    /// Sun visibility at `p` (0 shadow .. 1 lit): rigid obstacles cast hard shadows, the forest
+    /// crown layer a dappled one. (The terrain does not shadow itself.)
+    pub fn sun_visibility(&self, p: &Vector3<f64>) -> f64 {
+        let l = self.sun_dir;
+        let reach = ((self.obstacle_top_m - p.z) / l.z.max(1e-3)).max(0.0);
+        if reach > 0.0
+            && self
+                .grid
+                .cast(&self.obstacles, &(p + l * 1e-4), &l, 0.0, reach)
+                .is_some()
+        {
+            return 0.0;
+        }
+        self.crown_visibility(p)
+    }
+
+    /// Dappled light through the crown layer at `p`, 0..1 (1 without crowns).
+    pub fn crown_visibility(&self, p: &Vector3<f64>) -> f64 {
+        if !self.crown_threshold.is_finite() {
+            return 1.0;
+        }
+        let tr = &self.desc.obstacles.trees;
+        let l = self.sun_dir;
+        let zc = self.terrain.height(p.x, p.y) + tr.crown_height_m;
+        let s = ((zc - p.z) / l.z.max(1e-3)).max(0.0);
+        let (qx, qy) = (p.x + l.x * s, p.y + l.y * s);
+        let n = value_fbm2(
+            self.desc.seed ^ 0xc20e,
+            qx / tr.crown_wavelength_m,
+            qy / tr.crown_wavelength_m,
+        );
+        let k = ((n - self.crown_threshold) / 0.04 + 0.5).clamp(0.0, 1.0);
+        1.0 - 0.93 * k
+    }
+
+    /// Fraction of the sky not hidden by crowns (scales the diffuse light), 0..1.
+    pub fn sky_openness(&self) -> f64 {
+        if self.crown_threshold.is_finite() {
+            1.0 - 0.6 * self.desc.obstacles.trees.crown_cover
+        } else {
+            1.0
+        }
+    }
+}

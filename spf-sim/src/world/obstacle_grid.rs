@@ -1,0 +1,131 @@
+//! Uniform 2-D grid of obstacle ids for fast ray casts.
+
+use nalgebra::Vector3;
+
+use super::heightfield::dda;
+use super::obstacles::Obstacle;
+
+/// Obstacle ids bucketed by the cells their bounding boxes overlap.
+#[derive(Debug, Clone)]
+pub struct ObstacleGrid {
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Start of each cell's id list in `ids` (`nx * ny + 1` entries).
+    start: Vec<u32>,
+    ids: Vec<u32>,
+    /// Highest obstacle top per cell (−∞ when empty).
+    z_top: Vec<f64>,
+}
+
+impl ObstacleGrid {
+    /// Bucket `obstacles` on a grid of edge `cell_m` covering `bounds`.
+    pub fn new(obstacles: &[Obstacle], bounds: [[f64; 2]; 2], cell_m: f64) -> Self {
+        let nx = ((bounds[1][0] - bounds[0][0]) / cell_m).ceil().max(1.0) as usize;
+        let ny = ((bounds[1][1] - bounds[0][1]) / cell_m).ceil().max(1.0) as usize;
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nx * ny];
+        let mut z_top = vec![f64::NEG_INFINITY; nx * ny];
+        for (k, ob) in obstacles.iter().enumerate() {
+            let [lo, hi] = ob.shape.aabb();
+            let c = |v: f64, o: f64, n: usize| {
+                (((v - o) / cell_m).floor().max(0.0) as usize).min(n - 1)
+            };
+            for j in c(lo[1], bounds[0][1], ny)..=c(hi[1], bounds[0][1], ny) {
+                for i in c(lo[0], bounds[0][0], nx)..=c(hi[0], bounds[0][0], nx) {
+                    lists[j * nx + i].push(k as u32);
+                    z_top[j * nx + i] = z_top[j * nx + i].max(hi[2]);
+                }
+            }
+        }
+        let mut start = Vec::with_capacity(nx * ny + 1);
+        let mut ids = Vec::new();
+        for l in &lists {
+            start.push(ids.len() as u32);
+            ids.extend_from_slice(l);
+        }
+        start.push(ids.len() as u32);
+        ObstacleGrid {
+            origin: bounds[0],
+            cell: cell_m,
+            nx,
+            ny,
+            start,
+            ids,
+            z_top,
+        }
+    }
+
+    /// Ids of the obstacles whose bounding boxes overlap the cell containing (x, y).
+    pub fn ids_at(&self, x: f64, y: f64) -> &[u32] {
+        let i = (x - self.origin[0]) / self.cell;
+        let j = (y - self.origin[1]) / self.cell;
+        if i < 0.0 || j < 0.0 || i >= self.nx as f64 || j >= self.ny as f64 {
+            return &[];
+        }
+        let c = j as usize * self.nx + i as usize;
+        &self.ids[self.start[c] as usize..self.start[c + 1] as usize]
+    }
+
+    /// First obstacle hit in `[t_min, t_max]`: (id, t, normal).
+    pub fn cast(
+        &self,
+        obstacles: &[Obstacle],
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<(usize, f64, Vector3<f64>)> {
+        if self.ids.is_empty() {
+            return None;
+        }
+        // Clip to the grid's box.
+        let (mut ta, mut tb) = (t_min, t_max);
+        let hi = [
+            self.origin[0] + self.nx as f64 * self.cell,
+            self.origin[1] + self.ny as f64 * self.cell,
+        ];
+        for k in 0..2 {
+            if d[k].abs() < 1e-300 {
+                if o[k] < self.origin[k] || o[k] > hi[k] {
+                    return None;
+                }
+            } else {
+                let (a, b) = ((self.origin[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+                ta = ta.max(a.min(b));
+                tb = tb.min(a.max(b));
+            }
+        }
+        if ta > tb {
+            return None;
+        }
+        let mut best: Option<(usize, f64, Vector3<f64>)> = None;
+        dda(
+            self.origin,
+            self.cell,
+            self.nx,
+            self.ny,
+            o,
+            d,
+            ta,
+            tb,
+            |i, j, t0, t1| {
+                let c = j * self.nx + i;
+                let zmin = (o.z + d.z * t0).min(o.z + d.z * t1);
+                if zmin <= self.z_top[c] {
+                    for &id in &self.ids[self.start[c] as usize..self.start[c + 1] as usize] {
+                        let lim = best.map_or(t_max, |b| b.1);
+                        if let Some((t, n)) =
+                            obstacles[id as usize].shape.intersect(o, d, t_min, lim)
+                            && best.is_none_or(|b| t < b.1)
+                        {
+                            best = Some((id as usize, t, n));
+                        }
+                    }
+                }
+                best.is_some_and(|b| b.1 <= t1)
+            },
+        );
+        best
+    }
+}

@@ -1,0 +1,452 @@
+//! Penetrable vegetation: canopy height, blade density, bushes and grass colour on the terrain's
+//! node grid; exact blade intersection (camera) and exponential free paths (LiDAR).
+//!
+//! Grass is a field of thin opaque blades (vertical cylinders of radius `r` in a sheared frame
+//! `x' = x − L_x z`, `y' = y − L_y z`, so that every blade leans by the world's constant lean
+//! vector `L`). One blade cell of edge `s = 1/√n_max` holds at most one blade, present with the
+//! local relative density ρ; its height is `U[0.5, 1]` times the local canopy height `H`. Rays
+//! then meet blades as a Poisson process with extinction coefficient (per metre of ray)
+//!
+//! `σ(p, d) = 2 r n_max ρ(p) · P(blade taller than z_rel) · |(d_x − L_x d_z, d_y − L_y d_z)|`,
+//!
+//! with `P = 1` for `z_rel ≤ 0.5`, `2 (1 − z_rel)` above. The camera intersects the blades
+//! (deterministic, so grass edges are see-through); the LiDAR draws its free path from σ.
+
+use nalgebra::Vector3;
+
+use super::heightfield::{HeightField, dda};
+use crate::rng::{hash2, mix64, unit_f64};
+
+/// Vegetation fields and blade geometry.
+#[derive(Debug, Clone)]
+pub struct Vegetation {
+    /// Per terrain node: canopy height (m), relative density (0..1), bushiness (0..1), dryness (0..1).
+    nodes: Vec<[f32; 4]>,
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Canopy top (support + canopy height + 1 cm), for entry casts.
+    canopy_top: HeightField,
+    /// Blade radius, metres.
+    blade_radius_m: f64,
+    /// Blades per m² at relative density 1.
+    n_max: f64,
+    /// Blade cell edge, metres.
+    blade_cell_m: f64,
+    /// Lean vector (tan along x, tan along y).
+    lean: [f64; 2],
+    seed: u64,
+}
+
+/// Local vegetation state at a point (bilinear in the node fields).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VegetationSample {
+    /// Canopy height above the support surface, metres.
+    pub height_m: f64,
+    /// Relative blade density, 0..1.
+    pub density: f64,
+    /// Bushiness (0 grass, 1 bush), for appearance.
+    pub bush: f64,
+    /// Dryness (0 green, 1 straw), for appearance.
+    pub dry: f64,
+}
+
+/// A ray's hit on a blade (camera) or its free-path end in the canopy (LiDAR).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VegetationHit {
+    /// Ray parameter, metres.
+    pub t: f64,
+    /// Height of the hit above the support surface over its canopy height (0 ground .. 1 top).
+    pub z_rel: f64,
+    /// Local vegetation state.
+    pub sample: VegetationSample,
+    /// Hash of the blade hit (per-blade appearance); 0 for free-path hits.
+    pub blade: u64,
+    /// Height of the hit along the blade over the blade's length (0 base .. 1 tip).
+    pub along_blade: f64,
+    /// Outward blade normal (horizontal, unit), world frame.
+    pub normal: Vector3<f64>,
+}
+
+/// Parameters for [`Vegetation::build`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct VegetationParams {
+    pub blade_radius_m: f64,
+    pub n_max: f64,
+    pub lean: [f64; 2],
+    pub seed: u64,
+}
+
+/// Blades reach `U[0.5, 1]` of the canopy height: probability that a blade reaches `z_rel`.
+#[inline]
+pub fn taller_fraction(z_rel: f64) -> f64 {
+    if z_rel <= 0.5 {
+        1.0
+    } else if z_rel >= 1.0 {
+        0.0
+    } else {
+        2.0 * (1.0 - z_rel)
+    }
+}
+
+impl Vegetation {
+    pub(crate) fn build(
+        ground: &HeightField,
+        node_fn: impl Fn(f64, f64) -> [f32; 4] + Sync,
+        p: VegetationParams,
+    ) -> Self {
+        use rayon::prelude::*;
+        let [[x0, y0], [x1, y1]] = ground.bounds();
+        let cell = ground.cell_m();
+        let nx = ((x1 - x0) / cell).round() as usize + 1;
+        let ny = ((y1 - y0) / cell).round() as usize + 1;
+        let nodes: Vec<[f32; 4]> = (0..ny)
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let f = &node_fn;
+                (0..nx).map(move |i| f(x0 + i as f64 * cell, y0 + j as f64 * cell))
+            })
+            .collect();
+        let bound: Vec<f32> = (0..ny * nx)
+            .map(|k| {
+                let (i, j) = (k % nx, k / nx);
+                let g = ground.height(x0 + i as f64 * cell, y0 + j as f64 * cell);
+                let h = nodes[k][0] as f64;
+                if h <= 0.0 {
+                    g as f32
+                } else {
+                    (g + h + 0.01) as f32
+                }
+            })
+            .collect();
+        let canopy_top = HeightField::from_nodes([x0, y0], cell, nx, ny, bound);
+        let blade_cell_m = if p.n_max > 0.0 {
+            1.0 / p.n_max.sqrt()
+        } else {
+            1.0
+        };
+        Vegetation {
+            nodes,
+            origin: [x0, y0],
+            cell,
+            nx,
+            ny,
+            canopy_top,
+            blade_radius_m: p.blade_radius_m,
+            n_max: p.n_max,
+            blade_cell_m,
+            lean: p.lean,
+            seed: p.seed,
+        }
+    }
+
+    /// The vegetation state at (x, y).
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> VegetationSample {
+        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
+        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
+        let i = (gx as usize).min(self.nx - 2);
+        let j = (gy as usize).min(self.ny - 2);
+        let (u, v) = (gx - i as f64, gy - j as f64);
+        let n00 = self.nodes[j * self.nx + i];
+        let n10 = self.nodes[j * self.nx + i + 1];
+        let n01 = self.nodes[(j + 1) * self.nx + i];
+        let n11 = self.nodes[(j + 1) * self.nx + i + 1];
+        let f = |k: usize| {
+            let a = f64::from(n00[k]) + u * f64::from(n10[k] - n00[k]);
+            let b = f64::from(n01[k]) + u * f64::from(n11[k] - n01[k]);
+            a + v * (b - a)
+        };
+        VegetationSample {
+            height_m: f(0),
+            density: f(1),
+            bush: f(2),
+            dry: f(3),
+        }
+    }
+
+    /// Extinction coefficient (1/m of ray) at `p` for direction `d`, given the support height
+    /// `ground_z` below `p`. Zero above the canopy and below the ground.
+    #[inline]
+    pub fn extinction(&self, p: &Vector3<f64>, d: &Vector3<f64>, ground_z: f64) -> f64 {
+        let s = self.sample(p.x, p.y);
+        if s.height_m <= 1e-3 || p.z < ground_z {
+            return 0.0;
+        }
+        let z_rel = (p.z - ground_z) / s.height_m;
+        let horiz = (d.x - self.lean[0] * d.z).hypot(d.y - self.lean[1] * d.z);
+        2.0 * self.blade_radius_m * self.n_max * s.density * taller_fraction(z_rel) * horiz
+    }
+
+    /// Lean vector of the blades (tan along x, tan along y).
+    pub fn lean(&self) -> [f64; 2] {
+        self.lean
+    }
+
+    /// Exponential free path (LiDAR, and the camera beyond its blade range): the point in
+    /// `[t_min, t_max]` (t_max: the opaque hit) where the optical depth `∫σ dt` reaches
+    /// `tau_star` (draw it as `−ln U`). Along steps of at most `max_step_m` the fields are
+    /// frozen at the step midpoint and the ground linearised, so `z_rel` is linear in t and the
+    /// piecewise-linear profile is integrated (and inverted) exactly.
+    pub fn free_path_hit(
+        &self,
+        ground: &HeightField,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+        tau_star: f64,
+        max_step_m: f64,
+    ) -> Option<VegetationHit> {
+        if self.n_max <= 0.0 {
+            return None;
+        }
+        let horiz = (d.x - self.lean[0] * d.z).hypot(d.y - self.lean[1] * d.z);
+        let c_unit = 2.0 * self.blade_radius_m * self.n_max * horiz;
+        let mut t = self.canopy_top.cast(o, d, t_min, t_max)?.t;
+        let mut tau = 0.0;
+        for _ in 0..100_000 {
+            if t >= t_max {
+                return None;
+            }
+            let dt = max_step_m.min(t_max - t);
+            let tm = t + 0.5 * dt;
+            let pm = o + d * tm;
+            let s = self.sample(pm.x, pm.y);
+            let (g, grad) = ground.height_gradient(pm.x, pm.y);
+            let k = if s.height_m > 1e-3 {
+                (d.z - grad[0] * d.x - grad[1] * d.y) / s.height_m
+            } else {
+                0.0
+            };
+            let zm = if s.height_m > 1e-3 {
+                (pm.z - g) / s.height_m
+            } else {
+                f64::INFINITY
+            };
+            let (za, zb) = (zm - 0.5 * k * dt, zm + 0.5 * k * dt);
+            if za.min(zb) >= 1.0 {
+                // Above the canopy (or over a gap): jump to where the ray enters it again.
+                t = self.canopy_top.cast(o, d, t + dt, t_max)?.t.max(t + 1e-6);
+                continue;
+            }
+            let c = c_unit * s.density;
+            if c <= 0.0 {
+                t += dt;
+                continue;
+            }
+            let dtau = if k.abs() > 1e-9 {
+                c * (profile_integral(zb) - profile_integral(za)) / k
+            } else {
+                c * taller_fraction(zm) * dt
+            };
+            if tau + dtau >= tau_star {
+                let need = (tau_star - tau) / c;
+                let th = if k.abs() > 1e-9 {
+                    let target = profile_integral(za) + k * need;
+                    t + (profile_integral_inverse(target) - za) / k
+                } else {
+                    t + need / taller_fraction(zm).max(1e-12)
+                };
+                let th = th.clamp(t, t + dt);
+                let ph = o + d * th;
+                let z_rel = (za + k * (th - t)).clamp(0.0, 1.0);
+                let n = Vector3::new(-d.x, -d.y, 0.0);
+                let n = if n.norm() > 1e-9 {
+                    n.normalize()
+                } else {
+                    Vector3::x()
+                };
+                let [lx, ly] = self.lean;
+                let cell = self.blade_cell_m;
+                let blade = hash2(
+                    self.seed,
+                    ((ph.x - lx * ph.z) / cell).floor() as i64,
+                    ((ph.y - ly * ph.z) / cell).floor() as i64,
+                );
+                let along = (z_rel / (0.5 + 0.5 * unit_f64(mix64(blade ^ 3)))).min(1.0);
+                return Some(VegetationHit {
+                    t: th,
+                    z_rel,
+                    sample: s,
+                    blade,
+                    along_blade: along,
+                    normal: n,
+                });
+            }
+            tau += dtau;
+            t += dt;
+        }
+        None
+    }
+
+    /// First blade met by a camera ray in `[t_min, t_max]`, intersecting the blades exactly.
+    /// `footprint_per_m` is the pixel's angular size (rad): blades are widened to cover the pixel
+    /// footprint and accepted with probability `r / r_eff` (hashed with `pixel_seed`), which keeps
+    /// the mean extinction σ and anti-aliases.
+    pub fn blade_hit(
+        &self,
+        ground: &HeightField,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+        footprint_per_m: f64,
+        pixel_seed: u64,
+    ) -> Option<VegetationHit> {
+        if self.n_max <= 0.0 || t_min >= t_max {
+            return None;
+        }
+        let [lx, ly] = self.lean;
+        // The ray in the sheared frame (same t).
+        let os = Vector3::new(o.x - lx * o.z, o.y - ly * o.z, o.z);
+        let ds = Vector3::new(d.x - lx * d.z, d.y - ly * d.z, d.z);
+        let a = ds.x * ds.x + ds.y * ds.y;
+        if a < 1e-18 {
+            return None;
+        }
+        let s = self.blade_cell_m;
+        // A virtual unbounded grid: its corner lies far outside any world.
+        let corner = [-1.0e4, -1.0e4];
+        let ncell = (2.0e4 / s) as usize;
+        let mut t_cur = t_min;
+        let mut cells = 0usize;
+        loop {
+            let entry = self.canopy_top.cast(o, d, t_cur, t_max)?.t;
+            let mut result: Option<VegetationHit> = None;
+            let mut resume: Option<f64> = None;
+            dda(
+                corner,
+                s,
+                ncell,
+                ncell,
+                &os,
+                &ds,
+                entry,
+                t_max,
+                |ci, cj, t0, t1| {
+                    cells += 1;
+                    if cells > 20_000 {
+                        return true;
+                    }
+                    if cells.is_multiple_of(4) {
+                        let pa = o + d * t0;
+                        let ga = ground.height(pa.x, pa.y);
+                        let sa = self.sample(pa.x, pa.y);
+                        if pa.z.min(o.z + d.z * t1) > ga + sa.height_m + 0.05 {
+                            // Left the canopy: re-enter through the canopy cast.
+                            resume = Some(t1);
+                            return true;
+                        }
+                    }
+                    let h = hash2(self.seed, ci as i64, cj as i64);
+                    // Blade axis in the sheared frame, jittered in the cell's central half.
+                    let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * unit_f64(h)) * s;
+                    let by = corner[1] + (cj as f64 + 0.25 + 0.5 * unit_f64(mix64(h ^ 1))) * s;
+                    // Its base on the ground: one fixed-point step of base = b + L·ground(base).
+                    let g0 = ground.height(bx, by);
+                    let (wx, wy) = (bx + lx * g0, by + ly * g0);
+                    let vs = self.sample(wx, wy);
+                    if unit_f64(mix64(h ^ 2)) >= vs.density || vs.height_m <= 1e-3 {
+                        return false;
+                    }
+                    // Cone tracing: widen by half the pixel footprint at this distance.
+                    let r = self.blade_radius_m;
+                    let r_eff = r + 0.5 * footprint_per_m * t0.max(0.0);
+                    let (px, py) = (os.x - bx, os.y - by);
+                    let b = px * ds.x + py * ds.y;
+                    let c = px * px + py * py - r_eff * r_eff;
+                    let disc = b * b - a * c;
+                    if disc < 0.0 {
+                        return false;
+                    }
+                    let sq = disc.sqrt();
+                    let (ta, tb) = ((-b - sq) / a, (-b + sq) / a);
+                    let gb = ground.height(wx, wy);
+                    let top = gb + (0.5 + 0.5 * unit_f64(mix64(h ^ 3))) * vs.height_m;
+                    // Interval of t inside the chord, the cell and the blade's height span.
+                    let (mut lo, mut hi) = (ta.max(t0), tb.min(t1));
+                    if d.z.abs() > 1e-12 {
+                        let (za, zb) = ((gb - o.z) / d.z, (top - o.z) / d.z);
+                        lo = lo.max(za.min(zb));
+                        hi = hi.min(za.max(zb));
+                    } else if o.z < gb || o.z > top {
+                        return false;
+                    }
+                    if lo > hi || unit_f64(hash2(pixel_seed, ci as i64, cj as i64)) * r_eff >= r {
+                        return false;
+                    }
+                    let ph = o + d * lo;
+                    let z_rel = ((ph.z - gb) / vs.height_m).clamp(0.0, 1.0);
+                    let (nx, ny) = (px + ds.x * lo, py + ds.y * lo);
+                    let nn = nx.hypot(ny).max(1e-12);
+                    result = Some(VegetationHit {
+                        t: lo,
+                        z_rel,
+                        sample: vs,
+                        blade: h,
+                        along_blade: ((ph.z - gb) / (top - gb).max(1e-6)).clamp(0.0, 1.0),
+                        normal: Vector3::new(nx / nn, ny / nn, 0.0),
+                    });
+                    true
+                },
+            );
+            if result.is_some() {
+                return result;
+            }
+            match resume {
+                Some(t) if t < t_max => t_cur = t,
+                _ => return None,
+            }
+        }
+    }
+}
+
+/// `∫₀^z P(u) du` of the profile [`taller_fraction`] (z clamped to [0, 1]; total 0.75).
+#[inline]
+pub fn profile_integral(z: f64) -> f64 {
+    let z = z.clamp(0.0, 1.0);
+    if z <= 0.5 {
+        z
+    } else {
+        0.5 + 2.0 * (z - 0.5) - (z * z - 0.25)
+    }
+}
+
+/// Inverse of [`profile_integral`] on [0, 0.75].
+#[inline]
+pub fn profile_integral_inverse(y: f64) -> f64 {
+    let y = y.clamp(0.0, 0.75);
+    if y <= 0.5 {
+        y
+    } else {
+        1.0 - (0.75 - y).max(0.0).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profile_integral_matches_quadrature_and_inverts() {
+        // Midpoint quadrature of the piecewise-linear profile with 10⁵ intervals is exact to
+        // ~1e-10 except at the kink, far below the 1e-6 tolerance.
+        let n = 100_000;
+        for &z in &[0.2, 0.5, 0.7, 0.95, 1.0] {
+            let q: f64 = (0..n)
+                .map(|k| taller_fraction((k as f64 + 0.5) / n as f64 * z))
+                .sum::<f64>()
+                * z
+                / n as f64;
+            assert!(
+                (q - profile_integral(z)).abs() < 1e-6,
+                "{z}: {q} vs {}",
+                profile_integral(z)
+            );
+            assert!((profile_integral_inverse(profile_integral(z)) - z).abs() < 1e-12);
+        }
+        assert!((profile_integral(1.0) - 0.75).abs() < 1e-15);
+    }
+}
