@@ -246,7 +246,7 @@ impl<'a> Decoder<'a> {
             ArrayKind::Scalar => return self.element(schema, names, &f.base),
             ArrayKind::Fixed(n) => n,
             ArrayKind::Sequence(bound) => {
-                let n = self.length(min_size(schema, &f.base, self.ros1))?;
+                let n = self.length(min_size(schema, &f.base))?;
                 if let Some(b) = bound
                     && n > b
                 {
@@ -261,7 +261,7 @@ impl<'a> Decoder<'a> {
         if byte_like {
             return Ok(Value::Bytes(Cow::Borrowed(self.take(n)?)));
         }
-        let min = min_size(schema, &f.base, self.ros1);
+        let min = min_size(schema, &f.base);
         if n.saturating_mul(min) > self.remaining() {
             return Err(self.eof(n * min));
         }
@@ -294,15 +294,15 @@ impl<'a> Decoder<'a> {
 }
 
 /// A lower bound of the wire size of one element (for length sanity checks).
-fn min_size(schema: &Schema, base: &BaseType, ros1: bool) -> usize {
+fn min_size(schema: &Schema, base: &BaseType) -> usize {
     match base {
         BaseType::Primitive(p) => p.size().unwrap_or(4),
         BaseType::Message(i) => schema.defs[*i]
             .fields
             .iter()
             .map(|f| match f.array {
-                ArrayKind::Scalar => min_size(schema, &f.base, ros1),
-                ArrayKind::Fixed(n) => n * min_size(schema, &f.base, ros1),
+                ArrayKind::Scalar => min_size(schema, &f.base),
+                ArrayKind::Fixed(n) => n * min_size(schema, &f.base),
                 ArrayKind::Sequence(_) => 4,
             })
             .sum(),

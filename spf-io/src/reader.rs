@@ -84,7 +84,23 @@ pub struct ScanReport {
 #[derive(Debug)]
 pub struct McapFile {
     path: PathBuf,
-    map: memmap2::Mmap,
+    map: Bytes,
+}
+
+#[derive(Debug)]
+enum Bytes {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(m) => m,
+            Bytes::Owned(v) => v,
+        }
+    }
 }
 
 struct State {
@@ -111,6 +127,15 @@ impl McapFile {
             path: path.clone(),
             source,
         })?;
+        Self::checked(path, Bytes::Mapped(map))
+    }
+
+    /// An in-memory file (tests, network buffers); `name` is used in messages.
+    pub fn from_bytes(name: impl Into<PathBuf>, bytes: Vec<u8>) -> Result<Self> {
+        Self::checked(name.into(), Bytes::Owned(bytes))
+    }
+
+    fn checked(path: PathBuf, map: Bytes) -> Result<Self> {
         if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
             return Err(IoError::BadMagic {
                 path,

@@ -1,79 +1,17 @@
 //! Every type spf writes goes through `McapWriter` and back through `McapFile` unchanged, in
 //! ROS 2 (CDR, zstd) and ROS 1 encodings.
 
-use nalgebra::{Translation3, UnitQuaternion};
+mod common;
+
+use common::{camera_info, cloud, grid_map, pose};
 use spf_io::msg::{
     CompressedImageMsg, DecodedImage, ImageMsg, PointCloud2Msg, PoseWithCovarianceStamped,
     TfMessage,
 };
 use spf_io::{McapFile, McapWriter, RosVersion, WriterOptions};
 use spf_types::{
-    CameraInfo, DistortionModel, GridMap, Image, Isometry, JointState, Odometry, PointCloud,
-    PoseStamped, Stamp, StampedTransform,
+    CameraInfo, GridMap, Image, JointState, Odometry, PoseStamped, Stamp, StampedTransform,
 };
-
-fn pose(x: f64, yaw: f64) -> Isometry {
-    Isometry::from_parts(
-        Translation3::new(x, -0.5, 0.25),
-        UnitQuaternion::from_euler_angles(0.1, -0.2, yaw),
-    )
-}
-
-fn cloud() -> PointCloud {
-    let mut c = PointCloud {
-        stamp: Stamp(1_000_000_123),
-        frame_id: "camera_optical".into(),
-        width: 4,
-        height: 2,
-        xyz: (0..8)
-            .map(|i| {
-                if i == 3 {
-                    [f32::NAN; 3]
-                } else {
-                    [i as f32, -(i as f32) * 0.5, 1.25]
-                }
-            })
-            .collect(),
-        channels: Vec::new(),
-    };
-    c.channels
-        .push(("class".into(), vec![0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 1.0]));
-    c.channels
-        .push(("std".into(), (0..8).map(|i| i as f32 * 0.01).collect()));
-    c
-}
-
-fn camera_info() -> CameraInfo {
-    CameraInfo {
-        stamp: Stamp(77),
-        frame_id: "camera_optical".into(),
-        width: 720,
-        height: 540,
-        distortion_model: DistortionModel::Equidistant,
-        d: vec![-0.01, 0.02, -0.003, 0.0004],
-        k: [350.0, 0.0, 360.0, 0.0, 351.0, 270.0, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [
-            350.0, 0.0, 360.0, 0.0, 0.0, 351.0, 270.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ],
-        binning_x: 1,
-        binning_y: 2,
-        roi: [1, 2, 3, 4],
-        roi_do_rectify: true,
-    }
-}
-
-fn grid_map() -> GridMap {
-    let mut m = GridMap::new("odom", 0.1, [-1.0, 2.0], 3, 5);
-    m.stamp = Stamp(42);
-    let e = m.add_layer("elevation");
-    for (i, v) in e.iter_mut().enumerate() {
-        *v = i as f32 * 0.5;
-    }
-    e[7] = f32::NAN;
-    m.add_layer("variance")[0] = 0.25;
-    m
-}
 
 fn round_trip(version: RosVersion) {
     let dir = tempfile::tempdir().unwrap();

@@ -34,6 +34,11 @@ impl RosMessage for GridMap {
             isometry_from(p, "position", "orientation")
         })
         .map_err(within_info)?;
+        for (name, len) in [("info.length_x", length_x), ("info.length_y", length_y)] {
+            if !(len >= 0.0 && len.is_finite()) {
+                return Err(FieldError::new(name, format!("{len} is not a length")));
+            }
+        }
         let size_x = (length_x / resolution).round() as usize;
         let size_y = (length_y / resolution).round() as usize;
         let layers: Vec<String> = get(v, "layers", |f| {
@@ -49,6 +54,19 @@ impl RosMessage for GridMap {
                 format!("{} arrays for {} layers", data.len(), layers.len()),
             ));
         }
+        // Validate every layer's size before allocating the map (sizes come from the message).
+        let mut layer_values = Vec::with_capacity(data.len());
+        for (k, arr) in data.iter().enumerate() {
+            let values = get(arr, "data", |f| f.as_f64_vec())
+                .map_err(|e| e.within(&format!("data[{k}]")))?;
+            if Some(values.len()) != size_x.checked_mul(size_y) {
+                return Err(FieldError::new(
+                    format!("data[{k}].data"),
+                    format!("{} values for a {size_x} × {size_y} map", values.len()),
+                ));
+            }
+            layer_values.push(values);
+        }
         let outer = get(v, "outer_start_index", |f| f.as_u64())? as usize;
         let inner = get(v, "inner_start_index", |f| f.as_u64())? as usize;
         let t = pose.translation.vector;
@@ -63,21 +81,13 @@ impl RosMessage for GridMap {
             size_x,
         );
         map.stamp = stamp;
-        for (k, (name, arr)) in layers.iter().zip(&data).enumerate() {
-            let values = get(arr, "data", |f| f.as_f64_vec())
-                .map_err(|e| e.within(&format!("data[{k}]")))?;
-            if values.len() != size_x * size_y {
-                return Err(FieldError::new(
-                    format!("data[{k}].data"),
-                    format!("{} values for a {size_x} × {size_y} map", values.len()),
-                ));
-            }
+        for (name, values) in layers.iter().zip(&layer_values) {
             let layer = map.add_layer(name);
             for j in 0..size_y {
                 for i in 0..size_x {
                     // Circular buffer start indices (grid_map's outer = rows of the matrix).
-                    let ii = (i + outer) % size_x.max(1);
-                    let jj = (j + inner) % size_y.max(1);
+                    let ii = (i + outer) % size_x;
+                    let jj = (j + inner) % size_y;
                     let (r, c) = (size_y - 1 - j, size_x - 1 - i);
                     layer[r * size_x + c] = values[jj * size_x + ii] as f32;
                 }

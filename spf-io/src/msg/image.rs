@@ -185,6 +185,8 @@ impl ImageMsg {
                 ),
             ));
         }
+        // A zero-width image has no pixels, whatever its height says.
+        let h = if w == 0 { 0 } else { h };
         let row = |r: usize| &self.data[r * step..r * step + w * bpp];
         let be = self.is_bigendian;
         let make = |channels, data| Image {
@@ -343,11 +345,8 @@ fn demosaic_bilinear(data: &[u8], w: usize, h: usize, step: usize, pattern: [u8;
                 }
             }
             for k in 0..3 {
-                out[(r * w + c) * 3 + k] = if cnt[k] > 0 {
-                    ((sum[k] + cnt[k] / 2) / cnt[k]) as u8
-                } else {
-                    0
-                };
+                out[(r * w + c) * 3 + k] =
+                    (sum[k] + cnt[k] / 2).checked_div(cnt[k]).unwrap_or(0) as u8;
             }
         }
     }

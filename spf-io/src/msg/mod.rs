@@ -187,3 +187,46 @@ pub(crate) fn f64_array_value(xs: &[f64]) -> Value<'static> {
 pub fn header_stamp_of(v: &Value<'_>) -> Option<i64> {
     header_from(v).ok().map(|(s, _)| s.0)
 }
+
+/// Decode `data` as a message of the built-in type `type_name` (normalised `pkg/Type`) in
+/// `version`, convert it to its typed form, and for clouds and images also to spf's pixel and
+/// point formats — everything a reader does with a message. Used by the robustness tests and the
+/// mutation benchmark: any input must give `Ok` or a [`FieldError`], never a panic.
+pub fn decode_builtin(
+    schema: &crate::schema::Schema,
+    type_name: &str,
+    data: &[u8],
+) -> Result<(), FieldError> {
+    let v = crate::codec::decode(schema, data)?;
+    match type_name {
+        PointCloud2Msg::TYPE => {
+            PointCloud2Msg::from_value(&v)?.to_point_cloud()?;
+        }
+        ImageMsg::TYPE => {
+            ImageMsg::from_value(&v)?.decode()?;
+        }
+        CompressedImageMsg::TYPE => {
+            CompressedImageMsg::from_value(&v)?.decode()?;
+        }
+        TfMessage::TYPE => {
+            TfMessage::from_value(&v)?;
+        }
+        spf_types::CameraInfo::TYPE => {
+            spf_types::CameraInfo::from_value(&v)?;
+        }
+        spf_types::JointState::TYPE => {
+            spf_types::JointState::from_value(&v)?;
+        }
+        spf_types::Odometry::TYPE => {
+            spf_types::Odometry::from_value(&v)?;
+        }
+        "geometry_msgs/PoseStamped" | "geometry_msgs/PoseWithCovarianceStamped" => {
+            spf_types::PoseStamped::from_value(&v)?;
+        }
+        spf_types::GridMap::TYPE => {
+            spf_types::GridMap::from_value(&v)?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
