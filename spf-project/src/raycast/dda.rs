@@ -11,6 +11,18 @@ const SLAB_PAD_M: f64 = 1e-6;
 /// Padding of the block and quad height-bound tests, m (rounding of the ray height).
 const BOUND_PAD_M: f64 = 1e-9;
 
+/// `min` without NaN handling (inputs here are never NaN): one instruction instead of four.
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// `max` without NaN handling.
+#[inline(always)]
+fn max(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
 /// Result of casting one ray.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum RayHit {
@@ -60,27 +72,34 @@ impl SupportSurface {
         let (oz, dz) = (origin_m[2], dir[2]);
         let extent = [(self.cols - 1) as f64, (self.rows - 1) as f64];
 
+        let inv = [1.0 / d[0], 1.0 / d[1]];
         let mut t0 = 0.0f64;
         let mut t1 = max_range_m;
-        for (oi, di, lo, hi) in [
-            (o[0], d[0], 0.0, extent[0]),
-            (o[1], d[1], 0.0, extent[1]),
-            (oz, dz, self.z_min - SLAB_PAD_M, self.z_max + SLAB_PAD_M),
+        for (oi, di, inv_i, lo, hi) in [
+            (o[0], d[0], inv[0], 0.0, extent[0]),
+            (o[1], d[1], inv[1], 0.0, extent[1]),
+            (
+                oz,
+                dz,
+                1.0 / dz,
+                self.z_min - SLAB_PAD_M,
+                self.z_max + SLAB_PAD_M,
+            ),
         ] {
-            if di == 0.0 {
+            // (Subnormal components count as 0, so that no inverse is infinite.)
+            if di.abs() < 1e-300 {
                 if oi < lo || oi > hi {
                     return RayHit::Miss;
                 }
             } else {
-                let (a, b) = ((lo - oi) / di, (hi - oi) / di);
-                t0 = t0.max(a.min(b));
-                t1 = t1.min(a.max(b));
+                let (a, b) = ((lo - oi) * inv_i, (hi - oi) * inv_i);
+                t0 = max(t0, min(a, b));
+                t1 = min(t1, max(a, b));
             }
         }
         if t0 > t1 {
             return RayHit::Miss;
         }
-        let inv = [1.0 / d[0], 1.0 / d[1]];
         let ray = LocalRay { o, d, oz, dz };
         let block = BLOCK_QUADS as f64;
         let outcome = traverse(
@@ -140,10 +159,10 @@ impl SupportSurface {
         if !h.iter().all(|v| v.is_finite()) {
             return Some(QuadOutcome::Unknown(ta));
         }
-        let q_min = h[0].min(h[1]).min(h[2].min(h[3]));
-        let q_max = h[0].max(h[1]).max(h[2].max(h[3]));
+        let q_min = min(min(h[0].into(), h[1].into()), min(h[2].into(), h[3].into()));
+        let q_max = max(max(h[0].into(), h[1].into()), max(h[2].into(), h[3].into()));
         let (lo, hi) = ray.z_range(ta, tb);
-        if hi < f64::from(q_min) - BOUND_PAD_M || lo > f64::from(q_max) + BOUND_PAD_M {
+        if hi < q_min - BOUND_PAD_M || lo > q_max + BOUND_PAD_M {
             return None;
         }
         let h = h.map(f64::from);
@@ -173,7 +192,7 @@ impl LocalRay {
     #[inline]
     fn z_range(&self, ta: f64, tb: f64) -> (f64, f64) {
         let (za, zb) = (self.oz + ta * self.dz, self.oz + tb * self.dz);
-        (za.min(zb), za.max(zb))
+        if za < zb { (za, zb) } else { (zb, za) }
     }
 }
 
@@ -196,7 +215,9 @@ fn traverse<R>(
     }
     let start = |k: usize| {
         let p = ray.o[k] + t0 * ray.d[k];
-        ((p / cell).floor() as isize).clamp(lo[k], hi[k] - 1)
+        // Truncation equals floor for p ≥ 0; p < 0 only happens by rounding at the grid's
+        // lower edge, where the clamp gives the same cell. (`floor` is a libm call here.)
+        ((p / cell) as isize).clamp(lo[k], hi[k] - 1)
     };
     let (mut ix, mut iy) = (start(0), start(1));
     let step = |dk: f64| -> isize {
@@ -220,7 +241,7 @@ fn traverse<R>(
     loop {
         let next_x = boundary(ix, sx, 0);
         let next_y = boundary(iy, sy, 1);
-        let t_exit = next_x.min(next_y).min(t1).max(t);
+        let t_exit = max(min(min(next_x, next_y), t1), t);
         if let Some(r) = visit(ix, iy, t, t_exit) {
             return Some(r);
         }
