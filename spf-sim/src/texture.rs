@@ -27,11 +27,7 @@ pub fn surface_albedo(material: Material, p: &Vector3<f64>, seed: u64) -> Rgb {
     match material {
         Material::Soil => soil(p, seed),
         Material::Litter => {
-            // Leaves: jittered 6 cm cells, each a leaf of one palette colour, soil between.
-            let c = 0.06;
-            let (i, j) = ((p.x / c).floor() as i64, (p.y / c).floor() as i64);
-            let h = hash2(seed ^ 0x1eaf, i, j);
-            let (fx, fy) = (p.x / c - i as f64 - 0.5, p.y / c - j as f64 - 0.5);
+            // Two offset layers of jittered, rotated elliptic leaves over dark soil.
             let palette: [Rgb; 5] = [
                 [0.32, 0.16, 0.05],
                 [0.42, 0.28, 0.09],
@@ -39,22 +35,37 @@ pub fn surface_albedo(material: Material, p: &Vector3<f64>, seed: u64) -> Rgb {
                 [0.46, 0.38, 0.17],
                 [0.16, 0.11, 0.06],
             ];
-            let leaf = scale(palette[(h % 5) as usize], 0.7 + 0.5 * unit_f64(mix64(h)));
-            let r = fx * fx + 2.5 * fy * fy;
-            if r < 0.2 + 0.1 * unit_f64(mix64(h ^ 9)) {
-                leaf
-            } else {
-                mix(soil(p, seed), leaf, 0.4)
+            for layer in 0..2u64 {
+                if let Some(h) = blob(
+                    p.x,
+                    p.y,
+                    0.07,
+                    0.5 * layer as f64,
+                    seed ^ (0x1eaf + layer),
+                    2.2,
+                ) {
+                    return scale(palette[(h % 5) as usize], 0.7 + 0.5 * unit_f64(mix64(h)));
+                }
             }
+            scale(soil(p, seed), 0.7)
         }
         Material::Gravel => {
-            let c = 0.025;
-            let h = hash2(
-                seed ^ 0x96a,
-                (p.x / c).floor() as i64,
-                (p.y / c).floor() as i64,
-            );
-            scale([0.36, 0.34, 0.3], 0.6 + 0.7 * unit_f64(h))
+            for layer in 0..2u64 {
+                if let Some(h) = blob(
+                    p.x,
+                    p.y,
+                    0.03,
+                    0.5 * layer as f64,
+                    seed ^ (0x96a + layer),
+                    1.3,
+                ) {
+                    return scale([0.3, 0.28, 0.24], 0.6 + 0.7 * unit_f64(h));
+                }
+            }
+            scale(
+                [0.2, 0.17, 0.13],
+                0.8 + 0.3 * value_noise2(seed ^ 0x96c, p.x / 0.01, p.y / 0.01),
+            )
         }
         Material::Pavement => {
             let n = 0.85 + 0.3 * value_noise2(seed ^ 0x9a4, p.x / 0.02, p.y / 0.02);
@@ -104,19 +115,33 @@ pub fn surface_albedo(material: Material, p: &Vector3<f64>, seed: u64) -> Rgb {
 fn soil(p: &Vector3<f64>, seed: u64) -> Rgb {
     let fine = value_noise2(seed ^ 0x5011, p.x / 0.015, p.y / 0.015);
     let coarse = value_fbm2(seed ^ 0x5012, p.x / 0.5, p.y / 0.5);
-    let c = 0.03;
-    let h = hash2(
-        seed ^ 0x5013,
-        (p.x / c).floor() as i64,
-        (p.y / c).floor() as i64,
-    );
     let base = mix([0.2, 0.14, 0.09], [0.28, 0.21, 0.14], coarse);
     let base = scale(base, 0.65 + 0.5 * fine);
-    if unit_f64(h) < 0.04 {
-        scale([0.42, 0.4, 0.36], 0.7 + 0.5 * unit_f64(mix64(h)))
-    } else {
-        base
+    // Sparse small pebbles.
+    match blob(p.x, p.y, 0.04, 0.0, seed ^ 0x5013, 1.0) {
+        Some(h) if unit_f64(mix64(h ^ 7)) < 0.12 => {
+            scale([0.38, 0.36, 0.32], 0.7 + 0.5 * unit_f64(mix64(h)))
+        }
+        _ => base,
     }
+}
+
+/// A jittered, rotated ellipse (aspect `elong`) in the cell of edge `cell` (grid offset by
+/// `offset` cells) containing (x, y): its hash if (x, y) lies inside.
+fn blob(x: f64, y: f64, cell: f64, offset: f64, seed: u64, elong: f64) -> Option<u64> {
+    let (gx, gy) = (x / cell + offset, y / cell + offset);
+    let (i, j) = (gx.floor(), gy.floor());
+    let h = hash2(seed, i as i64, j as i64);
+    let (cx, cy) = (
+        i + 0.3 + 0.4 * unit_f64(h),
+        j + 0.3 + 0.4 * unit_f64(mix64(h ^ 1)),
+    );
+    let a = std::f64::consts::PI * unit_f64(mix64(h ^ 2));
+    let (sa, ca) = a.sin_cos();
+    let (dx, dy) = (gx - cx, gy - cy);
+    let (u, v) = (ca * dx + sa * dy, -sa * dx + ca * dy);
+    let r = 0.28 + 0.17 * unit_f64(mix64(h ^ 3));
+    (u * u + elong * elong * v * v < r * r * elong).then_some(h)
 }
 
 /// Albedo of a grass blade: per-blade hue and brightness (`blade` hash), lighter and yellower

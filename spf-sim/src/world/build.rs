@@ -218,13 +218,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
     let sun_dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
     let tr = &desc.obstacles.trees;
     let crown_threshold = if tr.crown_cover > 0.0 {
-        let f = |x: f64, y: f64| {
-            value_fbm2(
-                seed ^ 0xc20e,
-                x / tr.crown_wavelength_m,
-                y / tr.crown_wavelength_m,
-            )
-        };
+        let f = |x: f64, y: f64| super::crown_noise(seed, tr.crown_wavelength_m, x, y);
         quantile(f, half, 1.0 - tr.crown_cover, seed ^ 0x29)
     } else {
         f64::INFINITY

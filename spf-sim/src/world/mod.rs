@@ -23,7 +23,18 @@ pub use path::{PathPose, RobotPath};
 pub use vegetation::{Vegetation, VegetationHit, VegetationSample};
 
 use crate::hit::{Hit, HitClass, Material};
-use crate::noise::value_fbm2;
+use crate::noise::{value_fbm2, value_noise2};
+
+/// Crown density noise: crown-sized patches plus small sun flecks, in [0, 1).
+pub(crate) fn crown_noise(seed: u64, wavelength_m: f64, x: f64, y: f64) -> f64 {
+    0.75 * value_fbm2(seed ^ 0xc20e, x / wavelength_m, y / wavelength_m)
+        + 0.25
+            * value_noise2(
+                seed ^ 0xc20f,
+                5.0 * x / wavelength_m,
+                5.0 * y / wavelength_m,
+            )
+}
 use obstacle_grid::ObstacleGrid;
 
 /// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
