@@ -20,15 +20,15 @@
 //!   and `r_S = max − min` the height range over `W_S`.
 //!
 //! Windows are durations, so the result does not depend on the joint-state rate, and irregular
-//! stamps or dropped samples are handled. Cost: O(N) per foot (prefix sums for `mean_S`, one
-//! sequential pass per block for `mean_B`, monotonic deques for the range).
+//! stamps or dropped samples are handled. Cost: O(N) per foot (a running sum for `mean_S`, one
+//! pairwise sum per block for `mean_B`, monotonic queues for the range).
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
 use serde::{Deserialize, Serialize};
 use spf_types::Stamp;
 
-use crate::window::MonotonicExtrema;
+use crate::window::{MonotonicExtrema, numpy_mean_z};
 use crate::{FootTrajectory, FootholdError, Leg, Result};
 
 /// One foot sample classified as in ground contact.
@@ -113,93 +113,108 @@ pub fn detect_footholds(
     trajectory: &FootTrajectory,
     config: &FootholdConfig,
 ) -> Result<Vec<Foothold>> {
+    let mut out = Vec::new();
+    detect_footholds_into(trajectory, config, &mut out)?;
+    Ok(out)
+}
+
+/// [`detect_footholds`] writing into `out` (cleared first), so that a caller processing many
+/// trajectories reuses one allocation.
+///
+/// # Errors
+/// As [`detect_footholds`].
+pub fn detect_footholds_into(
+    trajectory: &FootTrajectory,
+    config: &FootholdConfig,
+    out: &mut Vec<Foothold>,
+) -> Result<()> {
     config.validate()?;
+    out.clear();
     let n = trajectory.len();
     if n == 0 {
-        return Ok(Vec::new());
+        return Ok(());
     }
     let stamps = trajectory.stamps();
     let points = trajectory.points_odom();
-    let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
-    let big_means = big_window_means(stamps, &z, config.big_window_ns());
-
-    // Prefix sums of z − z[0] (offset keeps the sums small and well conditioned).
-    let z0 = z[0];
-    let mut prefix = Vec::with_capacity(n + 1);
-    prefix.push(0.0);
-    let mut acc = 0.0;
-    for &v in &z {
-        acc += v - z0;
-        prefix.push(acc);
-    }
+    let leg = trajectory.leg();
+    let blocks = big_window_blocks(stamps, points, config.big_window_ns());
 
     let half = config.half_short_window_ns();
     let (t_first, t_last) = (stamps[0].ns(), stamps[n - 1].ns());
+    // Sum of z − z0 over the window (the offset keeps the running sum small); recomputed
+    // exactly every RESUM samples so rounding cannot drift on long recordings.
+    const RESUM: usize = 4096;
+    let z0 = points[0][2];
+    let mut sum = 0.0;
     let mut extrema = MonotonicExtrema::default();
     let (mut lo, mut next) = (0usize, 0usize); // window = [lo, next)
-    let mut footholds = Vec::new();
+    let mut block = 0;
     for i in 0..n {
         let t = stamps[i].ns();
         while next < n && stamps[next].ns() <= t + half {
-            extrema.push(&z, next);
+            let z = points[next][2];
+            extrema.push(next, z);
+            sum += z - z0;
             next += 1;
         }
         while stamps[lo].ns() < t - half {
+            sum -= points[lo][2] - z0;
             lo += 1;
         }
         extrema.advance_start(lo);
+        if i % RESUM == 0 {
+            sum = points[lo..next].iter().map(|p| p[2] - z0).sum();
+        }
+        while i >= blocks[block].0 {
+            block += 1;
+        }
         if t - half < t_first || t + half > t_last {
             continue;
         }
-        let count = (next - lo) as f64;
-        let mean_s = (prefix[next] - prefix[lo]) / count + z0;
-        let Some((min_s, max_s)) = extrema.extrema(&z) else {
+        let Some((min_s, max_s)) = extrema.extrema() else {
             continue;
         };
-        if mean_s <= big_means[i] && max_s - min_s <= config.range_threshold_m {
-            footholds.push(Foothold {
-                leg: trajectory.leg(),
+        // mean_S ≤ mean_B, multiplied out to avoid a division per sample.
+        if sum <= (blocks[block].1 - z0) * (next - lo) as f64
+            && max_s - min_s <= config.range_threshold_m
+        {
+            out.push(Foothold {
+                leg,
                 index: i,
                 stamp: stamps[i],
                 position_odom: points[i],
             });
         }
     }
-    Ok(footholds)
+    Ok(())
 }
 
-/// `mean_B` for every sample: the mean height of its big-window block, with the short-trailing-
-/// block rule of the module docs.
-pub(crate) fn big_window_means(stamps: &[Stamp], z: &[f64], big_ns: i64) -> Vec<f64> {
-    let n = z.len();
+/// Big-window blocks as `(end index (exclusive), mean_B)`, in order, with the short-trailing-
+/// block rule of the module docs. One pairwise sum per block: O(N).
+pub(crate) fn big_window_blocks(
+    stamps: &[Stamp],
+    points: &[[f64; 3]],
+    big_ns: i64,
+) -> Vec<(usize, f64)> {
+    let n = points.len();
     let t0 = stamps[0].ns();
-    // (first index, end index, block start ns, mean)
-    let mut blocks: Vec<(usize, usize, i64, f64)> = Vec::new();
+    let mut blocks: Vec<(usize, f64)> = Vec::new();
+    let mut last_block_start_ns = t0;
+    let mut scratch = Vec::new();
     let mut start = 0;
     while start < n {
         let k = (stamps[start].ns() - t0) / big_ns;
-        let block_end_ns = t0 + (k + 1) * big_ns;
-        let mut end = start;
-        let mut sum = 0.0;
-        while end < n && stamps[end].ns() < block_end_ns {
-            sum += z[end];
-            end += 1;
-        }
-        blocks.push((start, end, t0 + k * big_ns, sum / (end - start) as f64));
+        last_block_start_ns = t0 + k * big_ns;
+        let block_end_ns = last_block_start_ns + big_ns;
+        let end = start + stamps[start..].partition_point(|t| t.ns() < block_end_ns);
+        blocks.push((end, numpy_mean_z(&points[start..end], &mut scratch)));
         start = end;
     }
-    if blocks.len() >= 2 {
-        let last = blocks.len() - 1;
-        let span = stamps[n - 1].ns() - blocks[last].2;
-        if 2 * span < big_ns {
-            blocks[last].3 = blocks[last - 1].3;
-        }
+    let last = blocks.len() - 1;
+    if last >= 1 && 2 * (stamps[n - 1].ns() - last_block_start_ns) < big_ns {
+        blocks[last].1 = blocks[last - 1].1;
     }
-    let mut means = vec![0.0; n];
-    for (first, end, _, mean) in blocks {
-        means[first..end].fill(mean);
-    }
-    means
+    blocks
 }
 
 #[cfg(test)]
@@ -208,7 +223,7 @@ mod tests {
     use crate::synthetic::{SyntheticTrotConfig, synthetic_trot};
 
     /// The paper rule written out directly, O(N·W): for every sample, scan for its block and its
-    /// short window. Independent of the O(N) code's pointers, deques and prefix sums.
+    /// short window. Independent of the O(N) code's pointers, queues and running sum.
     fn brute_force(traj: &FootTrajectory, cfg: &FootholdConfig) -> Vec<usize> {
         let t: Vec<i64> = traj.stamps().iter().map(|s| s.ns()).collect();
         let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();

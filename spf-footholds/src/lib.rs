@@ -39,10 +39,12 @@ pub mod trajectory;
 mod error;
 mod window;
 
-pub use detect::{Foothold, FootholdConfig, detect_footholds};
+pub use detect::{Foothold, FootholdConfig, detect_footholds, detect_footholds_into};
 pub use error::{FootholdError, Result};
 pub use kinematics::LegModel;
 pub use leg::{JOINT_NAMES, KneeConfiguration, KneeDirection, Leg};
-pub use reference::{ReferenceFootholdConfig, detect_footholds_reference};
+pub use reference::{
+    ReferenceFootholdConfig, detect_footholds_reference, detect_footholds_reference_into,
+};
 pub use stance::{FootholdEvaluation, StancePhase, evaluate_against_truth, stance_phases};
 pub use trajectory::{FootTrajectories, FootTrajectory, foot_trajectories, foot_trajectories_with};

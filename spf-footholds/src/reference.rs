@@ -21,12 +21,13 @@
 //! per passing test. The authors' code crashes on trajectories shorter than `B + 2` samples
 //! (no reference yet); here that is [`FootholdError::TooShortForReference`].
 //!
-//! The small-window extrema come from a van Herk / Gil-Werman pass, each block mean from one
-//! sequential sum: O(N) overall.
+//! The small-window extrema come from a streaming van Herk / Gil-Werman pass, each block mean
+//! from numpy's pairwise summation (so it equals the authors' `np.mean` bit for bit): O(N) time,
+//! O(window) scratch memory.
 
 use serde::{Deserialize, Serialize};
 
-use crate::window::fixed_width_extrema;
+use crate::window::{FixedWindowExtrema, numpy_mean_z};
 use crate::{FootTrajectory, Foothold, FootholdError, Result};
 
 /// Parameters of the reference algorithm. `Default` = the authors' code constants (notes A2).
@@ -90,7 +91,23 @@ pub fn detect_footholds_reference(
     trajectory: &FootTrajectory,
     config: &ReferenceFootholdConfig,
 ) -> Result<Vec<Foothold>> {
+    let mut out = Vec::new();
+    detect_footholds_reference_into(trajectory, config, &mut out)?;
+    Ok(out)
+}
+
+/// [`detect_footholds_reference`] writing into `out` (cleared first), so that a caller
+/// processing many trajectories reuses one allocation.
+///
+/// # Errors
+/// As [`detect_footholds_reference`].
+pub fn detect_footholds_reference_into(
+    trajectory: &FootTrajectory,
+    config: &ReferenceFootholdConfig,
+    out: &mut Vec<Foothold>,
+) -> Result<()> {
     config.validate()?;
+    out.clear();
     let n = trajectory.len();
     let (big, small) = (config.big_window_samples, config.small_window_samples);
     if n < big + 2 {
@@ -99,35 +116,53 @@ pub fn detect_footholds_reference(
             required: big + 2,
         });
     }
-    let points = trajectory.points_odom();
-    let stamps = trajectory.stamps();
-    let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
     // Valid window starts: s + S < N − 1.
     let Some(last_start) = n.checked_sub(small + 2) else {
-        return Ok(Vec::new());
+        return Ok(());
     };
-    let (mins, maxs) = fixed_width_extrema(&z, small);
-    let mut footholds = Vec::new();
-    let mut reference = f64::NAN; // set at k = 0 because n ≥ big + 2
-    let mut k = 0;
-    while big * k <= last_start {
+    let points = trajectory.points_odom();
+    let stamps = trajectory.stamps();
+    let leg = trajectory.leg();
+    let threshold = config.range_threshold_m;
+    let mut scratch = Vec::with_capacity(big);
+    let mut block_mean = |k: usize| -> Option<f64> {
         let first = big * k;
-        if first + big < n - 1 {
-            reference = z[first..first + big].iter().sum::<f64>() / big as f64;
-        }
-        for s in first..=(first + big).min(last_start) {
-            if maxs[s] - mins[s] < config.range_threshold_m && mins[s] < reference {
-                footholds.push(Foothold {
-                    leg: trajectory.leg(),
+        (first + big < n - 1).then(|| numpy_mean_z(&points[first..first + big], &mut scratch))
+    };
+    // Reference of big window k = s / big (block 0's exists because n ≥ big + 2).
+    let mut reference = block_mean(0).unwrap_or(f64::NAN);
+    // Counts down to the next big-window boundary s = big·k, k ≥ 1 (avoids a division per s).
+    let mut next_boundary_in = big;
+    let mut windows = FixedWindowExtrema::over_z(points, small, last_start);
+    while let Some((first, mins, maxs)) = windows.next_chunk() {
+        for (j, (&min, &max)) in mins.iter().zip(maxs).enumerate() {
+            let s = first + j;
+            let range_ok = max - min < threshold;
+            if next_boundary_in == 0 {
+                next_boundary_in = big;
+                // Boundary sample: last of block k − 1's loop, then first of block k's.
+                if range_ok && min < reference {
+                    out.push(Foothold {
+                        leg,
+                        index: s,
+                        stamp: stamps[s],
+                        position_odom: points[s],
+                    });
+                }
+                reference = block_mean(s / big).unwrap_or(reference);
+            }
+            next_boundary_in -= 1;
+            if range_ok && min < reference {
+                out.push(Foothold {
+                    leg,
                     index: s,
                     stamp: stamps[s],
                     position_odom: points[s],
                 });
             }
         }
-        k += 1;
     }
-    Ok(footholds)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -146,7 +181,10 @@ mod tests {
         let mut k = 0;
         'outer: while big * k < n {
             if big * k + big < n - 1 {
-                reference = Some(z[big * k..big * k + big].iter().sum::<f64>() / big as f64);
+                // np.mean, as the authors' code computes it (numpy_pairwise_sum is checked
+                // against numpy itself in tests/numpy_mean.rs).
+                let w = &z[big * k..big * k + big];
+                reference = Some((0.0 + crate::window::numpy_pairwise_sum(w)) / big as f64);
             }
             for s in big * k..=big * k + big {
                 if s + small >= n - 1 {

@@ -1,84 +1,191 @@
-//! O(N) sliding-window extrema used by both foothold detectors.
+//! O(N) sliding-window extrema used by both foothold detectors, with O(window) scratch memory.
 
-use std::collections::VecDeque;
-
-/// Minimum and maximum of `values[s..s + width]` for every start `s` in `0..=len - width`
-/// (van Herk / Gil-Werman: per-block prefix and suffix extrema, three passes, no branches on
-/// the data). Empty when `width == 0` or `width > len`.
-pub(crate) fn fixed_width_extrema(values: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
-    let n = values.len();
-    if width == 0 || width > n {
-        return (Vec::new(), Vec::new());
-    }
-    // prefix_*[i]: extremum from the start of i's block to i; suffix_*[i]: from i to block end.
-    let mut prefix_min = vec![0.0; n];
-    let mut prefix_max = vec![0.0; n];
-    let mut suffix_min = vec![0.0; n];
-    let mut suffix_max = vec![0.0; n];
-    for block in (0..n).step_by(width) {
-        let end = (block + width).min(n);
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for i in block..end {
-            lo = lo.min(values[i]);
-            hi = hi.max(values[i]);
-            prefix_min[i] = lo;
-            prefix_max[i] = hi;
-        }
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for i in (block..end).rev() {
-            lo = lo.min(values[i]);
-            hi = hi.max(values[i]);
-            suffix_min[i] = lo;
-            suffix_max[i] = hi;
-        }
-    }
-    let starts = n - width + 1;
-    let mins = (0..starts)
-        .map(|s| suffix_min[s].min(prefix_min[s + width - 1]))
-        .collect();
-    let maxs = (0..starts)
-        .map(|s| suffix_max[s].max(prefix_max[s + width - 1]))
-        .collect();
-    (mins, maxs)
+/// Minimum and maximum of every fixed-width window `values[s .. s + width]`, `s` in
+/// `0..=last_start`, produced in chunks of up to `width` consecutive starts (van Herk /
+/// Gil-Werman: suffix extrema of one block of `width` samples combined with running prefix
+/// extrema of the next; three comparisons per sample, no data-dependent branches, `4·width`
+/// floats of scratch).
+#[derive(Debug)]
+pub(crate) struct FixedWindowExtrema<'a> {
+    points: &'a [[f64; 3]],
+    width: usize,
+    last_start: usize,
+    block: usize,
+    suffix_min: Vec<f64>,
+    suffix_max: Vec<f64>,
+    mins: Vec<f64>,
+    maxs: Vec<f64>,
 }
 
-/// Running minimum and maximum over a window `[lo, hi]` of sample indices whose ends only move
-/// forward (monotonic deques; amortised O(1) per push/pop).
+impl<'a> FixedWindowExtrema<'a> {
+    /// Windows over the z coordinates of `points`. Requires `width ≥ 1` and
+    /// `last_start + width ≤ points.len()`.
+    pub(crate) fn over_z(points: &'a [[f64; 3]], width: usize, last_start: usize) -> Self {
+        debug_assert!(width >= 1 && last_start + width <= points.len());
+        Self {
+            points,
+            width,
+            last_start,
+            block: 0,
+            suffix_min: vec![0.0; width],
+            suffix_max: vec![0.0; width],
+            mins: vec![0.0; width],
+            maxs: vec![0.0; width],
+        }
+    }
+
+    /// The next chunk: `(first start s, mins, maxs)` with `mins[j]`, `maxs[j]` the extrema of the
+    /// window starting at `s + j`; `None` after `last_start`.
+    pub(crate) fn next_chunk(&mut self) -> Option<(usize, &[f64], &[f64])> {
+        let (block, width) = (self.block, self.width);
+        if block > self.last_start {
+            return None;
+        }
+        let z = |i: usize| self.points[i][2];
+        // Suffix extrema of [block, block + width): every index is < last_start + width.
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for j in (0..width).rev() {
+            let v = z(block + j);
+            lo = min(lo, v);
+            hi = max(hi, v);
+            self.suffix_min[j] = lo;
+            self.suffix_max[j] = hi;
+        }
+        // Window block + j = suffix[j] ∪ the next block's first j samples.
+        let count = width.min(self.last_start - block + 1);
+        self.mins[0] = self.suffix_min[0];
+        self.maxs[0] = self.suffix_max[0];
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for j in 1..count {
+            let v = z(block + width + j - 1);
+            lo = min(lo, v);
+            hi = max(hi, v);
+            self.mins[j] = min(self.suffix_min[j], lo);
+            self.maxs[j] = max(self.suffix_max[j], hi);
+        }
+        self.block += width;
+        Some((block, &self.mins[..count], &self.maxs[..count]))
+    }
+}
+
+/// numpy's `pairwise_sum` for float64 (`numpy/_core/src/umath/loops_utils.h.src`): blocks of
+/// ≤ 128 summed with 8 interleaved accumulators, longer runs split in two at a multiple of 8.
+/// `np.mean(x)` of a float64 array is exactly `(0.0 + pairwise_sum(x)) / len` (checked against
+/// numpy 2.4 by the fixture `tests/fixtures/numpy_mean.txt`), so the reference mode's big-window mean matches the
+/// authors' `np.mean` bit for bit. It is also faster and more accurate than a sequential sum.
+pub(crate) fn numpy_pairwise_sum(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 8 {
+        let mut res = 0.0;
+        for &v in values {
+            res += v;
+        }
+        res
+    } else if n <= 128 {
+        let mut r = [0.0; 8];
+        r.copy_from_slice(&values[..8]);
+        let full = n - n % 8;
+        let mut i = 8;
+        while i < full {
+            for j in 0..8 {
+                r[j] += values[i + j];
+            }
+            i += 8;
+        }
+        let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for &v in &values[full..] {
+            res += v;
+        }
+        res
+    } else {
+        let mut n2 = n / 2;
+        n2 -= n2 % 8;
+        numpy_pairwise_sum(&values[..n2]) + numpy_pairwise_sum(&values[n2..])
+    }
+}
+
+/// `np.mean` of the z coordinates of `points` (see [`numpy_pairwise_sum`]); `buf` is scratch.
+pub(crate) fn numpy_mean_z(points: &[[f64; 3]], buf: &mut Vec<f64>) -> f64 {
+    buf.clear();
+    buf.extend(points.iter().map(|p| p[2]));
+    (0.0 + numpy_pairwise_sum(buf)) / points.len() as f64
+}
+
+/// `a.min(b)` for non-NaN inputs, as a single `minsd` (the callers' values are validated finite).
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+/// `a.max(b)` for non-NaN inputs, as a single `maxsd`.
+#[inline(always)]
+fn max(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+/// Running minimum and maximum over a window of samples whose ends only move forward
+/// (monotonic queues of `(index, value)`; amortised O(1) per push/pop).
 #[derive(Debug, Default)]
 pub(crate) struct MonotonicExtrema {
-    /// Indices with decreasing values: front is the window maximum.
-    max: VecDeque<usize>,
-    /// Indices with increasing values: front is the window minimum.
-    min: VecDeque<usize>,
+    /// Decreasing values: front is the window maximum.
+    max: MonotonicQueue,
+    /// Increasing values: front is the window minimum.
+    min: MonotonicQueue,
 }
 
 impl MonotonicExtrema {
-    /// Adds sample `i` (must be larger than every index pushed before).
-    pub(crate) fn push(&mut self, values: &[f64], i: usize) {
-        let v = values[i];
-        while self.max.back().is_some_and(|&j| values[j] <= v) {
-            self.max.pop_back();
-        }
-        self.max.push_back(i);
-        while self.min.back().is_some_and(|&j| values[j] >= v) {
-            self.min.pop_back();
-        }
-        self.min.push_back(i);
+    /// Adds sample `i` with value `v` (`i` larger than every index pushed before).
+    #[inline]
+    pub(crate) fn push(&mut self, i: usize, v: f64) {
+        self.max.push(i, v, |back, v| back <= v);
+        self.min.push(i, v, |back, v| back >= v);
     }
 
     /// Drops samples with index `< lo`.
+    #[inline]
     pub(crate) fn advance_start(&mut self, lo: usize) {
-        while self.max.front().is_some_and(|&j| j < lo) {
-            self.max.pop_front();
-        }
-        while self.min.front().is_some_and(|&j| j < lo) {
-            self.min.pop_front();
-        }
+        self.max.advance_start(lo);
+        self.min.advance_start(lo);
     }
 
     /// `(min, max)` of the current window, `None` when it is empty.
-    pub(crate) fn extrema(&self, values: &[f64]) -> Option<(f64, f64)> {
-        Some((values[*self.min.front()?], values[*self.max.front()?]))
+    #[inline]
+    pub(crate) fn extrema(&self) -> Option<(f64, f64)> {
+        Some((self.min.front()?, self.max.front()?))
+    }
+}
+
+/// A queue that only pops at the back (dominated entries) and the front (expired entries):
+/// a `Vec` plus a moving head, compacted when the dead prefix dominates.
+#[derive(Debug, Default)]
+struct MonotonicQueue {
+    buf: Vec<(usize, f64)>,
+    head: usize,
+}
+
+impl MonotonicQueue {
+    #[inline]
+    fn push(&mut self, i: usize, v: f64, dominated: impl Fn(f64, f64) -> bool) {
+        while self.buf.len() > self.head && dominated(self.buf[self.buf.len() - 1].1, v) {
+            self.buf.pop();
+        }
+        self.buf.push((i, v));
+    }
+
+    #[inline]
+    fn advance_start(&mut self, lo: usize) {
+        while self.head < self.buf.len() && self.buf[self.head].0 < lo {
+            self.head += 1;
+        }
+        if self.head >= 256 && 2 * self.head >= self.buf.len() {
+            self.buf.drain(..self.head);
+            self.head = 0;
+        }
+    }
+
+    #[inline]
+    fn front(&self) -> Option<f64> {
+        self.buf.get(self.head).map(|e| e.1)
     }
 }
 
@@ -87,18 +194,67 @@ mod tests {
     use super::*;
 
     #[test]
-    fn fixed_width_matches_direct_scan() {
-        let values: Vec<f64> = (0..97).map(|i| ((i * 37 % 23) as f64).sin()).collect();
+    fn fixed_windows_match_direct_scan() {
+        let points: Vec<[f64; 3]> = (0..97)
+            .map(|i| [0.0, 0.0, ((i * 37 % 23) as f64).sin()])
+            .collect();
         for width in [1, 2, 5, 40, 96, 97] {
-            let (mins, maxs) = fixed_width_extrema(&values, width);
-            assert_eq!(mins.len(), values.len() - width + 1);
-            for s in 0..mins.len() {
-                let w = &values[s..s + width];
-                assert_eq!(mins[s], w.iter().copied().fold(f64::INFINITY, f64::min));
-                assert_eq!(maxs[s], w.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+            for last_start in [0, 1, points.len() / 2, points.len() - width] {
+                if last_start + width > points.len() {
+                    continue;
+                }
+                let mut seen = Vec::new();
+                let mut ext = FixedWindowExtrema::over_z(&points, width, last_start);
+                while let Some((first, mins, maxs)) = ext.next_chunk() {
+                    for j in 0..mins.len() {
+                        let w: Vec<f64> = points[first + j..first + j + width]
+                            .iter()
+                            .map(|p| p[2])
+                            .collect();
+                        assert_eq!(mins[j], w.iter().copied().fold(f64::INFINITY, f64::min));
+                        assert_eq!(maxs[j], w.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+                        seen.push(first + j);
+                    }
+                }
+                assert_eq!(seen, (0..=last_start).collect::<Vec<_>>(), "width {width}");
             }
         }
-        assert!(fixed_width_extrema(&values, 98).0.is_empty());
+    }
+
+    #[test]
+    fn mean_matches_numpy_bit_for_bit() {
+        // Fixture from tests/fixtures/make_numpy_mean.py: `n np.mean(z) z...` per line.
+        let text = include_str!("../tests/fixtures/numpy_mean.txt");
+        let (mut cases, mut sequential_differs) = (0, 0);
+        let mut buf = Vec::new();
+        for line in text.lines().filter(|l| !l.starts_with('#')) {
+            let nums: Vec<f64> = line.split(' ').map(|t| t.parse().expect("float")).collect();
+            let (n, expected, z) = (nums[0] as usize, nums[1], &nums[2..]);
+            assert_eq!(z.len(), n);
+            let points: Vec<[f64; 3]> = z.iter().map(|&v| [0.0, 0.0, v]).collect();
+            assert_eq!(
+                numpy_mean_z(&points, &mut buf).to_bits(),
+                expected.to_bits(),
+                "n = {n}"
+            );
+            if (z.iter().sum::<f64>() / n as f64).to_bits() != expected.to_bits() {
+                sequential_differs += 1;
+            }
+            cases += 1;
+        }
+        assert_eq!(cases, 18);
+        // The summation order matters: a plain sequential mean misses numpy in some cases.
+        assert!(sequential_differs > 0);
+    }
+
+    #[test]
+    fn pairwise_sum_splits_like_numpy() {
+        // Exactly representable values: any order gives the same sum, so this checks coverage
+        // (every element summed once) for the sequential, blocked and split paths.
+        for n in [0, 1, 7, 8, 9, 127, 128, 129, 500, 1000] {
+            let v: Vec<f64> = (0..n).map(|i| f64::from(i % 13) - 6.0).collect();
+            assert_eq!(numpy_pairwise_sum(&v), v.iter().sum::<f64>(), "n = {n}");
+        }
     }
 
     #[test]
@@ -106,13 +262,13 @@ mod tests {
         let values: Vec<f64> = (0..60).map(|i| ((i * 13 % 17) as f64) - 8.0).collect();
         let mut ext = MonotonicExtrema::default();
         let (mut lo, mut hi) = (0, 0);
-        ext.push(&values, 0);
+        ext.push(0, values[0]);
         for step in 0..100 {
             // Grow by 0–2, shrink by 0–1, deterministically.
             for _ in 0..(step % 3) {
                 if hi + 1 < values.len() {
                     hi += 1;
-                    ext.push(&values, hi);
+                    ext.push(hi, values[hi]);
                 }
             }
             if step % 2 == 1 && lo < hi {
@@ -124,7 +280,7 @@ mod tests {
                 w.iter().copied().fold(f64::INFINITY, f64::min),
                 w.iter().copied().fold(f64::NEG_INFINITY, f64::max),
             );
-            assert_eq!(ext.extrema(&values), Some(expected));
+            assert_eq!(ext.extrema(), Some(expected));
         }
     }
 }

@@ -1,0 +1,45 @@
+//! Foothold extraction on a 10-minute, 400 Hz, four-foot synthetic trot (240 000 samples per
+//! foot): the paper rule (windows in seconds) and the reference-compatible mode. The Python
+//! peer `bench/reference_footholds.py` runs the authors' algorithm on the same trajectory
+//! (exported by `examples/export_bench_trot.rs`); see `bench/README.md`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use spf_footholds::synthetic::{SyntheticTrotConfig, synthetic_trot};
+use spf_footholds::{
+    FootholdConfig, ReferenceFootholdConfig, detect_footholds, detect_footholds_reference,
+};
+
+fn bench(c: &mut Criterion) {
+    let trot = synthetic_trot(&SyntheticTrotConfig {
+        duration_s: 600.0,
+        ..Default::default()
+    })
+    .expect("valid synthetic config");
+    let feet = &trot.feet.feet;
+    let paper = FootholdConfig::default();
+    let reference = ReferenceFootholdConfig::default();
+    let mut group = c.benchmark_group("footholds_10min_400hz_4feet");
+    group.sample_size(20);
+    group.bench_function("paper_rule", |b| {
+        b.iter(|| {
+            feet.iter()
+                .map(|f| detect_footholds(f, &paper).expect("valid").len())
+                .sum::<usize>()
+        })
+    });
+    group.bench_function("reference_mode", |b| {
+        b.iter(|| {
+            feet.iter()
+                .map(|f| {
+                    detect_footholds_reference(f, &reference)
+                        .expect("long enough")
+                        .len()
+                })
+                .sum::<usize>()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
