@@ -9,6 +9,7 @@ use crate::config::GpConfig;
 use crate::error::{GpError, Result, check_non_negative, check_positive};
 use crate::exact::ExactGp;
 use crate::grid::{FootholdGrid, MapFrame};
+use crate::kernel::GridRbf;
 use crate::likelihood::{HyperFitConfig, fit_hyperparameters};
 
 /// Where the GP hyper-parameters come from.
@@ -358,33 +359,36 @@ impl SupportSurface {
             HyperParameters::Fixed | HyperParameters::FitPerTile => cfg.gp,
         };
 
-        // 4. One GP per tile, in parallel; results keep tile order.
+        // 4. One GP per tile, in parallel; results keep tile order. Tile inputs are cell centres,
+        //    so the kernel is tabulated over cell offsets once (exact, see `GridRbf`).
+        let shared = Shared {
+            kernel: GridRbf::new(gp.kernel()?, cfg.resolution_m, t as usize),
+            gp,
+        };
         let outputs: Vec<(Option<TileOutput>, bool)> = tiles
             .par_iter()
             .map(|tile| {
                 let d = tile_data(grid, &frame, &occupied, &mask, *tile, t);
-                let (tile_gp, fitted) = if cfg.hyper_parameters == HyperParameters::FitPerTile
+                if cfg.hyper_parameters == HyperParameters::FitPerTile
                     && d.train_z.len() >= cfg.fit.min_cells_per_tile_fit
                 {
-                    match fit_hyperparameters(
-                        &[(d.train_xy.clone(), d.train_z.clone())],
-                        &gp,
-                        &cfg.fit,
-                    ) {
-                        Ok(f) => (f.config, true),
-                        Err(e) => {
-                            log::debug!(
-                                "tile ({}, {}): keeping start hyper-parameters: {e}",
-                                tile.ox,
-                                tile.oy
-                            );
-                            (gp, false)
-                        }
+                    let set = [(d.train_xy.clone(), d.train_z.clone())];
+                    match fit_hyperparameters(&set, &gp, &cfg.fit).and_then(|f| {
+                        let kernel = GridRbf::new(f.config.kernel()?, cfg.resolution_m, t as usize);
+                        Ok(Shared {
+                            kernel,
+                            gp: f.config,
+                        })
+                    }) {
+                        Ok(own) => return (predict_tile(&d, &own, cfg.variance), true),
+                        Err(e) => log::debug!(
+                            "tile ({}, {}): keeping start hyper-parameters: {e}",
+                            tile.ox,
+                            tile.oy
+                        ),
                     }
-                } else {
-                    (gp, false)
-                };
-                (predict_tile(&d, &tile_gp, cfg.variance), fitted)
+                }
+                (predict_tile(&d, &shared, cfg.variance), false)
             })
             .collect();
 
@@ -552,9 +556,22 @@ fn tile_data(
     d
 }
 
+/// Hyper-parameters of a tile and their tabulated kernel.
+struct Shared {
+    kernel: GridRbf,
+    gp: GpConfig,
+}
+
 /// `None` when the tile's covariance cannot be factorised (counted, not an error).
-fn predict_tile(d: &TileData, gp: &GpConfig, kind: VarianceKind) -> Option<TileOutput> {
-    let fitted = match ExactGp::fit(&d.train_xy, &d.train_z, gp) {
+fn predict_tile(d: &TileData, s: &Shared, kind: VarianceKind) -> Option<TileOutput> {
+    let fitted = match ExactGp::fit_with_kernel(
+        &d.train_xy,
+        &d.train_z,
+        &s.kernel,
+        s.gp.noise_variance_m2,
+        s.gp.jitter_m2,
+        s.gp.max_jitter_m2,
+    ) {
         Ok(g) => g,
         Err(e) => {
             log::debug!("tile skipped: {e}");

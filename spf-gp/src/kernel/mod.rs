@@ -6,7 +6,10 @@
 
 use nalgebra::DMatrix;
 
+mod grid_rbf;
 mod rbf;
+
+pub(crate) use grid_rbf::GridRbf;
 
 pub use rbf::RbfKernel;
 
@@ -37,5 +40,18 @@ pub trait Kernel {
     /// Cross-covariance `K[i, j] = k(xs[i], ys[j])` (`xs.len()` × `ys.len()`).
     fn cross_covariance(&self, xs: &[[f64; 2]], ys: &[[f64; 2]]) -> DMatrix<f64> {
         DMatrix::from_fn(xs.len(), ys.len(), |i, j| self.eval(&xs[i], &ys[j]))
+    }
+}
+
+/// A shared reference to a kernel is a kernel (lets many GPs borrow one tabulated kernel).
+impl<K: Kernel + ?Sized> Kernel for &K {
+    #[inline]
+    fn eval(&self, a: &[f64; 2], b: &[f64; 2]) -> f64 {
+        (**self).eval(a, b)
+    }
+
+    #[inline]
+    fn prior_variance(&self, x: &[f64; 2]) -> f64 {
+        (**self).prior_variance(x)
     }
 }

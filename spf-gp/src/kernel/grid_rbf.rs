@@ -1,0 +1,69 @@
+//! The RBF kernel tabulated over integer cell offsets, for inputs on a regular grid.
+
+use super::{Kernel, RbfKernel};
+
+/// [`RbfKernel`] evaluated through a table indexed by the squared cell offset
+/// `dx² + dy²` (in cells): exact for inputs that are cell centres of one grid, and ~10× cheaper
+/// than `exp`. Offsets beyond the table fall back to the closed form.
+#[derive(Debug, Clone)]
+pub(crate) struct GridRbf {
+    rbf: RbfKernel,
+    inv_resolution: f64,
+    /// `table[k] = σ_f² exp(−k res² / (2 l²))`.
+    table: Vec<f64>,
+}
+
+impl GridRbf {
+    /// Table for offsets up to `max_offset_cells` along each axis.
+    pub fn new(rbf: RbfKernel, resolution_m: f64, max_offset_cells: usize) -> Self {
+        let n = 2 * max_offset_cells * max_offset_cells + 1;
+        let f = rbf.exponent_factor() * resolution_m * resolution_m;
+        GridRbf {
+            rbf,
+            inv_resolution: 1.0 / resolution_m,
+            table: (0..n)
+                .map(|k| rbf.signal_variance_m2 * (k as f64 * f).exp())
+                .collect(),
+        }
+    }
+}
+
+impl Kernel for GridRbf {
+    #[inline]
+    fn eval(&self, a: &[f64; 2], b: &[f64; 2]) -> f64 {
+        let i = ((a[0] - b[0]) * self.inv_resolution).round() as i64;
+        let j = ((a[1] - b[1]) * self.inv_resolution).round() as i64;
+        let k = (i * i + j * j) as usize;
+        match self.table.get(k) {
+            Some(&v) => v,
+            None => self.rbf.eval(a, b),
+        }
+    }
+
+    #[inline]
+    fn prior_variance(&self, _x: &[f64; 2]) -> f64 {
+        self.rbf.signal_variance_m2
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_equals_closed_form_on_cell_centres() {
+        let rbf = RbfKernel::new(0.37, 0.8).expect("valid");
+        let g = GridRbf::new(rbf, 0.1, 4);
+        for i in -6i32..=6 {
+            for j in -6i32..=6 {
+                let a = [0.05, 0.15];
+                let b = [0.05 + 0.1 * f64::from(i), 0.15 + 0.1 * f64::from(j)];
+                let (t, e) = (g.eval(&a, &b), rbf.eval(&a, &b));
+                assert!(
+                    (t - e).abs() <= 1e-15 * e.max(1e-300) + 1e-300,
+                    "({i}, {j}): {t} vs {e}"
+                );
+            }
+        }
+    }
+}
