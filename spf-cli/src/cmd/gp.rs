@@ -28,8 +28,15 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let report = spf_gp::csv_tool::gp_csv(&a.train, &a.query, a.length_scale, a.signal_var, a.noise, &a.out)
-        .with_context(|| format!("spf gp on {}", a.train.display()))?;
+    let report = spf_gp::csv_tool::gp_csv(
+        &a.train,
+        &a.query,
+        a.length_scale,
+        a.signal_var,
+        a.noise,
+        &a.out,
+    )
+    .with_context(|| format!("spf gp on {}", a.train.display()))?;
     eprintln!(
         "fit {} points (mean z {:.4} m), predicted {} points → {}",
         report.train_points,

@@ -17,7 +17,8 @@ fn stamp(ns: Option<i64>) -> String {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let report = spf_io::inspect::inspect(&a.recording).with_context(|| format!("inspecting {}", a.recording.display()))?;
+    let report = spf_io::inspect::inspect(&a.recording)
+        .with_context(|| format!("inspecting {}", a.recording.display()))?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
@@ -28,7 +29,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     println!(
         "{:<32} {:<36} {:<5} {:>8} {:>8} {:>16} {:>16} {:>12} {:>12}",
-        "topic", "type", "enc", "messages", "decoded", "first_stamp_s", "last_stamp_s", "points", "finite"
+        "topic",
+        "type",
+        "enc",
+        "messages",
+        "decoded",
+        "first_stamp_s",
+        "last_stamp_s",
+        "points",
+        "finite"
     );
     for t in &report.topics {
         println!(
