@@ -4,6 +4,23 @@
 
 use std::time::Instant;
 
+/// CPU time of this process (all threads), seconds, from /proc/self/stat (Linux; 0 elsewhere).
+fn cpu_s() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks: f64 = fields.get(11..13).map_or(0.0, |f| {
+        f.iter().filter_map(|v| v.parse::<f64>().ok()).sum()
+    });
+    ticks / 100.0
+}
+
 use spf_sim::{SimConfig, Simulation, World, preview::write_preview};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -31,18 +48,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sim = Simulation::new(world, cfg)?;
     let (mut rmse_all, mut n_all) = (0.0, 0usize);
     for &t in &times {
-        let t1 = Instant::now();
+        let (t1, c1) = (Instant::now(), cpu_s());
         let frame = sim.render_camera(t);
-        let dt_cam = t1.elapsed().as_secs_f64();
-        let t2 = Instant::now();
+        let (dt_cam, cpu_cam) = (t1.elapsed().as_secs_f64(), cpu_s() - c1);
+        let (t2, c2) = (Instant::now(), cpu_s());
         let scan = sim.lidar_scan(t);
-        let dt_scan = t2.elapsed().as_secs_f64();
+        let (dt_scan, cpu_scan) = (t2.elapsed().as_secs_f64(), cpu_s() - c2);
         let (rmse, rel, n) = sim.raw_lidar_support_error(&frame, &scan, t, 5.0);
         let st = sim.robot_state(t);
         println!(
-            "{world_name} t={t:.1}s camera {:.1} ms, scan {:.1} ms ({} returns), raw lidar vs support: RMSE {rmse:.3} m, REL {rel:.3}, n={n}; base z {:.2}, contacts {:?}, ik {}",
+            "{world_name} t={t:.1}s camera {:.1} ms (cpu {:.0} ms), scan {:.1} ms (cpu {:.0} ms, {} returns), raw lidar vs support: RMSE {rmse:.3} m, REL {rel:.3}, n={n}; base z {:.2}, contacts {:?}, ik {}",
             1e3 * dt_cam,
+            1e3 * cpu_cam,
             1e3 * dt_scan,
+            1e3 * cpu_scan,
             scan.finite_count(),
             st.odom_from_base.translation.z,
             st.contact,

@@ -76,7 +76,7 @@ impl Default for CameraConfig {
             vignetting: 0.35,
             max_range_m: 150.0,
             vegetation_near_clip_m: 0.4,
-            blade_range_m: 2.5,
+            blade_range_m: 1.5,
         }
     }
 }

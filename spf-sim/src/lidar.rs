@@ -198,18 +198,21 @@ pub(crate) fn scan(
                 let dl = cfg.direction(b as u32, c as u32);
                 let d = rot * dl;
                 let (u_path, u_noise, u_int) = (rng.uniform(), rng.normal(), rng.uniform());
-                let hit = world.cast(&o, &d, cfg.max_range_m);
+                let (hit, entry) = world.cast_with_canopy(&o, &d, cfg.max_range_m);
                 let t_opaque = hit.map_or(cfg.max_range_m, |h| h.range_m);
                 let tau = -(1.0 - u_path).ln();
-                let veg = world.vegetation().free_path_hit(
-                    world.terrain(),
-                    &o,
-                    &d,
-                    cfg.vegetation_near_clip_m,
-                    t_opaque,
-                    tau,
-                    cfg.free_path_step_m,
-                );
+                let veg = entry.and_then(|e| {
+                    let start = e.max(cfg.vegetation_near_clip_m);
+                    world.vegetation().free_path_hit(
+                        world.terrain(),
+                        &o,
+                        &d,
+                        start,
+                        t_opaque,
+                        tau,
+                        cfg.free_path_step_m,
+                    )
+                });
                 let (t, cls, refl, cos_i) = match (veg, hit) {
                     (Some(v), _) => (
                         v.t,

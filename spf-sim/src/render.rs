@@ -81,7 +81,7 @@ impl RenderJob<'_> {
         let rc = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
         let o = self.odom_from_camera.translation.vector;
         let d = self.odom_from_camera.rotation * rc;
-        let hit = w.cast(&o, &d, self.cfg.max_range_m);
+        let (hit, entry) = w.cast_with_canopy(&o, &d, self.cfg.max_range_m);
         let (gt_r, gt_c) = hit.map_or((f32::NAN, MASK_NONE), |h| {
             (h.range_m as f32, h.class.mask_code())
         });
@@ -91,34 +91,34 @@ impl RenderJob<'_> {
             self.cfg.vegetation_near_clip_m,
             self.cfg.blade_range_m.max(self.cfg.vegetation_near_clip_m),
         );
-        let veg = w
-            .vegetation()
-            .blade_hit(
+        let veg = entry.and_then(|entry| {
+            let start = entry.max(near);
+            let vg = w.vegetation();
+            vg.blade_hit(
                 w.terrain(),
                 &o,
                 &d,
-                near,
+                start,
                 t_opaque.min(blade_far),
                 footprint,
                 rng_seed,
             )
             .or_else(|| {
-                if t_opaque > blade_far {
-                    // Beyond the blade range: the same blades' free path (memoryless, so it joins on).
+                // Beyond the blade range: the same blades' free path (memoryless, so it joins on).
+                (t_opaque > blade_far).then(|| {
                     let tau = -(1.0 - crate::rng::unit_f64(mix64(rng_seed ^ 0x7a0))).ln();
-                    w.vegetation().free_path_hit(
+                    vg.free_path_hit(
                         w.terrain(),
                         &o,
                         &d,
-                        blade_far,
+                        blade_far.max(start),
                         t_opaque,
                         tau,
                         0.15,
                     )
-                } else {
-                    None
-                }
-            });
+                })?
+            })
+        });
         let light = &w.desc().lighting;
         let l = w.sun_direction();
         let sky_e = light.sky_irradiance * w.sky_openness();
@@ -245,7 +245,7 @@ impl RenderJob<'_> {
                         let dn = 255.0 * srgb.clamp(0.0, 1.0);
                         let sd = (read * read + shot * shot * dn / 255.0).sqrt();
                         rgb_row[col * 3 + ch] =
-                            (dn + sd * rng.normal()).round().clamp(0.0, 255.0) as u8;
+                            (dn + sd * rng.normal_fast()).round().clamp(0.0, 255.0) as u8;
                     }
                 }
             });

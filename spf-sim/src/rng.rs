@@ -62,6 +62,16 @@ impl Rng {
         lo + (hi - lo) * self.uniform()
     }
 
+    /// Approximately standard normal sample, cheap: the Irwin–Hall sum of four 16-bit uniforms,
+    /// centred and scaled to unit variance (support ±3.46; for sensor noise).
+    #[inline]
+    pub fn normal_fast(&mut self) -> f64 {
+        let h = self.next_u64();
+        let s: u64 = (h & 0xffff) + ((h >> 16) & 0xffff) + ((h >> 32) & 0xffff) + (h >> 48);
+        // Sum of 4 U(0,1): mean 2, variance 4/12.
+        (s as f64 / 65536.0 - 2.0) * 3f64.sqrt()
+    }
+
     /// Standard normal sample (Box–Muller, one of the pair).
     #[inline]
     pub fn normal(&mut self) -> f64 {
@@ -87,6 +97,10 @@ mod tests {
         let m = xs.iter().sum::<f64>() / n as f64;
         let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
         assert!(m.abs() < 0.03 && (v - 1.0).abs() < 0.05, "{m} {v}");
+        let ys: Vec<f64> = (0..n).map(|_| rng.normal_fast()).collect();
+        let m = ys.iter().sum::<f64>() / n as f64;
+        let v = ys.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
+        assert!(m.abs() < 0.03 && (v - 1.0).abs() < 0.05, "fast: {m} {v}");
         assert_eq!(Rng::new(3).next_u64(), Rng::new(3).next_u64());
         assert_ne!(Rng::new(3).next_u64(), Rng::new(4).next_u64());
     }

@@ -224,6 +224,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
         f64::INFINITY
     };
 
+    let shadow_mask = grid.shadow_mask(&obstacles, &sun_dir, terrain.min_height());
     Ok(World {
         desc: desc.clone(),
         terrain,
@@ -234,6 +235,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
         path,
         sun_dir,
         crown_threshold,
+        shadow_mask,
         obstacle_top_m: if obstacle_top_m.is_finite() {
             obstacle_top_m
         } else {

@@ -54,6 +54,8 @@ pub struct World {
     crown_threshold: f64,
     /// Highest obstacle top, metres.
     obstacle_top_m: f64,
+    /// Obstacle-grid cells where an obstacle may cast a shadow.
+    shadow_mask: Vec<bool>,
 }
 
 /// Materials the support surface can have, by their code in the material grid.
@@ -155,7 +157,32 @@ impl World {
     /// First hit of the ray `origin + t · dir` (`dir` unit) on the opaque scene — support surface
     /// and rigid obstacles, vegetation ignored — within `max_range_m`.
     pub fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_range_m: f64) -> Option<Hit> {
-        let ground = self.terrain.cast(origin, dir, 0.0, max_range_m);
+        self.cast_with_canopy(origin, dir, max_range_m).0
+    }
+
+    /// [`World::cast`] plus where the ray first enters the vegetation canopy (if it does before
+    /// `max_range_m`); the support surface is searched from there on, which saves the empty
+    /// part of the ray.
+    pub fn cast_with_canopy(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+    ) -> (Option<Hit>, Option<f64>) {
+        let entry = self.vegetation.canopy_entry(origin, dir, 0.0, max_range_m);
+        let hit = self.cast_from(origin, dir, entry, max_range_m);
+        (hit, entry)
+    }
+
+    fn cast_from(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        canopy_entry: Option<f64>,
+        max_range_m: f64,
+    ) -> Option<Hit> {
+        // The support surface lies under the canopy top: no entry, no support hit.
+        let ground = canopy_entry.and_then(|t0| self.terrain.cast(origin, dir, t0, max_range_m));
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         if let Some((id, t, normal)) = self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim) {
             return Some(Hit {
@@ -182,7 +209,12 @@ impl World {
     pub fn sun_visibility(&self, p: &Vector3<f64>) -> f64 {
         let l = self.sun_dir;
         let reach = ((self.obstacle_top_m - p.z) / l.z.max(1e-3)).max(0.0);
-        if reach > 0.0
+        let maybe_shadowed = self
+            .grid
+            .cell_index(p.x, p.y)
+            .is_none_or(|c| self.shadow_mask[c]);
+        if maybe_shadowed
+            && reach > 0.0
             && self
                 .grid
                 .cast(&self.obstacles, &(p + l * 1e-4), &l, 0.0, reach)

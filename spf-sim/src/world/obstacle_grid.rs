@@ -17,6 +17,8 @@ pub struct ObstacleGrid {
     ids: Vec<u32>,
     /// Highest obstacle top per cell (−∞ when empty).
     z_top: Vec<f64>,
+    /// Highest obstacle top overall.
+    z_top_max: f64,
 }
 
 impl ObstacleGrid {
@@ -45,7 +47,9 @@ impl ObstacleGrid {
             ids.extend_from_slice(l);
         }
         start.push(ids.len() as u32);
+        let z_top_max = z_top.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         ObstacleGrid {
+            z_top_max,
             origin: bounds[0],
             cell: cell_m,
             nx,
@@ -54,6 +58,57 @@ impl ObstacleGrid {
             ids,
             z_top,
         }
+    }
+
+    /// Index of the cell containing (x, y), if inside the grid.
+    pub fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
+        let i = (x - self.origin[0]) / self.cell;
+        let j = (y - self.origin[1]) / self.cell;
+        (i >= 0.0 && j >= 0.0 && i < self.nx as f64 && j < self.ny as f64)
+            .then(|| j as usize * self.nx + i as usize)
+    }
+
+    /// Cells where some obstacle may shadow a point from the sun (unit `sun_dir`, pointing to the
+    /// sun) for receivers above `z_min_m`: each bounding box swept away from the sun over the
+    /// height it can fall (conservative; points outside the mask need no shadow ray).
+    pub fn shadow_mask(
+        &self,
+        obstacles: &[Obstacle],
+        sun_dir: &Vector3<f64>,
+        z_min_m: f64,
+    ) -> Vec<bool> {
+        let mut mask = vec![false; self.nx * self.ny];
+        let k = [
+            -sun_dir.x / sun_dir.z.max(1e-3),
+            -sun_dir.y / sun_dir.z.max(1e-3),
+        ];
+        for ob in obstacles {
+            let [lo, hi] = ob.shape.aabb();
+            let drop = (hi[2] - z_min_m).max(0.0);
+            let len = drop * k[0].hypot(k[1]);
+            let steps = (len / (0.5 * self.cell)).ceil() as usize + 1;
+            for q in 0..=steps {
+                let f = drop * q as f64 / steps as f64;
+                let (ox, oy) = (k[0] * f, k[1] * f);
+                let c = |v: f64, o: f64, n: usize| {
+                    (((v - o) / self.cell).floor().max(0.0) as usize).min(n - 1)
+                };
+                let (i0, i1) = (
+                    c(lo[0] + ox - 0.1, self.origin[0], self.nx),
+                    c(hi[0] + ox + 0.1, self.origin[0], self.nx),
+                );
+                let (j0, j1) = (
+                    c(lo[1] + oy - 0.1, self.origin[1], self.ny),
+                    c(hi[1] + oy + 0.1, self.origin[1], self.ny),
+                );
+                for j in j0..=j1 {
+                    for i in i0..=i1 {
+                        mask[j * self.nx + i] = true;
+                    }
+                }
+            }
+        }
+        mask
     }
 
     /// Ids of the obstacles whose bounding boxes overlap the cell containing (x, y).
@@ -95,6 +150,10 @@ impl ObstacleGrid {
                 ta = ta.max(a.min(b));
                 tb = tb.min(a.max(b));
             }
+        }
+        // Rising rays leave every obstacle behind above the highest top.
+        if d.z > 0.0 {
+            tb = tb.min((self.z_top_max - o.z) / d.z);
         }
         if ta > tb {
             return None;

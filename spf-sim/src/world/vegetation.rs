@@ -166,6 +166,34 @@ impl Vegetation {
         }
     }
 
+    /// The vegetation state of the node nearest to (x, y) (blade look-ups: cheaper than
+    /// [`Vegetation::sample`], and constant per blade).
+    #[inline]
+    pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
+        let i = (((x - self.origin[0]) / self.cell).round().max(0.0) as usize).min(self.nx - 1);
+        let j = (((y - self.origin[1]) / self.cell).round().max(0.0) as usize).min(self.ny - 1);
+        let n = self.nodes[j * self.nx + i];
+        VegetationSample {
+            height_m: f64::from(n[0]),
+            density: f64::from(n[1]),
+            bush: f64::from(n[2]),
+            dry: f64::from(n[3]),
+        }
+    }
+
+    /// First crossing of the canopy top (support + canopy height + 1 cm) in `[t_min, t_max]`.
+    /// The support surface lies below it everywhere, so no support hit comes earlier.
+    #[inline]
+    pub fn canopy_entry(
+        &self,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<f64> {
+        self.canopy_top.cast(o, d, t_min, t_max).map(|h| h.t)
+    }
+
     /// Extinction coefficient (1/m of ray) at `p` for direction `d`, given the support height
     /// `ground_z` below `p`. Zero above the canopy and below the ground.
     #[inline]
@@ -204,7 +232,8 @@ impl Vegetation {
         }
         let horiz = (d.x - self.lean[0] * d.z).hypot(d.y - self.lean[1] * d.z);
         let c_unit = 2.0 * self.blade_radius_m * self.n_max * horiz;
-        let mut t = self.canopy_top.cast(o, d, t_min, t_max)?.t;
+        // Starting above the canopy costs one step: the loop then jumps to the canopy entry.
+        let mut t = t_min;
         let mut tau = 0.0;
         for _ in 0..100_000 {
             if t >= t_max {
@@ -312,8 +341,20 @@ impl Vegetation {
         let ncell = (2.0e4 / s) as usize;
         let mut t_cur = t_min;
         let mut cells = 0usize;
+        let mut first = true;
+        // Ground under the ray, refreshed every few cells (blade bases are placed with it).
+        let p0 = o + d * t_min;
+        let mut g_ray = ground.height(p0.x, p0.y);
+        // Canopy state under the ray, refreshed with the ground (it varies over metres).
+        let mut s_ray = self.sample_nearest(p0.x, p0.y);
         loop {
-            let entry = self.canopy_top.cast(o, d, t_cur, t_max)?.t;
+            // The first pass starts at t_min (the caller's canopy entry); later passes re-enter.
+            let entry = if first {
+                t_min
+            } else {
+                self.canopy_top.cast(o, d, t_cur, t_max)?.t
+            };
+            first = false;
             let mut result: Option<VegetationHit> = None;
             let mut resume: Option<f64> = None;
             dda(
@@ -330,10 +371,12 @@ impl Vegetation {
                     if cells > 20_000 {
                         return true;
                     }
-                    if cells.is_multiple_of(4) {
+                    if cells % 4 == 1 {
                         let pa = o + d * t0;
                         let ga = ground.height(pa.x, pa.y);
-                        let sa = self.sample(pa.x, pa.y);
+                        g_ray = ga;
+                        let sa = self.sample_nearest(pa.x, pa.y);
+                        s_ray = sa;
                         if pa.z.min(o.z + d.z * t1) > ga + sa.height_m + 0.05 {
                             // Left the canopy: re-enter through the canopy cast.
                             resume = Some(t1);
@@ -344,10 +387,11 @@ impl Vegetation {
                     // Blade axis in the sheared frame, jittered in the cell's central half.
                     let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * unit_f64(h)) * s;
                     let by = corner[1] + (cj as f64 + 0.25 + 0.5 * unit_f64(mix64(h ^ 1))) * s;
-                    // Its base on the ground: one fixed-point step of base = b + L·ground(base).
-                    let g0 = ground.height(bx, by);
-                    let (wx, wy) = (bx + lx * g0, by + ly * g0);
-                    let vs = self.sample(wx, wy);
+                    // Its base on the ground: base = b + L·ground(base), with the ground height under
+                    // the ray nearby (the lean offset error is L·Δg, sub-millimetre here).
+                    let (wx, wy) = (bx + lx * g_ray, by + ly * g_ray);
+                    // Density and height from the canopy state under the ray nearby (fields vary over metres).
+                    let vs = s_ray;
                     if unit_f64(mix64(h ^ 2)) >= vs.density || vs.height_m <= 1e-3 {
                         return false;
                     }
