@@ -76,6 +76,10 @@ fn projections_match_opencv_to_1e_6_px() {
                 assert_eq!(got, Err(ProjectionReject::OutsideImage), "{p:?}");
             }
         }
+        eprintln!(
+            "{}: {inside} points, worst |Δ| = {worst:.2e} px",
+            case.distortion_model
+        );
         assert!(
             inside >= 50,
             "{}: only {inside} points inside",

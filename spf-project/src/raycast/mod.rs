@@ -1,8 +1,8 @@
 //! Support-surface ray casting (paper III-B.3): one ray per pixel against the GP height map →
 //! range label `y_de`, the variance of the hit cell, and the validity mask `σ ≤ τ_max`.
 //!
-//! - [`surface`]: the height map as a triangulated surface with block height bounds.
-//! - [`dda`]: casting one ray (two-level Amanatides–Woo walk, exact triangle test).
+//! - [`surface`](crate::raycast::surface): the height map as a triangulated surface with block height bounds.
+//! - [`dda`](crate::raycast::dda): casting one ray (two-level Amanatides–Woo walk, exact triangle test).
 
 pub mod dda;
 pub mod surface;
