@@ -200,11 +200,10 @@ fn lidar_returns_sit_on_rigid_and_support_surfaces_and_inside_grass() {
                 n_opaque += 1;
             }
             2 => {
-                // The free path freezes the canopy fields over each ≤ 0.1 m step, so a return may
-                // sit up to the fields' change over one step (≲ 2 cm) outside the local canopy.
+                // Returns inside the local canopy, up to f32 rounding of the stored range.
                 let h = sim.world().vegetation_at(q.x, q.y).height_m;
                 assert!(
-                    q.z >= ground - 0.02 && q.z <= ground + h + 0.02,
+                    q.z >= ground - 1e-4 && q.z <= ground + h + 1e-4,
                     "z {} ground {ground} h {h}",
                     q.z
                 );

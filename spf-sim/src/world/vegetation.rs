@@ -224,7 +224,7 @@ impl Vegetation {
         d: &Vector3<f64>,
         t_min: f64,
         t_max: f64,
-        tau_star: f64,
+        mut tau_star: f64,
         max_step_m: f64,
     ) -> Option<VegetationHit> {
         if self.n_max <= 0.0 {
@@ -280,6 +280,16 @@ impl Vegetation {
                 };
                 let th = th.clamp(t, t + dt);
                 let ph = o + d * th;
+                // The fields were frozen at the step midpoint; where they change fast (gap and
+                // patch edges) the end point can fall outside the true local canopy. Then the
+                // blade met is not there: continue with a fresh (memoryless) free path.
+                let (gh, sh) = (ground.height(ph.x, ph.y), self.sample(ph.x, ph.y));
+                if ph.z > gh + sh.height_m || ph.z < gh {
+                    tau_star = -(1.0 - unit_f64(mix64(tau_star.to_bits()))).ln();
+                    tau = 0.0;
+                    t = th + 1e-6;
+                    continue;
+                }
                 let z_rel = (za + k * (th - t)).clamp(0.0, 1.0);
                 let n = Vector3::new(-d.x, -d.y, 0.0);
                 let n = if n.norm() > 1e-9 {
