@@ -164,11 +164,9 @@ impl McapWriter {
             RosVersion::Ros2 => "cdr",
             RosVersion::Ros1 => "ros1",
         };
-        let mut metadata = BTreeMap::new();
-        if version == RosVersion::Ros2 {
-            // rosbag2 reads these; a default QoS profile keeps `ros2 bag play` quiet.
-            metadata.insert("offered_qos_profiles".to_owned(), String::new());
-        }
+        // No channel metadata: rosbag2's MCAP plugin treats a missing `offered_qos_profiles`
+        // as "default QoS", which is what a recording replayed offline wants.
+        let metadata = BTreeMap::new();
         let path = self.path.clone();
         let id = self
             .writer()?
