@@ -32,6 +32,18 @@ fn quantile(f: impl Fn(f64, f64) -> f64, half: [f64; 2], q: f64, seed: u64) -> f
     v[((q * v.len() as f64) as usize).min(v.len() - 1)]
 }
 
+/// Soft indicator of `x` above the threshold `q` (ramp over `[q + lo, q + hi]`); `q = ±∞`
+/// (a cover of 0 or 1) gives exactly 1 or 0.
+fn above_quantile(q: f64, lo: f64, hi: f64, x: f64) -> f64 {
+    if q == f64::NEG_INFINITY {
+        1.0
+    } else if q == f64::INFINITY {
+        0.0
+    } else {
+        smoothstep(q + lo, q + hi, x)
+    }
+}
+
 fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
     let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
@@ -168,7 +180,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
         let mut hgt = v.height_m[0]
             + (v.height_m[1] - v.height_m[0])
                 * ((hgt_n(x, y) - h_lo) / (h_hi - h_lo)).clamp(0.0, 1.0);
-        hgt *= smoothstep(q_gap, q_gap + 0.03, gap_n(x, y));
+        hgt *= above_quantile(q_gap, 0.0, 0.03, gap_n(x, y));
         if m == 3 {
             hgt = 0.0;
         } else if m == 2 {
@@ -193,7 +205,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
         if inside_obstacle(x, y) {
             hgt = 0.0;
         }
-        let dry = 1.0 - smoothstep(q_dry - 0.03, q_dry + 0.03, dry_n(x, y));
+        let dry = 1.0 - above_quantile(q_dry, -0.03, 0.03, dry_n(x, y));
         [hgt as f32, den as f32, bush as f32, dry as f32]
     };
     let mut lrng = Rng::new(seed ^ 0x1ea0);
