@@ -2,6 +2,10 @@
 //! dedicated DDA (with and without the per-camera ray table and surface preparation) and the
 //! peer, parry3d 0.31's `HeightField::cast_local_ray`, on the same rays (rayon over rows for
 //! both). Run: `cargo bench -p spf-project --bench raycast`.
+//!
+//! On a shared machine wall-clock times swing with the load; `SPF_CPU_TIME=1 cargo bench -p
+//! spf-project --bench raycast` instead prints the CPU time per image on one rayon thread
+//! (from `/proc/thread-self/stat`, 10 ms ticks, averaged over 10–40 images) and exits.
 
 mod common;
 

@@ -54,6 +54,15 @@
 //! ground instead of stopping, (iii) tests both triangles of every cell on the path with no
 //! height bounds, and (iv) would make a physics library a runtime dependency of label
 //! generation. parry3d is a dev-dependency only (tests and the benchmark peer).
+//!
+//! # Cost
+//!
+//! `benches/raycast.rs` (540×720 equidistant image, 20 m × 20 m map at 0.1 m, 388 800 rays, 2
+//! shared cores under load 3–5): about 50 ms per image with prepared rays and surface
+//! (≈ 36 ms CPU on one thread, ≈ 90 ns per ray), 5–6× faster than parry3d's `HeightField` on
+//! the same rays (≈ 280 ms; 230 ms CPU), with identical hit/miss decisions and ranges within
+//! 2e-4 m (parry is `f32`). Building the per-camera ray table ([`PixelRays`]) costs ≈ 30 ms
+//! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 5 ms.
 
 /// Back-projection of range images to points.
 pub mod backproject;

@@ -18,8 +18,8 @@ pub struct RangeImageConfig {
     /// the camera (along the optical axis, notes A7); spf uses the range so that the test means
     /// the same for a fisheye looking sideways.
     pub min_range_m: f64,
-    /// Points with at most this many input points per rayon task (throughput knob only; the
-    /// result does not depend on it).
+    /// Minimum number of points per rayon task (a throughput knob only: the result does not
+    /// depend on it). Default 8192.
     pub chunk_points: usize,
 }
 
