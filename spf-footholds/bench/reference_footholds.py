@@ -89,7 +89,8 @@ def main():
     ours_json = args.out_dir / "ours.json"
     if ours_json.exists():
         ours_t = json.loads(ours_json.read_text())
-        for name in ["reference_mode", "reference_mode_into", "paper_rule", "paper_rule_into"]:
+        for name in ["reference_mode", "reference_mode_into", "reference_mode_indices",
+                     "paper_rule", "paper_rule_into", "paper_rule_indices"]:
             summary[f"rust_{name}_cpu_s"] = ours_t[f"{name}_cpu_s"]
             summary[f"rust_{name}_wall_s"] = ours_t[f"{name}_wall_s"]
             summary[f"ratio_cpu_python_over_rust_{name}"] = best_cpu / ours_t[f"{name}_cpu_s"]

@@ -7,6 +7,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use spf_footholds::synthetic::{SyntheticTrotConfig, synthetic_trot};
 use spf_footholds::{
     FootholdConfig, ReferenceFootholdConfig, detect_footholds, detect_footholds_reference,
+    foothold_indices_into, reference_foothold_indices_into,
 };
 
 fn bench(c: &mut Criterion) {
@@ -36,6 +37,25 @@ fn bench(c: &mut Criterion) {
                         .len()
                 })
                 .sum::<usize>()
+        })
+    });
+    // Index-only variants into reused buffers: what the detectors cost without materialising
+    // 48-byte `Foothold`s (the reference mode emits ~490 000 of them here).
+    let mut buffers: Vec<Vec<usize>> = vec![Vec::new(); 4];
+    group.bench_function("paper_rule_indices", |b| {
+        b.iter(|| {
+            for (f, buf) in feet.iter().zip(&mut buffers) {
+                foothold_indices_into(f, &paper, buf).expect("valid");
+            }
+            buffers.iter().map(Vec::len).sum::<usize>()
+        })
+    });
+    group.bench_function("reference_mode_indices", |b| {
+        b.iter(|| {
+            for (f, buf) in feet.iter().zip(&mut buffers) {
+                reference_foothold_indices_into(f, &reference, buf).expect("long enough");
+            }
+            buffers.iter().map(Vec::len).sum::<usize>()
         })
     });
     group.finish();

@@ -10,7 +10,8 @@
 //! round-trip decimal, so Python reads the exact f64 values).
 //! `OUT_DIR/ours_reference.csv`: `leg, index` of every reference-mode contact, in output order.
 //! `OUT_DIR/ours.json`: best-of-20 wall and thread-CPU time of both modes on all four feet, s,
-//! with the allocating API and with the buffer-reusing `*_into` API (Linux x86-64/aarch64).
+//! with the allocating API, the buffer-reusing `*_into` API and the index-only API
+//! (Linux x86-64/aarch64).
 
 use std::io::Write;
 use std::time::Instant;
@@ -19,6 +20,7 @@ use spf_footholds::synthetic::{SyntheticTrotConfig, synthetic_trot};
 use spf_footholds::{
     Foothold, FootholdConfig, Leg, ReferenceFootholdConfig, detect_footholds,
     detect_footholds_into, detect_footholds_reference, detect_footholds_reference_into,
+    foothold_indices_into, reference_foothold_indices_into,
 };
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -53,8 +55,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let paper = FootholdConfig::default();
     // Best of 20 runs over all four feet: wall time and this thread's CPU time (the machine is
     // shared, so CPU time is the fairer figure), allocating API and buffer-reusing `_into` API.
-    let mut wall = [f64::INFINITY; 4]; // reference, paper, reference_into, paper_into
-    let mut cpu = [f64::INFINITY; 4];
+    let mut wall = [f64::INFINITY; 6]; // see `names` below
+    let mut cpu = [f64::INFINITY; 6];
+    let mut index_buffers: Vec<Vec<usize>> = vec![Vec::new(); 4];
     let mut contacts = Vec::new();
     let mut buffers: Vec<Vec<Foothold>> = vec![Vec::new(); 4];
     for _ in 0..20 {
@@ -86,6 +89,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         record(3, t);
         std::hint::black_box(&buffers);
+        let t = (Instant::now(), thread_cpu_s());
+        for (f, buf) in feet.iter().zip(&mut index_buffers) {
+            reference_foothold_indices_into(f, &reference, buf)?;
+        }
+        record(4, t);
+        let t = (Instant::now(), thread_cpu_s());
+        for (f, buf) in feet.iter().zip(&mut index_buffers) {
+            foothold_indices_into(f, &paper, buf)?;
+        }
+        record(5, t);
+        std::hint::black_box(&index_buffers);
     }
     let mut list = std::io::BufWriter::new(std::fs::File::create(out.join("ours_reference.csv"))?);
     writeln!(list, "leg,index")?;
@@ -101,6 +115,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "paper_rule",
         "reference_mode_into",
         "paper_rule_into",
+        "reference_mode_indices",
+        "paper_rule_indices",
     ];
     let mut json = format!(
         "{{\"samples_per_foot\": {}, \"reference_contacts\": {total}",

@@ -21,14 +21,14 @@
 //!
 //! Windows are durations, so the result does not depend on the joint-state rate, and irregular
 //! stamps or dropped samples are handled. Cost: O(N) per foot (a running sum for `mean_S`, one
-//! pairwise sum per block for `mean_B`, monotonic queues for the range).
+//! pairwise sum per block for `mean_B`, a two-stack sliding-extrema queue for the range).
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
 use serde::{Deserialize, Serialize};
 use spf_types::Stamp;
 
-use crate::window::{MonotonicExtrema, numpy_mean_z};
+use crate::window::{SlidingExtrema, numpy_mean_z};
 use crate::{FootTrajectory, FootholdError, Leg, Result};
 
 /// One foot sample classified as in ground contact.
@@ -128,15 +128,49 @@ pub fn detect_footholds_into(
     config: &FootholdConfig,
     out: &mut Vec<Foothold>,
 ) -> Result<()> {
-    config.validate()?;
     out.clear();
+    let (points, stamps, leg) = (
+        trajectory.points_odom(),
+        trajectory.stamps(),
+        trajectory.leg(),
+    );
+    scan_paper(trajectory, config, |i| {
+        out.push(Foothold {
+            leg,
+            index: i,
+            stamp: stamps[i],
+            position_odom: points[i],
+        })
+    })
+}
+
+/// The paper's foothold samples as trajectory indices only (`out` cleared first), for callers
+/// that need no positions (evaluation, masks) — 8 bytes per sample instead of a [`Foothold`].
+///
+/// # Errors
+/// As [`detect_footholds`].
+pub fn foothold_indices_into(
+    trajectory: &FootTrajectory,
+    config: &FootholdConfig,
+    out: &mut Vec<usize>,
+) -> Result<()> {
+    out.clear();
+    scan_paper(trajectory, config, |i| out.push(i))
+}
+
+/// The paper rule; calls `emit(i)` for every foothold sample in order.
+fn scan_paper(
+    trajectory: &FootTrajectory,
+    config: &FootholdConfig,
+    mut emit: impl FnMut(usize),
+) -> Result<()> {
+    config.validate()?;
     let n = trajectory.len();
     if n == 0 {
         return Ok(());
     }
     let stamps = trajectory.stamps();
     let points = trajectory.points_odom();
-    let leg = trajectory.leg();
     let blocks = big_window_blocks(stamps, points, config.big_window_ns());
 
     let half = config.half_short_window_ns();
@@ -146,7 +180,7 @@ pub fn detect_footholds_into(
     const RESUM: usize = 4096;
     let z0 = points[0][2];
     let mut sum = 0.0;
-    let mut extrema = MonotonicExtrema::default();
+    let mut extrema = SlidingExtrema::default();
     let (mut lo, mut next) = (0usize, 0usize); // window = [lo, next)
     let mut block = 0;
     for i in 0..n {
@@ -178,12 +212,7 @@ pub fn detect_footholds_into(
         if sum <= (blocks[block].1 - z0) * (next - lo) as f64
             && max_s - min_s <= config.range_threshold_m
         {
-            out.push(Foothold {
-                leg,
-                index: i,
-                stamp: stamps[i],
-                position_odom: points[i],
-            });
+            emit(i);
         }
     }
     Ok(())
@@ -206,7 +235,11 @@ pub(crate) fn big_window_blocks(
         let k = (stamps[start].ns() - t0) / big_ns;
         last_block_start_ns = t0 + k * big_ns;
         let block_end_ns = last_block_start_ns + big_ns;
-        let end = start + stamps[start..].partition_point(|t| t.ns() < block_end_ns);
+        // Linear scan (sequential memory access; O(N) over all blocks).
+        let mut end = start;
+        while end < n && stamps[end].ns() < block_end_ns {
+            end += 1;
+        }
         blocks.push((end, numpy_mean_z(&points[start..end], &mut scratch)));
         start = end;
     }
@@ -223,7 +256,7 @@ mod tests {
     use crate::synthetic::{SyntheticTrotConfig, synthetic_trot};
 
     /// The paper rule written out directly, O(N·W): for every sample, scan for its block and its
-    /// short window. Independent of the O(N) code's pointers, queues and running sum.
+    /// short window. Independent of the O(N) code's pointers, two-stack queue and running sum.
     fn brute_force(traj: &FootTrajectory, cfg: &FootholdConfig) -> Vec<usize> {
         let t: Vec<i64> = traj.stamps().iter().map(|s| s.ns()).collect();
         let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();
@@ -300,6 +333,9 @@ mod tests {
                 let fast = detect_footholds(traj, cfg).unwrap();
                 let slow = brute_force(traj, cfg);
                 assert_eq!(indices(&fast), slow, "{:?} {cfg:?}", traj.leg());
+                let mut only = vec![usize::MAX]; // cleared by the call
+                foothold_indices_into(traj, cfg, &mut only).unwrap();
+                assert_eq!(only, slow);
                 total += slow.len();
             }
         }

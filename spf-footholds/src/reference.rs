@@ -21,6 +21,12 @@
 //! per passing test. The authors' code crashes on trajectories shorter than `B + 2` samples
 //! (no reference yet); here that is [`FootholdError::TooShortForReference`].
 //!
+//! This crate's trajectories hold contact points (sphere centre − radius in world z), while the
+//! authors ran the rule on the URDF `*_FOOT` frame, 0.0225 m below the sphere centre along the
+//! shank (notes A1): 7.5 mm higher for a vertical shank, varying by a few mm with its tilt. The
+//! rule ignores a constant offset; "exactly the reference's contacts" holds for the same input
+//! heights (checked against the Python peer in `bench/`).
+//!
 //! The small-window extrema come from a streaming van Herk / Gil-Werman pass, each block mean
 //! from numpy's pairwise summation (so it equals the authors' `np.mean` bit for bit): O(N) time,
 //! O(window) scratch memory.
@@ -106,8 +112,44 @@ pub fn detect_footholds_reference_into(
     config: &ReferenceFootholdConfig,
     out: &mut Vec<Foothold>,
 ) -> Result<()> {
-    config.validate()?;
     out.clear();
+    let (points, stamps, leg) = (
+        trajectory.points_odom(),
+        trajectory.stamps(),
+        trajectory.leg(),
+    );
+    scan_reference(trajectory, config, |s| {
+        out.push(Foothold {
+            leg,
+            index: s,
+            stamp: stamps[s],
+            position_odom: points[s],
+        })
+    })
+}
+
+/// The reference contacts as trajectory sample indices only (`out` cleared first; same order
+/// and duplicates as [`detect_footholds_reference`]), for callers that need no positions
+/// (evaluation, counting) — 8 bytes per contact instead of a [`Foothold`].
+///
+/// # Errors
+/// As [`detect_footholds_reference`].
+pub fn reference_foothold_indices_into(
+    trajectory: &FootTrajectory,
+    config: &ReferenceFootholdConfig,
+    out: &mut Vec<usize>,
+) -> Result<()> {
+    out.clear();
+    scan_reference(trajectory, config, |s| out.push(s))
+}
+
+/// The reference loop; calls `emit(s)` for every contact in output order.
+fn scan_reference(
+    trajectory: &FootTrajectory,
+    config: &ReferenceFootholdConfig,
+    mut emit: impl FnMut(usize),
+) -> Result<()> {
+    config.validate()?;
     let n = trajectory.len();
     let (big, small) = (config.big_window_samples, config.small_window_samples);
     if n < big + 2 {
@@ -121,8 +163,6 @@ pub fn detect_footholds_reference_into(
         return Ok(());
     };
     let points = trajectory.points_odom();
-    let stamps = trajectory.stamps();
-    let leg = trajectory.leg();
     let threshold = config.range_threshold_m;
     let mut scratch = Vec::with_capacity(big);
     let mut block_mean = |k: usize| -> Option<f64> {
@@ -142,23 +182,13 @@ pub fn detect_footholds_reference_into(
                 next_boundary_in = big;
                 // Boundary sample: last of block k − 1's loop, then first of block k's.
                 if range_ok && min < reference {
-                    out.push(Foothold {
-                        leg,
-                        index: s,
-                        stamp: stamps[s],
-                        position_odom: points[s],
-                    });
+                    emit(s);
                 }
                 reference = block_mean(s / big).unwrap_or(reference);
             }
             next_boundary_in -= 1;
             if range_ok && min < reference {
-                out.push(Foothold {
-                    leg,
-                    index: s,
-                    stamp: stamps[s],
-                    position_odom: points[s],
-                });
+                emit(s);
             }
         }
     }
@@ -230,6 +260,9 @@ mod tests {
                     .collect();
                 let slow = brute_force(&z, &cfg);
                 assert_eq!(fast, slow, "{:?} n = {n}", traj.leg());
+                let mut only = vec![usize::MAX]; // cleared by the call
+                reference_foothold_indices_into(&cut, &cfg, &mut only).unwrap();
+                assert_eq!(only, slow);
                 duplicates += fast.windows(2).filter(|w| w[0] == w[1]).count();
             }
         }

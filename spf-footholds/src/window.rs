@@ -123,69 +123,75 @@ fn max(a: f64, b: f64) -> f64 {
     if b > a { b } else { a }
 }
 
-/// Running minimum and maximum over a window of samples whose ends only move forward
-/// (monotonic queues of `(index, value)`; amortised O(1) per push/pop).
+/// Running minimum and maximum over a window of consecutive samples `[start, end)` whose ends
+/// only move forward: the two-stack queue (a dynamic van Herk / Gil-Werman). New samples go on a
+/// back stack with running extrema; when the front runs empty, the back stack is flipped onto it
+/// as suffix extrema in one branch-free pass. Each sample is pushed, flipped and popped once:
+/// amortised O(1), and — unlike monotonic deques — no branches that depend on the data, which
+/// matters on noisy foot heights.
 #[derive(Debug, Default)]
-pub(crate) struct MonotonicExtrema {
-    /// Decreasing values: front is the window maximum.
-    max: MonotonicQueue,
-    /// Increasing values: front is the window minimum.
-    min: MonotonicQueue,
+pub(crate) struct SlidingExtrema {
+    /// Index of the oldest sample in the window.
+    start: usize,
+    /// One past the newest sample.
+    end: usize,
+    /// Values pushed since the last flip, oldest first.
+    back: Vec<f64>,
+    back_min: f64,
+    back_max: f64,
+    /// `(min, max)` of each front sample and everything newer in the front, newest first
+    /// (so the oldest sample, the next to leave, is at the end).
+    front: Vec<(f64, f64)>,
 }
 
-impl MonotonicExtrema {
-    /// Adds sample `i` with value `v` (`i` larger than every index pushed before).
+impl SlidingExtrema {
+    /// Adds sample `i` with value `v`; `i` must be the next index (`end` of the window).
     #[inline]
     pub(crate) fn push(&mut self, i: usize, v: f64) {
-        self.max.push(i, v, |back, v| back <= v);
-        self.min.push(i, v, |back, v| back >= v);
+        debug_assert_eq!(i, self.end);
+        if self.back.is_empty() {
+            self.back_min = v;
+            self.back_max = v;
+        } else {
+            self.back_min = min(self.back_min, v);
+            self.back_max = max(self.back_max, v);
+        }
+        self.back.push(v);
+        self.end = i + 1;
     }
 
-    /// Drops samples with index `< lo`.
+    /// Drops samples with index `< lo` (`lo ≤ end`).
     #[inline]
     pub(crate) fn advance_start(&mut self, lo: usize) {
-        self.max.advance_start(lo);
-        self.min.advance_start(lo);
+        while self.start < lo {
+            if self.front.is_empty() {
+                self.flip();
+            }
+            self.front.pop();
+            self.start += 1;
+        }
+    }
+
+    #[cold]
+    fn flip(&mut self) {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &v in self.back.iter().rev() {
+            lo = min(lo, v);
+            hi = max(hi, v);
+            self.front.push((lo, hi));
+        }
+        self.back.clear();
     }
 
     /// `(min, max)` of the current window, `None` when it is empty.
     #[inline]
     pub(crate) fn extrema(&self) -> Option<(f64, f64)> {
-        Some((self.min.front()?, self.max.front()?))
-    }
-}
-
-/// A queue that only pops at the back (dominated entries) and the front (expired entries):
-/// a `Vec` plus a moving head, compacted when the dead prefix dominates.
-#[derive(Debug, Default)]
-struct MonotonicQueue {
-    buf: Vec<(usize, f64)>,
-    head: usize,
-}
-
-impl MonotonicQueue {
-    #[inline]
-    fn push(&mut self, i: usize, v: f64, dominated: impl Fn(f64, f64) -> bool) {
-        while self.buf.len() > self.head && dominated(self.buf[self.buf.len() - 1].1, v) {
-            self.buf.pop();
+        match (self.front.last(), self.back.is_empty()) {
+            (Some(&(lo, hi)), true) => Some((lo, hi)),
+            (Some(&(lo, hi)), false) => Some((min(lo, self.back_min), max(hi, self.back_max))),
+            (None, false) => Some((self.back_min, self.back_max)),
+            (None, true) => None,
         }
-        self.buf.push((i, v));
-    }
-
-    #[inline]
-    fn advance_start(&mut self, lo: usize) {
-        while self.head < self.buf.len() && self.buf[self.head].0 < lo {
-            self.head += 1;
-        }
-        if self.head >= 256 && 2 * self.head >= self.buf.len() {
-            self.buf.drain(..self.head);
-            self.head = 0;
-        }
-    }
-
-    #[inline]
-    fn front(&self) -> Option<f64> {
-        self.buf.get(self.head).map(|e| e.1)
     }
 }
 
@@ -258,9 +264,9 @@ mod tests {
     }
 
     #[test]
-    fn monotonic_deques_track_a_moving_window() {
+    fn two_stack_queue_tracks_a_moving_window() {
         let values: Vec<f64> = (0..60).map(|i| ((i * 13 % 17) as f64) - 8.0).collect();
-        let mut ext = MonotonicExtrema::default();
+        let mut ext = SlidingExtrema::default();
         let (mut lo, mut hi) = (0, 0);
         ext.push(0, values[0]);
         for step in 0..100 {
