@@ -229,7 +229,6 @@ pub(crate) fn big_window_blocks(
     let t0 = stamps[0].ns();
     let mut blocks: Vec<(usize, f64)> = Vec::new();
     let mut last_block_start_ns = t0;
-    let mut scratch = Vec::new();
     let mut start = 0;
     while start < n {
         let k = (stamps[start].ns() - t0) / big_ns;
@@ -240,7 +239,7 @@ pub(crate) fn big_window_blocks(
         while end < n && stamps[end].ns() < block_end_ns {
             end += 1;
         }
-        blocks.push((end, numpy_mean_z(&points[start..end], &mut scratch)));
+        blocks.push((end, numpy_mean_z(&points[start..end])));
         start = end;
     }
     let last = blocks.len() - 1;

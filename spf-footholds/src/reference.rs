@@ -164,10 +164,9 @@ fn scan_reference(
     };
     let points = trajectory.points_odom();
     let threshold = config.range_threshold_m;
-    let mut scratch = Vec::with_capacity(big);
-    let mut block_mean = |k: usize| -> Option<f64> {
+    let block_mean = |k: usize| -> Option<f64> {
         let first = big * k;
-        (first + big < n - 1).then(|| numpy_mean_z(&points[first..first + big], &mut scratch))
+        (first + big < n - 1).then(|| numpy_mean_z(&points[first..first + big]))
     };
     // Reference of big window k = s / big (block 0's exists because n ≥ big + 2).
     let mut reference = block_mean(0).unwrap_or(f64::NAN);

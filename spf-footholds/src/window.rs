@@ -68,47 +68,54 @@ impl<'a> FixedWindowExtrema<'a> {
     }
 }
 
+/// [`pairwise_sum_by`] over a slice (tests and the reference brute force).
+#[cfg(test)]
+pub(crate) fn numpy_pairwise_sum(values: &[f64]) -> f64 {
+    pairwise_sum_by(0, values.len(), &|i| values[i])
+}
+
 /// numpy's `pairwise_sum` for float64 (`numpy/_core/src/umath/loops_utils.h.src`): blocks of
 /// ≤ 128 summed with 8 interleaved accumulators, longer runs split in two at a multiple of 8.
 /// `np.mean(x)` of a float64 array is exactly `(0.0 + pairwise_sum(x)) / len` (checked against
-/// numpy 2.4 by the fixture `tests/fixtures/numpy_mean.txt`), so the reference mode's big-window mean matches the
-/// authors' `np.mean` bit for bit. It is also faster and more accurate than a sequential sum.
-pub(crate) fn numpy_pairwise_sum(values: &[f64]) -> f64 {
-    let n = values.len();
+/// numpy 2.4 by the fixture `tests/fixtures/numpy_mean.txt`), so the reference mode's
+/// big-window mean matches the authors' `np.mean` bit for bit. It is also faster and more accurate than a sequential sum.
+///
+/// Sums `value(start) .. value(start + n − 1)` without materialising the values.
+fn pairwise_sum_by(start: usize, n: usize, value: &impl Fn(usize) -> f64) -> f64 {
     if n < 8 {
         let mut res = 0.0;
-        for &v in values {
-            res += v;
+        for i in start..start + n {
+            res += value(i);
         }
         res
     } else if n <= 128 {
         let mut r = [0.0; 8];
-        r.copy_from_slice(&values[..8]);
+        for (j, slot) in r.iter_mut().enumerate() {
+            *slot = value(start + j);
+        }
         let full = n - n % 8;
         let mut i = 8;
         while i < full {
-            for j in 0..8 {
-                r[j] += values[i + j];
+            for (j, slot) in r.iter_mut().enumerate() {
+                *slot += value(start + i + j);
             }
             i += 8;
         }
         let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        for &v in &values[full..] {
-            res += v;
+        for i in start + full..start + n {
+            res += value(i);
         }
         res
     } else {
         let mut n2 = n / 2;
         n2 -= n2 % 8;
-        numpy_pairwise_sum(&values[..n2]) + numpy_pairwise_sum(&values[n2..])
+        pairwise_sum_by(start, n2, value) + pairwise_sum_by(start + n2, n - n2, value)
     }
 }
 
-/// `np.mean` of the z coordinates of `points` (see [`numpy_pairwise_sum`]); `buf` is scratch.
-pub(crate) fn numpy_mean_z(points: &[[f64; 3]], buf: &mut Vec<f64>) -> f64 {
-    buf.clear();
-    buf.extend(points.iter().map(|p| p[2]));
-    (0.0 + numpy_pairwise_sum(buf)) / points.len() as f64
+/// `np.mean` of the z coordinates of `points` (see [`pairwise_sum_by`]).
+pub(crate) fn numpy_mean_z(points: &[[f64; 3]]) -> f64 {
+    (0.0 + pairwise_sum_by(0, points.len(), &|i| points[i][2])) / points.len() as f64
 }
 
 /// `a.min(b)` for non-NaN inputs, as a single `minsd` (the callers' values are validated finite).
@@ -232,14 +239,13 @@ mod tests {
         // Fixture from tests/fixtures/make_numpy_mean.py: `n np.mean(z) z...` per line.
         let text = include_str!("../tests/fixtures/numpy_mean.txt");
         let (mut cases, mut sequential_differs) = (0, 0);
-        let mut buf = Vec::new();
         for line in text.lines().filter(|l| !l.starts_with('#')) {
             let nums: Vec<f64> = line.split(' ').map(|t| t.parse().expect("float")).collect();
             let (n, expected, z) = (nums[0] as usize, nums[1], &nums[2..]);
             assert_eq!(z.len(), n);
             let points: Vec<[f64; 3]> = z.iter().map(|&v| [0.0, 0.0, v]).collect();
             assert_eq!(
-                numpy_mean_z(&points, &mut buf).to_bits(),
+                numpy_mean_z(&points).to_bits(),
                 expected.to_bits(),
                 "n = {n}"
             );
