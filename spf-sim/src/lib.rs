@@ -9,7 +9,22 @@
 //!
 //! Frames and units: `odom` (world, z up), `base` (x forward, z up), `camera_optical` (x right,
 //! y down, z forward), `lidar` (z along the dome axis); transforms are `target_from_source`;
-//! metres, seconds, radians.
+//! metres, seconds, radians. Simulation time `t_s` is seconds since the start; every message is
+//! stamped `SimConfig::start_stamp_ns + t_s`.
+//!
+//! Ground truth conventions:
+//! - camera pixel (col, row) is the ray through image point (col, row) of the `equidistant`
+//!   model (integer coordinates are pixel centres);
+//! - `CameraFrame::gt_range_m`: Euclidean range from the camera centre along the pixel ray to
+//!   the support surface or a rigid obstacle, vegetation ignored, **NaN** for sky;
+//! - `CameraFrame::gt_class`: **0** rigid obstacle, **1** support surface, **255** sky;
+//! - LiDAR clouds are organised (row = beam, column = azimuth), NaN for no return, channel
+//!   `intensity`; `LidarScan::class` gives 0 rigid, 1 support, 2 vegetation, 255 none;
+//! - `RobotState::feet_world` are foot-sphere centres (what `spf_footholds::LegModel` FK gives);
+//!   `soles_world` (centre − foot radius in z) lie exactly on the support surface in stance.
+//!
+//! Grass is calibrated so that raw LiDAR against the true support surface (paper Table I
+//! protocol, pixels within 5 m) errs by 0.5–0.8 m RMSE on `meadow`, `hillside` and `forest`.
 //!
 //! ```
 //! use spf_sim::{World, WorldDesc, world::desc::PathDesc};

@@ -114,7 +114,7 @@ impl RenderJob<'_> {
                         blade_far.max(start),
                         t_opaque,
                         tau,
-                        0.15,
+                        0.25,
                     )
                 })?
             })

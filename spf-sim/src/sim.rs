@@ -3,7 +3,9 @@
 
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
-use spf_types::{CameraInfo, GridMap, Isometry, PointCloud, Stamp, StampedTransform};
+use spf_types::{
+    CameraInfo, GridMap, Isometry, JointState, Odometry, PointCloud, Stamp, StampedTransform,
+};
 
 use crate::camera::{CameraConfig, FisheyeCamera, base_from_camera_optical};
 use crate::error::{Result, SimError, check_positive};
@@ -28,7 +30,7 @@ pub struct SimConfig {
     pub lidar: LidarConfig,
     /// Trot.
     pub gait: GaitConfig,
-    /// Frame ids of the world and the base.
+    /// Frame id of the world.
     pub odom_frame: String,
     /// Frame id of the base.
     pub base_frame: String,
@@ -111,6 +113,44 @@ impl Simulation {
     /// Robot state at `t_s` (base pose and twist, feet, contacts, joint angles).
     pub fn robot_state(&self, t_s: f64) -> RobotState {
         self.gait.state(&self.world, t_s)
+    }
+
+    /// `sensor_msgs/JointState` at `t_s`: the 12 leg joints (`spf_footholds::JOINT_NAMES`
+    /// order) from the analytic IK, velocities by central differences over ±1 ms; `None` when a
+    /// foot is out of reach at `t_s` or `t_s ± 1 ms`.
+    pub fn joint_state(&self, t_s: f64) -> Option<JointState> {
+        let h = 1e-3;
+        let q = self.robot_state(t_s).joint_positions?;
+        let (qa, qb) = (
+            self.robot_state(t_s - h).joint_positions?,
+            self.robot_state(t_s + h).joint_positions?,
+        );
+        Some(JointState {
+            stamp: self.stamp(t_s),
+            names: spf_footholds::JOINT_NAMES
+                .iter()
+                .map(|n| (*n).to_owned())
+                .collect(),
+            position: q.to_vec(),
+            velocity: (0..12).map(|k| (qb[k] - qa[k]) / (2.0 * h)).collect(),
+            effort: Vec::new(),
+        })
+    }
+
+    /// `nav_msgs/Odometry` at `t_s`: the true base pose in `odom` and its twist in `base`
+    /// (zero covariances: ground truth).
+    pub fn odometry(&self, t_s: f64) -> Odometry {
+        let st = self.robot_state(t_s);
+        Odometry {
+            stamp: self.stamp(t_s),
+            frame_id: self.cfg.odom_frame.clone(),
+            child_frame_id: self.cfg.base_frame.clone(),
+            pose: st.odom_from_base,
+            pose_covariance: [0.0; 36],
+            linear_velocity: st.linear_velocity_base,
+            angular_velocity: st.angular_velocity_base,
+            twist_covariance: [0.0; 36],
+        }
     }
 
     /// `odom_from_base` at `t_s`.

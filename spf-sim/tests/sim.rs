@@ -296,3 +296,26 @@ fn support_gridmap_samples_the_true_surface() {
             .is_err()
     );
 }
+
+#[test]
+fn joint_state_and_odometry_follow_the_trot() {
+    let sim = small_sim("meadow", 8);
+    let js = sim.joint_state(2.5).expect("reachable");
+    assert_eq!(js.names.len(), 12);
+    assert_eq!(js.names[0], "LF_HAA");
+    assert!(js.velocity.iter().all(|v| v.is_finite()));
+    let odo = sim.odometry(2.5);
+    assert_eq!(odo.pose, sim.robot_state(2.5).odom_from_base);
+    // The base moves forward at the path speed, 0.3..0.8 m/s, plus the gait's small bob/sway.
+    let v = odo.linear_velocity;
+    assert!((0.25..0.85).contains(&v[0]) && v[1].abs() < 0.1, "{v:?}");
+    // Contacts alternate in diagonal pairs over one gait cycle.
+    let (mut lf_rh, mut rf_lh) = (false, false);
+    for k in 0..16 {
+        let c = sim.robot_state(2.0 + 0.05 * k as f64).contact;
+        assert_eq!(c[0], c[3], "LF and RH move together");
+        lf_rh |= !c[0] && c[1];
+        rf_lh |= c[0] && !c[1];
+    }
+    assert!(lf_rh && rf_lh);
+}

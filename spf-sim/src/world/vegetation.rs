@@ -394,17 +394,23 @@ impl Vegetation {
                         }
                     }
                     let h = hash2(self.seed, ci as i64, cj as i64);
+                    // Density and height from the canopy state under the ray nearby (fields vary over metres).
+                    let vs = s_ray;
+                    if unit_f64(mix64(h ^ 2)) >= vs.density || vs.height_m <= 1e-3 {
+                        return false;
+                    }
+                    // Quick reject: the ray passes above this blade's tip (the common case high in the
+                    // canopy, where few blades reach); 2 cm covers the ground's change across a cell.
+                    let hb = (0.5 + 0.5 * unit_f64(mix64(h ^ 3))) * vs.height_m;
+                    if (o.z + d.z * t0).min(o.z + d.z * t1) > g_ray + hb + 0.02 {
+                        return false;
+                    }
                     // Blade axis in the sheared frame, jittered in the cell's central half.
                     let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * unit_f64(h)) * s;
                     let by = corner[1] + (cj as f64 + 0.25 + 0.5 * unit_f64(mix64(h ^ 1))) * s;
                     // Its base on the ground: base = b + L·ground(base), with the ground height under
                     // the ray nearby (the lean offset error is L·Δg, sub-millimetre here).
                     let (wx, wy) = (bx + lx * g_ray, by + ly * g_ray);
-                    // Density and height from the canopy state under the ray nearby (fields vary over metres).
-                    let vs = s_ray;
-                    if unit_f64(mix64(h ^ 2)) >= vs.density || vs.height_m <= 1e-3 {
-                        return false;
-                    }
                     // Cone tracing: widen by half the pixel footprint at this distance.
                     let r = self.blade_radius_m;
                     let r_eff = r + 0.5 * footprint_per_m * t0.max(0.0);
@@ -418,7 +424,7 @@ impl Vegetation {
                     let sq = disc.sqrt();
                     let (ta, tb) = ((-b - sq) / a, (-b + sq) / a);
                     let gb = ground.height(wx, wy);
-                    let top = gb + (0.5 + 0.5 * unit_f64(mix64(h ^ 3))) * vs.height_m;
+                    let top = gb + hb;
                     // Interval of t inside the chord, the cell and the blade's height span.
                     let (mut lo, mut hi) = (ta.max(t0), tb.min(t1));
                     if d.z.abs() > 1e-12 {
