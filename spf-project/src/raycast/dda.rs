@@ -153,18 +153,17 @@ impl SupportSurface {
         ta: f64,
         tb: f64,
     ) -> Option<QuadOutcome> {
+        let [q_min, q_max] = self.quad_bounds[qy * (self.cols - 1) + qx];
+        if q_min.is_nan() {
+            return Some(QuadOutcome::Unknown(ta));
+        }
+        let (lo, hi) = ray.z_range(ta, tb);
+        if hi < f64::from(q_min) - BOUND_PAD_M || lo > f64::from(q_max) + BOUND_PAD_M {
+            return None;
+        }
         let i = qy * self.cols + qx;
         let e = &self.elevation_m;
         let h = [e[i], e[i + 1], e[i + self.cols], e[i + self.cols + 1]];
-        if !h.iter().all(|v| v.is_finite()) {
-            return Some(QuadOutcome::Unknown(ta));
-        }
-        let q_min = min(min(h[0].into(), h[1].into()), min(h[2].into(), h[3].into()));
-        let q_max = max(max(h[0].into(), h[1].into()), max(h[2].into(), h[3].into()));
-        let (lo, hi) = ray.z_range(ta, tb);
-        if hi < q_min - BOUND_PAD_M || lo > q_max + BOUND_PAD_M {
-            return None;
-        }
         let h = h.map(f64::from);
         intersect_quad(h, ray, qx as f64, qy as f64, ta, tb).map(QuadOutcome::Hit)
     }

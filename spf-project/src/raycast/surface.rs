@@ -54,6 +54,9 @@ pub struct SupportSurface {
     pub(crate) block_rows: usize,
     /// Block bounds, row-major.
     pub(crate) blocks: Vec<Block>,
+    /// Per quad (row-major, `(rows − 1) × (cols − 1)`): lowest and highest corner height, m;
+    /// NaN for an unknown quad. One load decides whether the quad needs the triangle test.
+    pub(crate) quad_bounds: Vec<[f32; 2]>,
     /// Lowest known height, m (+∞ when nothing is known).
     pub(crate) z_min: f64,
     /// Highest known height, m (−∞ when nothing is known).
@@ -119,6 +122,7 @@ impl SupportSurface {
             has_unknown: false,
         };
         let mut blocks = vec![empty; block_cols * block_rows];
+        let mut quad_bounds = vec![[f32::NAN; 2]; (rows - 1) * (cols - 1)];
         for qr in 0..rows - 1 {
             for qc in 0..cols - 1 {
                 let b = &mut blocks[(qr / BLOCK_QUADS) * block_cols + qc / BLOCK_QUADS];
@@ -130,10 +134,11 @@ impl SupportSurface {
                 ];
                 // `is_finite` also rules out ±∞ heights, which no plane can be built through.
                 if corners.iter().all(|h| h.is_finite()) {
-                    for h in corners {
-                        b.z_min = b.z_min.min(h);
-                        b.z_max = b.z_max.max(h);
-                    }
+                    let lo = corners.iter().copied().fold(f32::INFINITY, f32::min);
+                    let hi = corners.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    quad_bounds[qr * (cols - 1) + qc] = [lo, hi];
+                    b.z_min = b.z_min.min(lo);
+                    b.z_max = b.z_max.max(hi);
                 } else {
                     b.has_unknown = true;
                 }
@@ -156,6 +161,7 @@ impl SupportSurface {
             block_cols,
             block_rows,
             blocks,
+            quad_bounds,
             z_min: f64::from(z_min),
             z_max: f64::from(z_max),
         })
