@@ -31,9 +31,11 @@ impl GridRbf {
 impl Kernel for GridRbf {
     #[inline]
     fn eval(&self, a: &[f64; 2], b: &[f64; 2]) -> f64 {
-        let i = ((a[0] - b[0]) * self.inv_resolution).round() as i64;
-        let j = ((a[1] - b[1]) * self.inv_resolution).round() as i64;
-        let k = (i * i + j * j) as usize;
+        // |offset| rounded to whole cells; `as` truncates (one instruction, unlike `round`), and
+        // saturates for huge offsets, which then miss the table.
+        let i = ((a[0] - b[0]).abs() * self.inv_resolution + 0.5) as u64;
+        let j = ((a[1] - b[1]).abs() * self.inv_resolution + 0.5) as u64;
+        let k = i.saturating_mul(i).saturating_add(j.saturating_mul(j)) as usize;
         match self.table.get(k) {
             Some(&v) => v,
             None => self.rbf.eval(a, b),
