@@ -57,12 +57,13 @@
 //!
 //! # Cost
 //!
-//! `benches/raycast.rs` (540×720 equidistant image, 20 m × 20 m map at 0.1 m, 388 800 rays, 2
-//! shared cores under load 3–5): about 50 ms per image with prepared rays and surface
-//! (≈ 36 ms CPU on one thread, ≈ 90 ns per ray), 5–6× faster than parry3d's `HeightField` on
-//! the same rays (≈ 280 ms; 230 ms CPU), with identical hit/miss decisions and ranges within
-//! 2e-4 m (parry is `f32`). Building the per-camera ray table ([`PixelRays`]) costs ≈ 30 ms
-//! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 5 ms.
+//! `benches/raycast.rs` (540×720 equidistant image, 20 m × 20 m map at 0.1 m, 388 800 rays;
+//! measured on 2 cores shared with other builds, load ≈ 5): 51 ms per image with prepared rays
+//! and surface (7.6 M rays/s; 32 ms CPU on one thread, ≈ 80 ns per ray, so ≈ 16 ms expected on
+//! two idle cores), 5.9× faster than parry3d's `HeightField` on the same rays (299 ms; 200 ms
+//! CPU), with identical hit/miss decisions and ranges within 2e-4 m (parry is `f32`). Building
+//! the per-camera ray table ([`PixelRays`], Newton undistortion per pixel) costs ≈ 30 ms
+//! //! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 4.3 ms.
 
 /// Back-projection of range images to points.
 pub mod backproject;
