@@ -63,7 +63,7 @@
 //! two idle cores), 5.9× faster than parry3d's `HeightField` on the same rays (299 ms; 200 ms
 //! CPU), with identical hit/miss decisions and ranges within 2e-4 m (parry is `f32`). Building
 //! the per-camera ray table ([`PixelRays`], Newton undistortion per pixel) costs ≈ 30 ms
-//! //! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 4.3 ms.
+//! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 4.3 ms.
 
 /// Back-projection of range images to points.
 pub mod backproject;
