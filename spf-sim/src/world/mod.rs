@@ -12,6 +12,7 @@ pub mod path;
 pub mod vegetation;
 
 mod build;
+mod desc_defaults;
 mod obstacle_grid;
 
 use nalgebra::Vector3;
