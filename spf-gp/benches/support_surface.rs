@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use spf_gp::surface::TileAnchor;
-use spf_gp::{SupportSurface, TiledGpConfig};
+use spf_gp::{HyperParameters, SupportSurface, TiledGpConfig};
 
 struct SplitMix64(u64);
 impl SplitMix64 {
@@ -123,7 +123,15 @@ fn bench(c: &mut Criterion) {
         ..TiledGpConfig::default()
     };
     let reference = TiledGpConfig::reference_compat();
-    for (name, cfg) in [("paper", &paper), ("reference", &reference)] {
+    let fitted = TiledGpConfig {
+        hyper_parameters: HyperParameters::FitGlobal,
+        ..paper.clone()
+    };
+    for (name, cfg) in [
+        ("paper", &paper),
+        ("reference", &reference),
+        ("fit_global", &fitted),
+    ] {
         let s = SupportSurface::build(&footholds, cfg).expect("surface");
         eprintln!(
             "{name}: {} footholds, {} occupied cells, {} tiles ({} failed), {} predicted cells, map {}x{}",
@@ -135,6 +143,7 @@ fn bench(c: &mut Criterion) {
             s.map.rows,
             s.map.cols
         );
+        eprintln!("  hyper-parameters: {:?}", s.stats.gp);
         write_map(&format!("ours_{name}.csv"), &s);
     }
     let mut g = c.benchmark_group("support_surface_10min_walk");
@@ -144,6 +153,9 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("reference_compat", |b| {
         b.iter(|| SupportSurface::build(&footholds, &reference).expect("surface"))
+    });
+    g.bench_function("fit_global", |b| {
+        b.iter(|| SupportSurface::build(&footholds, &fitted).expect("surface"))
     });
     g.finish();
 }

@@ -30,9 +30,11 @@ pub struct LogMarginalLikelihood {
 
 /// Settings of the hyper-parameter search.
 ///
-/// Bounds default to the 2022 reference kernel's (reference notes A4: `C` in [1e-3, 1e3],
-/// length scale in [1e-2, 1e2] cells = [1e-3, 10] m at 0.1 m cells) and, for the noise, 1e-8 to
-/// 1 m² (1e-4 to 1 m std).
+/// Bounds default to the 2022 reference kernel's length-scale bounds (reference notes A4:
+/// [1e-2, 1e2] cells = [1e-3, 10] m at 0.1 m cells) and its `C` upper bound 1e3; the signal
+/// variance's lower bound is 1e-6 m² (1 mm std) instead of the reference's 1e-3 m², because
+/// height residuals inside a 1 m tile are often only centimetres (the 10-minute benchmark walk's
+/// fit sat on 1e-3). The noise spans 1e-8 to 1 m² (1e-4 to 1 m std).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HyperFitConfig {
@@ -57,7 +59,7 @@ impl Default for HyperFitConfig {
             max_iters: 50,
             fit_noise: true,
             length_scale_bounds_m: [1e-3, 10.0],
-            signal_variance_bounds_m2: [1e-3, 1e3],
+            signal_variance_bounds_m2: [1e-6, 1e3],
             noise_variance_bounds_m2: [1e-8, 1.0],
             min_cells_per_tile_fit: 11,
         }

@@ -331,3 +331,24 @@ fn bad_configs_are_rejected() {
     }
     assert!(SupportSurface::build(&[], &TiledGpConfig::default()).is_err());
 }
+
+/// Global fitting on a walk whose heights carry uniform noise of ±1 cm (std 0.01/√3 = 5.8 mm):
+/// the fitted noise std lands near it.
+#[test]
+fn global_fit_recovers_the_foothold_noise() -> Result<()> {
+    let mut rng = Lcg(99);
+    let footholds: Vec<[f64; 3]> = walk(400, 13)
+        .into_iter()
+        .map(|[x, y, z]| [x, y, z + 0.01 * (2.0 * rng.next_f64() - 1.0)])
+        .collect();
+    let s = SupportSurface::build(
+        &footholds,
+        &TiledGpConfig {
+            hyper_parameters: HyperParameters::FitGlobal,
+            ..TiledGpConfig::default()
+        },
+    )?;
+    let noise_std = s.stats.gp.noise_variance_m2.sqrt();
+    assert!((0.004..0.008).contains(&noise_std), "{:?}", s.stats.gp);
+    Ok(())
+}
