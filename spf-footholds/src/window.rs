@@ -68,10 +68,11 @@ impl<'a> FixedWindowExtrema<'a> {
     }
 }
 
-/// [`pairwise_sum_by`] over a slice (tests and the reference brute force).
+/// numpy's pairwise sum of a plain slice (tests and the reference brute force).
 #[cfg(test)]
 pub(crate) fn numpy_pairwise_sum(values: &[f64]) -> f64 {
-    pairwise_sum_by(0, values.len(), &|i| values[i])
+    let points: Vec<[f64; 3]> = values.iter().map(|&v| [0.0, 0.0, v]).collect();
+    pairwise_sum_z(&points)
 }
 
 /// numpy's `pairwise_sum` for float64 (`numpy/_core/src/umath/loops_utils.h.src`): blocks of
@@ -80,42 +81,41 @@ pub(crate) fn numpy_pairwise_sum(values: &[f64]) -> f64 {
 /// numpy 2.4 by the fixture `tests/fixtures/numpy_mean.txt`), so the reference mode's
 /// big-window mean matches the authors' `np.mean` bit for bit. It is also faster and more accurate than a sequential sum.
 ///
-/// Sums `value(start) .. value(start + n − 1)` without materialising the values.
-fn pairwise_sum_by(start: usize, n: usize, value: &impl Fn(usize) -> f64) -> f64 {
+/// Sums the z coordinates of `points` in place (no copy of the strided column).
+fn pairwise_sum_z(points: &[[f64; 3]]) -> f64 {
+    let n = points.len();
     if n < 8 {
         let mut res = 0.0;
-        for i in start..start + n {
-            res += value(i);
+        for p in points {
+            res += p[2];
         }
         res
     } else if n <= 128 {
         let mut r = [0.0; 8];
-        for (j, slot) in r.iter_mut().enumerate() {
-            *slot = value(start + j);
+        for (slot, p) in r.iter_mut().zip(&points[..8]) {
+            *slot = p[2];
         }
         let full = n - n % 8;
-        let mut i = 8;
-        while i < full {
-            for (j, slot) in r.iter_mut().enumerate() {
-                *slot += value(start + i + j);
+        for chunk in points[8..full].chunks_exact(8) {
+            for (slot, p) in r.iter_mut().zip(chunk) {
+                *slot += p[2];
             }
-            i += 8;
         }
         let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        for i in start + full..start + n {
-            res += value(i);
+        for p in &points[full..] {
+            res += p[2];
         }
         res
     } else {
         let mut n2 = n / 2;
         n2 -= n2 % 8;
-        pairwise_sum_by(start, n2, value) + pairwise_sum_by(start + n2, n - n2, value)
+        pairwise_sum_z(&points[..n2]) + pairwise_sum_z(&points[n2..])
     }
 }
 
-/// `np.mean` of the z coordinates of `points` (see [`pairwise_sum_by`]).
+/// `np.mean` of the z coordinates of `points` (see [`pairwise_sum_z`]).
 pub(crate) fn numpy_mean_z(points: &[[f64; 3]]) -> f64 {
-    (0.0 + pairwise_sum_by(0, points.len(), &|i| points[i][2])) / points.len() as f64
+    (0.0 + pairwise_sum_z(points)) / points.len() as f64
 }
 
 /// `a.min(b)` for non-NaN inputs, as a single `minsd` (the callers' values are validated finite).
