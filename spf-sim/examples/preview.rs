@@ -45,6 +45,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut cfg = SimConfig::default();
     cfg.camera.width = (720.0 * scale) as u32;
     cfg.camera.height = (540.0 * scale) as u32;
+    if let Some(r) = std::env::var("SPF_SIM_BLADE_RANGE_M")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        cfg.camera.blade_range_m = r;
+    }
     let sim = Simulation::new(world, cfg)?;
     let (mut rmse_all, mut n_all) = (0.0, 0usize);
     for &t in &times {

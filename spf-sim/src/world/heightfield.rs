@@ -21,6 +21,8 @@ pub struct HeightField {
     z: Vec<f32>,
     /// Per block: maximum node height (f32 rounded up).
     block_max: Vec<f32>,
+    /// Per cell (`j * (nx − 1) + i`): maximum of its four nodes (the bilinear patch's maximum).
+    cell_max: Vec<f32>,
     bnx: usize,
     bny: usize,
     z_max: f64,
@@ -90,6 +92,15 @@ impl HeightField {
                 }
             }
         }
+        let cell_max: Vec<f32> = (0..(ny - 1) * (nx - 1))
+            .map(|k| {
+                let (i, j) = (k % (nx - 1), k / (nx - 1));
+                z[j * nx + i]
+                    .max(z[j * nx + i + 1])
+                    .max(z[(j + 1) * nx + i])
+                    .max(z[(j + 1) * nx + i + 1])
+            })
+            .collect();
         let z_max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
         let z_min = z.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64;
         HeightField {
@@ -99,6 +110,7 @@ impl HeightField {
             ny,
             z,
             block_max,
+            cell_max,
             bnx,
             bny,
             z_max,
@@ -235,8 +247,8 @@ impl HeightField {
         }
         // Started below the surface?
         let p = origin + dir * ta;
-        let (h0, g0) = self.height_gradient(p.x, p.y);
-        if p.z <= h0 {
+        if p.z <= self.height(p.x, p.y) {
+            let (_, g0) = self.height_gradient(p.x, p.y);
             return Some(SurfaceHit {
                 t: ta,
                 gradient: g0,
@@ -294,11 +306,7 @@ impl HeightField {
         t0: f64,
         t1: f64,
     ) -> Option<f64> {
-        let hmax = self
-            .node(i, j)
-            .max(self.node(i + 1, j))
-            .max(self.node(i, j + 1))
-            .max(self.node(i + 1, j + 1));
+        let hmax = f64::from(self.cell_max[j * (self.nx - 1) + i]);
         let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
         if za.min(zb) > hmax {
             return None;
