@@ -21,6 +21,8 @@ enum Command {
     Inspect(cmd::inspect::Args),
     /// One exact Gaussian process on CSV points (tooling and parity checks).
     Gp(cmd::gp::Args),
+    /// Self-supervised support-surface labels → a training dataset.
+    Labels(cmd::labels::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -28,5 +30,6 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Gp(a) => cmd::gp::run(a),
+        Command::Labels(a) => cmd::labels::run(a),
     }
 }

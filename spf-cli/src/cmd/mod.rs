@@ -4,3 +4,5 @@
 pub mod gp;
 /// `spf inspect`.
 pub mod inspect;
+/// `spf labels`.
+pub mod labels;

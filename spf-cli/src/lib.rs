@@ -1,0 +1,7 @@
+//! The library behind the `spf` binary: the commands that tie several crates together
+//! (`spf labels`), so that tests and `cargo xtask pipeline` can call them directly.
+
+/// `spf labels`: recording → self-supervised labels → dataset.
+pub mod labels;
+/// PNG renderings with colour maps.
+pub mod png;
