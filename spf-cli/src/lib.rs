@@ -5,3 +5,5 @@
 pub mod labels;
 /// PNG renderings with colour maps.
 pub mod png;
+/// `spf sim`: a simulation recorded like a real robot's MCAP, with ground truth.
+pub mod record;

@@ -23,6 +23,8 @@ enum Command {
     Gp(cmd::gp::Args),
     /// Self-supervised support-surface labels → a training dataset.
     Labels(cmd::labels::Args),
+    /// A synthetic recording with ground truth.
+    Sim(cmd::sim::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +33,6 @@ fn main() -> anyhow::Result<()> {
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Gp(a) => cmd::gp::run(a),
         Command::Labels(a) => cmd::labels::run(a),
+        Command::Sim(a) => cmd::sim::run(a),
     }
 }

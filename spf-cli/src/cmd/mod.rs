@@ -6,3 +6,5 @@ pub mod gp;
 pub mod inspect;
 /// `spf labels`.
 pub mod labels;
+/// `spf sim`.
+pub mod sim;

@@ -1,0 +1,370 @@
+//! Recording a simulation (spf-sim) with spf-io's writer into an MCAP file exactly as a real legged robot records one, plus the
+//! ground truth under `/gt/…`.
+//!
+//! Topics (ROS 2 CDR by default, ROS 1 with [`RecordConfig::ros1`]):
+//!
+//! | topic | type | rate | content |
+//! |---|---|---|---|
+//! | `/joint_states` | `sensor_msgs/JointState` | 400 Hz | 12 joints (`LF_HAA` … `RH_KFE`), IK angles + encoder noise |
+//! | `/tf` | `tf2_msgs/TFMessage` | 200 Hz | `odom → base` (with odometry drift when configured) |
+//! | `/tf_static` | `tf2_msgs/TFMessage` | once | `base → camera_optical`, `base → lidar` |
+//! | `/camera/image/compressed` | `sensor_msgs/CompressedImage` | camera rate | JPEG of the rendered fisheye image |
+//! | `/camera/camera_info` | `sensor_msgs/CameraInfo` | camera rate | `equidistant` model |
+//! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z intensity, NaN = no return |
+//! | `/gt/support` | `grid_map_msgs/GridMap` | once | layers `elevation`, `rigid`, `vegetation_height` around the path |
+//! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻¹⁰ m |
+//! | `/gt/class` | `sensor_msgs/Image` mono8 | camera rate | 0 rigid obstacle, 1 support surface, 255 none |
+//! | `/gt/contact` | `sensor_msgs/JointState` | joint rate | names `LF RF LH RH`, position 1 = foot in contact, 0 = swing |
+//! | `/gt/odom` | `tf2_msgs/TFMessage` | TF rate | the true (drift-free) `odom → base_gt` |
+//!
+//! Frames are rendered in parallel batches (every query of [`Simulation`] is a pure function of
+//! time and seed) and written in time order, so the same seed gives a byte-identical file.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use spf_io::msg::{CompressedImageMsg, ImageMsg, PointCloud2Msg, TfMessage};
+use spf_io::{McapWriter, RosVersion, WriterOptions};
+use spf_types::{Isometry, JointState, StampedTransform};
+
+use anyhow::{Context, bail};
+use spf_sim::Simulation;
+use spf_sim::rng::{hash2, mix64};
+
+fn check_positive(name: &str, v: f64) -> anyhow::Result<()> {
+    if !(v > 0.0 && v.is_finite()) {
+        bail!("record config: `{name}` = {v} must be positive and finite");
+    }
+    Ok(())
+}
+
+/// Odometry drift added to the published `odom → base` (the paper names localisation drift as
+/// a limit of the method): a constant drift velocity plus a yaw rate, direction from the seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriftConfig {
+    /// Horizontal drift speed, m/s (0 = none).
+    pub speed_m_per_s: f64,
+    /// Yaw drift rate, rad/s.
+    pub yaw_rad_per_s: f64,
+    /// Vertical drift speed, m/s.
+    pub z_m_per_s: f64,
+}
+
+impl Default for DriftConfig {
+    fn default() -> Self {
+        DriftConfig {
+            speed_m_per_s: 0.0,
+            yaw_rad_per_s: 0.0,
+            z_m_per_s: 0.0,
+        }
+    }
+}
+
+/// What and how to record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordConfig {
+    /// Duration, seconds.
+    pub seconds: f64,
+    /// Joint-state rate, Hz (ANYmal: 400).
+    pub joint_rate_hz: f64,
+    /// `odom → base` TF rate, Hz.
+    pub tf_rate_hz: f64,
+    /// Encoder noise (standard deviation), rad.
+    pub encoder_noise_rad: f64,
+    /// JPEG quality of the camera images (1..=100).
+    pub jpeg_quality: u8,
+    /// Resolution of the `/gt/support` map, metres (≤ 0.05 as the issue asks).
+    pub gt_resolution_m: f64,
+    /// Margin of the `/gt/support` map around the driven path, metres.
+    pub gt_margin_m: f64,
+    /// Odometry drift.
+    pub drift: DriftConfig,
+    /// Write ROS 1 (`ros1msg`) instead of ROS 2 CDR.
+    pub ros1: bool,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        RecordConfig {
+            seconds: 60.0,
+            joint_rate_hz: 400.0,
+            tf_rate_hz: 200.0,
+            encoder_noise_rad: 2e-4,
+            jpeg_quality: 90,
+            gt_resolution_m: 0.05,
+            gt_margin_m: 8.0,
+            drift: DriftConfig::default(),
+            ros1: false,
+        }
+    }
+}
+
+/// Summary of a recording.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordReport {
+    /// Simulated seconds.
+    pub seconds: f64,
+    /// Camera frames written.
+    pub camera_frames: usize,
+    /// LiDAR scans written.
+    pub lidar_scans: usize,
+    /// Joint-state messages written.
+    pub joint_states: usize,
+    /// File size, bytes.
+    pub bytes: u64,
+}
+
+/// Standard normal from a hash (Box–Muller on two uniforms).
+fn gauss(seed: u64) -> f64 {
+    let a = (mix64(seed) >> 11) as f64 / (1u64 << 53) as f64;
+    let b = (mix64(seed ^ 0xdead_beef) >> 11) as f64 / (1u64 << 53) as f64;
+    (-2.0 * (a.max(1e-300)).ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+}
+
+fn drift_at(cfg: &DriftConfig, seed: u64, t_s: f64) -> Isometry {
+    let dir = (mix64(seed ^ 0xd21f7) >> 11) as f64 / (1u64 << 53) as f64 * std::f64::consts::TAU;
+    let d = cfg.speed_m_per_s * t_s;
+    Isometry::new(
+        nalgebra::Vector3::new(d * dir.cos(), d * dir.sin(), cfg.z_m_per_s * t_s),
+        nalgebra::Vector3::new(0.0, 0.0, cfg.yaw_rad_per_s * t_s),
+    )
+}
+
+/// Quantise a range to 2⁻¹⁰ m (≤ 0.5 mm error) so the float image compresses well.
+fn quantise_range(r: f32) -> f32 {
+    if r.is_finite() {
+        (r * 1024.0).round() / 1024.0
+    } else {
+        r
+    }
+}
+
+/// Record `sim` for `cfg.seconds` into `out`. `progress` is called with the fraction done.
+///
+/// # Errors
+/// Bad rates or durations, a gait whose feet leave the legs' reach, or failed writes.
+pub fn record(
+    sim: &Simulation,
+    cfg: &RecordConfig,
+    out: &Path,
+    mut progress: impl FnMut(f64),
+) -> anyhow::Result<RecordReport> {
+    check_positive("seconds", cfg.seconds)?;
+    check_positive("joint_rate_hz", cfg.joint_rate_hz)?;
+    check_positive("tf_rate_hz", cfg.tf_rate_hz)?;
+    check_positive("gt_resolution_m", cfg.gt_resolution_m)?;
+    let scfg = sim.config();
+    let seed = scfg.seed;
+    let version = if cfg.ros1 {
+        RosVersion::Ros1
+    } else {
+        RosVersion::Ros2
+    };
+    let mut w = McapWriter::create(
+        out,
+        &WriterOptions {
+            version,
+            ..Default::default()
+        },
+    )?;
+    let odom = scfg.odom_frame.clone();
+    let base = scfg.base_frame.clone();
+
+    // Static transforms and the ground-truth support map, at t = 0.
+    w.write(
+        "/tf_static",
+        sim.stamp(0.0),
+        &TfMessage(sim.static_transforms(0.0)),
+    )?;
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    let mut t = 0.0;
+    while t <= cfg.seconds + 1e-9 {
+        let p = sim.odom_from_base(t).translation.vector;
+        lo = [lo[0].min(p.x), lo[1].min(p.y)];
+        hi = [hi[0].max(p.x), hi[1].max(p.y)];
+        t += 0.25;
+    }
+    let [[wx0, wy0], [wx1, wy1]] = sim.world().bounds();
+    let x0 = (lo[0] - cfg.gt_margin_m).max(wx0);
+    let y0 = (lo[1] - cfg.gt_margin_m).max(wy0);
+    let x1 = (hi[0] + cfg.gt_margin_m).min(wx1);
+    let y1 = (hi[1] + cfg.gt_margin_m).min(wy1);
+    let gt_map = sim
+        .support_gridmap([x0, y0], [x1 - x0, y1 - y0], cfg.gt_resolution_m, 0.0)
+        .context("ground-truth support map")?;
+    w.write("/gt/support", sim.stamp(0.0), &gt_map)?;
+
+    let cam_dt = 1.0 / scfg.camera.rate_hz;
+    let lidar_dt = 1.0 / scfg.lidar.rate_hz;
+    let joint_dt = 1.0 / cfg.joint_rate_hz;
+    let tf_dt = 1.0 / cfg.tf_rate_hz;
+    let n_cam = (cfg.seconds / cam_dt).floor() as usize + 1;
+    let n_lidar = (cfg.seconds / lidar_dt).floor() as usize + 1;
+    let n_joint = (cfg.seconds / joint_dt).floor() as usize + 1;
+    let n_tf = (cfg.seconds / tf_dt).floor() as usize + 1;
+    let mut report = RecordReport {
+        seconds: cfg.seconds,
+        camera_frames: 0,
+        lidar_scans: 0,
+        joint_states: 0,
+        bytes: 0,
+    };
+
+    // Work in batches of camera periods: render frames and scans of a batch in parallel, then
+    // write everything of the batch in time order.
+    let batch_s = cam_dt * rayon::current_num_threads().max(1) as f64 * 2.0;
+    let (mut ic, mut il, mut ij, mut it) = (0usize, 0usize, 0usize, 0usize);
+    let mut batch_end = 0.0;
+    while ic < n_cam || il < n_lidar || ij < n_joint || it < n_tf {
+        batch_end += batch_s;
+        let cams: Vec<usize> = (ic..n_cam)
+            .take_while(|&k| k as f64 * cam_dt < batch_end)
+            .collect();
+        let scans: Vec<usize> = (il..n_lidar)
+            .take_while(|&k| k as f64 * lidar_dt < batch_end)
+            .collect();
+        let frames: Vec<_> = cams
+            .par_iter()
+            .map(|&k| {
+                let t = k as f64 * cam_dt;
+                let f = sim.render_camera(t);
+                let jpeg = CompressedImageMsg::encode(&f.rgb, Some(cfg.jpeg_quality));
+                (k, t, f, jpeg)
+            })
+            .collect();
+        let clouds: Vec<_> = scans
+            .par_iter()
+            .map(|&k| (k, k as f64 * lidar_dt, sim.lidar_scan(k as f64 * lidar_dt)))
+            .collect();
+
+        // Merge all events of the batch by time.
+        enum Ev<'a> {
+            Cam(
+                &'a (
+                    usize,
+                    f64,
+                    spf_sim::CameraFrame,
+                    std::result::Result<CompressedImageMsg, spf_io::error::FieldError>,
+                ),
+            ),
+            Lidar(&'a (usize, f64, spf_types::PointCloud)),
+            Joint(usize),
+            Tf,
+        }
+        let mut events: Vec<(f64, u8, Ev)> = Vec::new();
+        events.extend(frames.iter().map(|f| (f.1, 2, Ev::Cam(f))));
+        events.extend(clouds.iter().map(|c| (c.1, 3, Ev::Lidar(c))));
+        while ij < n_joint && (ij as f64 * joint_dt) < batch_end {
+            events.push((ij as f64 * joint_dt, 0, Ev::Joint(ij)));
+            ij += 1;
+        }
+        while it < n_tf && (it as f64 * tf_dt) < batch_end {
+            events.push((it as f64 * tf_dt, 1, Ev::Tf));
+            it += 1;
+        }
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (t, _, ev) in events {
+            let stamp = sim.stamp(t);
+            match ev {
+                Ev::Joint(k) => {
+                    let s = sim.robot_state(t);
+                    let Some(q) = s.joint_positions else {
+                        bail!(
+                            "t = {t:.3} s: a foot is out of the leg's reach (IK failed); the gait does not fit the leg model"
+                        );
+                    };
+                    let names: Vec<String> = spf_footholds::JOINT_NAMES
+                        .iter()
+                        .map(|n| n.to_string())
+                        .collect();
+                    let position = q
+                        .iter()
+                        .enumerate()
+                        .map(|(j, v)| {
+                            v + cfg.encoder_noise_rad
+                                * gauss(hash2(seed, k as i64, 0x10c0 + j as i64))
+                        })
+                        .collect();
+                    w.write(
+                        "/joint_states",
+                        stamp,
+                        &JointState {
+                            stamp,
+                            names,
+                            position,
+                            velocity: Vec::new(),
+                            effort: Vec::new(),
+                        },
+                    )?;
+                    let contact = JointState {
+                        stamp,
+                        names: ["LF", "RF", "LH", "RH"]
+                            .iter()
+                            .map(|n| n.to_string())
+                            .collect(),
+                        position: s.contact.iter().map(|&c| c as u8 as f64).collect(),
+                        velocity: Vec::new(),
+                        effort: Vec::new(),
+                    };
+                    w.write("/gt/contact", stamp, &contact)?;
+                    report.joint_states += 1;
+                }
+                Ev::Tf => {
+                    let truth = sim.odom_from_base(t);
+                    let published = drift_at(&cfg.drift, seed, t) * truth;
+                    let tf = |child: &str, iso: Isometry| StampedTransform {
+                        stamp,
+                        parent_frame: odom.clone(),
+                        child_frame: child.to_owned(),
+                        parent_from_child: iso,
+                    };
+                    w.write("/tf", stamp, &TfMessage(vec![tf(&base, published)]))?;
+                    w.write(
+                        "/gt/odom",
+                        stamp,
+                        &TfMessage(vec![tf(&format!("{base}_gt"), truth)]),
+                    )?;
+                }
+                Ev::Cam((_, t, f, jpeg)) => {
+                    let jpeg = jpeg
+                        .clone()
+                        .map_err(|e| anyhow::anyhow!("t = {t:.3} s: jpeg: {e}"))?;
+                    w.write("/camera/image/compressed", stamp, &jpeg)?;
+                    w.write("/camera/camera_info", stamp, &sim.camera_info(*t))?;
+                    let mut range = f.gt_range_m.clone();
+                    range.data.iter_mut().for_each(|r| *r = quantise_range(*r));
+                    let to_io = |e: spf_io::error::FieldError| {
+                        anyhow::anyhow!("t = {t:.3} s: gt image: {e}")
+                    };
+                    w.write(
+                        "/gt/range",
+                        stamp,
+                        &ImageMsg::from_f32(&range).map_err(to_io)?,
+                    )?;
+                    w.write(
+                        "/gt/class",
+                        stamp,
+                        &ImageMsg::from_u8(&f.gt_class).map_err(to_io)?,
+                    )?;
+                    report.camera_frames += 1;
+                }
+                Ev::Lidar((_, _, cloud)) => {
+                    let msg = PointCloud2Msg::from_point_cloud(cloud, &[])
+                        .map_err(|e| anyhow::anyhow!("t = {t:.3} s: lidar: {e}"))?;
+                    w.write("/lidar/points", stamp, &msg)?;
+                    report.lidar_scans += 1;
+                }
+            }
+        }
+        ic += cams.len();
+        il += scans.len();
+        progress((batch_end / cfg.seconds).min(1.0));
+    }
+    w.finish()?;
+    report.bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+    Ok(report)
+}
