@@ -49,7 +49,8 @@
 //! law of cosines in the sagittal plane (branch chosen by [`LegModel::knees`], default ANYmal's
 //! "X" stance: front knees backward, hind knees forward), then HFE. Targets out of reach are a
 //! typed error ([`FootholdError::HipUnreachable`], [`FootholdError::KneeUnreachable`]), never
-//! clamped. Angles come back wrapped to [−π, π).
+//! clamped. Angles come back wrapped to [−π, π). Joint limits (URDF: LF/LH HAA [−0.72, 0.49],
+//! RF/RH HAA [−0.49, 0.72] rad; HFE/KFE ±3π) are not enforced: the caller decides.
 
 use serde::{Deserialize, Serialize};
 use spf_types::Isometry;
