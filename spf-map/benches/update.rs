@@ -1,0 +1,62 @@
+//! One update of a 200 × 200 map (8 m at 0.04 m, the paper's size) with 60 000 points: the
+//! default (paper offline-evaluation) configuration on the global rayon pool and on local pools
+//! of 1 and 2 threads, plus the ROS-node configuration whose visibility clean-up marches every
+//! point's ray. Run with `taskset -c 0` or `RAYON_NUM_THREADS=1` for single-core numbers.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use spf_map::{ElevationMap, ElevationMapConfig};
+use spf_types::{Isometry, PointCloud, Stamp};
+
+/// 60 000 points over the map in the sensor frame (sensor 0.6 m above ground at the centre):
+/// a gently undulating ground, seeded LCG positions.
+fn cloud() -> PointCloud {
+    let mut s: u64 = 0x5eed;
+    let mut next = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64) as f32
+    };
+    let pts = (0..60_000)
+        .map(|_| {
+            let x = next() * 7.8 - 3.9;
+            let y = next() * 7.8 - 3.9;
+            let z = 0.1 * (x * 1.3).sin() * (y * 0.7).cos() - 0.6 + 0.01 * next();
+            [x, y, z]
+        })
+        .collect();
+    PointCloud::unorganised(Stamp(0), "lidar", pts)
+}
+
+fn bench(c: &mut Criterion) {
+    let cloud = cloud();
+    let map_from_cloud = Isometry::translation(0.0, 0.0, 0.6);
+    let origin = [0.0, 0.0, 0.6];
+    let mut group = c.benchmark_group("update_60k_points_200x200");
+    group.sample_size(30);
+    for (name, cfg) in [
+        ("default", ElevationMapConfig::default()),
+        ("ros_node_with_cleanup", ElevationMapConfig::ros_node()),
+    ] {
+        let mut map = ElevationMap::new(cfg).expect("valid config");
+        let mut t = 0i64;
+        let mut run = |map: &mut ElevationMap| {
+            t += 100_000_000;
+            map.update(&cloud, &map_from_cloud, origin, Stamp(t))
+                .expect("update")
+        };
+        run(&mut map);
+        group.bench_function(format!("{name}_global_pool"), |b| b.iter(|| run(&mut map)));
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            group.bench_function(format!("{name}_{threads}_threads"), |b| {
+                b.iter(|| pool.install(|| run(&mut map)))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
