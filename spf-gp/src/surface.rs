@@ -527,11 +527,12 @@ fn tile_data(
     t: i64,
 ) -> TileData {
     let res = grid.resolution_m();
+    let cells = (t * t) as usize;
     let mut d = TileData {
-        train_xy: Vec::new(),
-        train_z: Vec::new(),
-        test_xy: Vec::new(),
-        test_index: Vec::new(),
+        train_xy: Vec::with_capacity(cells.min(64)),
+        train_z: Vec::with_capacity(cells.min(64)),
+        test_xy: Vec::with_capacity(cells),
+        test_index: Vec::with_capacity(cells),
     };
     for iy in tile.oy..tile.oy + t {
         for ix in tile.ox..tile.ox + t {

@@ -1,10 +1,13 @@
 //! The RBF kernel tabulated over integer cell offsets, for inputs on a regular grid.
 
+use nalgebra::DMatrix;
+
 use super::{Kernel, RbfKernel};
 
 /// [`RbfKernel`] evaluated through a table indexed by the squared cell offset
 /// `dx² + dy²` (in cells): exact for inputs that are cell centres of one grid, and ~10× cheaper
-/// than `exp`. Offsets beyond the table fall back to the closed form.
+/// than `exp`. Offsets beyond the table fall back to the closed form. Only for cell centres:
+/// the matrix methods convert each input to its cell index once.
 #[derive(Debug, Clone)]
 pub(crate) struct GridRbf {
     rbf: RbfKernel,
@@ -28,7 +31,52 @@ impl GridRbf {
     }
 }
 
+impl GridRbf {
+    #[inline]
+    fn cell(&self, p: &[f64; 2]) -> (i64, i64) {
+        (
+            floor_i64(p[0] * self.inv_resolution),
+            floor_i64(p[1] * self.inv_resolution),
+        )
+    }
+}
+
+/// `floor(v) as i64` without a libm call (`as` truncates towards zero and saturates).
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v { t - 1 } else { t }
+}
+
 impl Kernel for GridRbf {
+    fn gram_matrix(&self, xs: &[[f64; 2]]) -> DMatrix<f64> {
+        self.cross_covariance(xs, xs)
+    }
+
+    fn cross_covariance(&self, xs: &[[f64; 2]], ys: &[[f64; 2]]) -> DMatrix<f64> {
+        let n = xs.len();
+        let xc: Vec<(i64, i64)> = xs.iter().map(|p| self.cell(p)).collect();
+        let mut out = DMatrix::zeros(n, ys.len());
+        if n == 0 {
+            return out;
+        }
+        let table = self.table.as_slice();
+        for (j, col) in out.as_mut_slice().chunks_exact_mut(n).enumerate() {
+            let (bx, by) = self.cell(&ys[j]);
+            for (i, (v, &(ax, ay))) in col.iter_mut().zip(&xc).enumerate() {
+                let (dx, dy) = ((ax - bx).unsigned_abs(), (ay - by).unsigned_abs());
+                // Offsets past the table (or absurdly large) use the closed form.
+                *v = if dx < 1 << 20 && dy < 1 << 20 && ((dx * dx + dy * dy) as usize) < table.len()
+                {
+                    table[(dx * dx + dy * dy) as usize]
+                } else {
+                    self.rbf.eval(&xs[i], &ys[j])
+                };
+            }
+        }
+        out
+    }
+
     #[inline]
     fn eval(&self, a: &[f64; 2], b: &[f64; 2]) -> f64 {
         // |offset| rounded to whole cells; `as` truncates (one instruction, unlike `round`), and

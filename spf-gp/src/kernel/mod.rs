@@ -54,4 +54,12 @@ impl<K: Kernel + ?Sized> Kernel for &K {
     fn prior_variance(&self, x: &[f64; 2]) -> f64 {
         (**self).prior_variance(x)
     }
+
+    fn gram_matrix(&self, xs: &[[f64; 2]]) -> DMatrix<f64> {
+        (**self).gram_matrix(xs)
+    }
+
+    fn cross_covariance(&self, xs: &[[f64; 2]], ys: &[[f64; 2]]) -> DMatrix<f64> {
+        (**self).cross_covariance(xs, ys)
+    }
 }
