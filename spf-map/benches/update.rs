@@ -12,7 +12,9 @@ use spf_types::{Isometry, PointCloud, Stamp};
 fn cloud() -> PointCloud {
     let mut s: u64 = 0x5eed;
     let mut next = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((s >> 11) as f64 / (1u64 << 53) as f64) as f32
     };
     let pts = (0..60_000)

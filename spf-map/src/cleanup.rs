@@ -181,7 +181,9 @@ pub(crate) fn visibility_cleanup(
                         if cos.abs() < cfg.cleanup_cos_thresh {
                             continue;
                         }
-                        if n_inliers.get(k).is_some_and(|&m| m as usize > cfg.wall_num_thresh)
+                        if n_inliers
+                            .get(k)
+                            .is_some_and(|&m| m as usize > cfg.wall_num_thresh)
                             && age_s < WALL_MIN_AGE_S
                         {
                             continue;

@@ -195,7 +195,12 @@ impl ElevationMapConfig {
     pub fn validate(&self) -> Result<()> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
-        check(pos(self.resolution_m), "resolution_m", self.resolution_m, "must be > 0")?;
+        check(
+            pos(self.resolution_m),
+            "resolution_m",
+            self.resolution_m,
+            "must be > 0",
+        )?;
         check(
             pos(self.map_length_m),
             "map_length_m",

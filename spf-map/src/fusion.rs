@@ -246,9 +246,9 @@ impl ElevationMap {
                 })
                 .collect();
             if need_drift {
-                let (n_err, e_sum) = per_cell
-                    .iter()
-                    .fold((0usize, 0.0f64), |(n, e), &(cn, ce)| (n + cn as usize, e + ce));
+                let (n_err, e_sum) = per_cell.iter().fold((0usize, 0.0f64), |(n, e), &(cn, ce)| {
+                    (n + cn as usize, e + ce)
+                });
                 if n_err > self.cfg.min_height_drift_cnt {
                     let m = e_sum / n_err as f64;
                     if m.abs() < self.cfg.max_drift_m {

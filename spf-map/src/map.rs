@@ -132,7 +132,7 @@ impl ElevationMap {
         let col = ((x_m - cx) / self.cfg.resolution_m + half).floor();
         let row = ((y_m - cy) / self.cfg.resolution_m + half).floor();
         let n = self.n as f64;
-        (col >= 0.0 && row >= 0.0 && col < n && row < n).then(|| (row as usize, col as usize))
+        (col >= 0.0 && row >= 0.0 && col < n && row < n).then_some((row as usize, col as usize))
     }
 
     /// Height (map frame, m) and variance (m²) of the cell containing `(x, y)`, if known.
@@ -140,7 +140,7 @@ impl ElevationMap {
         let (r, c) = self.cell_of(x_m, y_m)?;
         let cell = &self.cells[r * self.n + c];
         cell.is_valid()
-            .then(|| (cell.h + self.center_z_m, cell.v))
+            .then_some((cell.h + self.center_z_m, cell.v))
     }
 
     /// Use a learned traversability model (notes E7): it is re-evaluated after every update, feeds
@@ -275,12 +275,7 @@ impl ElevationMap {
 
     /// The output upper bound relative to `c_z` (notes E4, last bullet).
     pub(crate) fn upper_bound_rel(&self, c: &Cell) -> Option<f64> {
-        if c.is_valid() {
-            Some(c.ub)
-        } else if c.is_ub && (!self.cfg.use_only_above_for_upper_bound || c.ub > 0.0) {
-            Some(c.ub)
-        } else {
-            None
-        }
+        let bounded = c.is_ub && (!self.cfg.use_only_above_for_upper_bound || c.ub > 0.0);
+        (c.is_valid() || bounded).then_some(c.ub)
     }
 }

@@ -236,20 +236,31 @@ impl MapErrorAccumulator {
         );
         let per = |f: &dyn Fn(usize) -> f64| -> Vec<f32> {
             (0..self.rows * self.cols)
-                .map(|k| if self.count[k] == 0 { f32::NAN } else { f(k) as f32 })
+                .map(|k| {
+                    if self.count[k] == 0 {
+                        f32::NAN
+                    } else {
+                        f(k) as f32
+                    }
+                })
                 .collect()
         };
         let n = |k: usize| self.count[k] as f64;
-        g.layers.push(("rmse".into(), per(&|k| (self.sum_sq[k] / n(k)).sqrt())));
-        g.layers.push(("mean_abs".into(), per(&|k| self.sum_abs[k] / n(k))));
+        g.layers
+            .push(("rmse".into(), per(&|k| (self.sum_sq[k] / n(k)).sqrt())));
+        g.layers
+            .push(("mean_abs".into(), per(&|k| self.sum_abs[k] / n(k))));
         g.layers.push((
             "var_abs".into(),
             per(&|k| self.sum_sq[k] / n(k) - (self.sum_abs[k] / n(k)).powi(2)),
         ));
-        g.layers.push(("mean_signed".into(), per(&|k| self.sum[k] / n(k))));
+        g.layers
+            .push(("mean_signed".into(), per(&|k| self.sum[k] / n(k))));
         g.layers.push((
             "count".into(),
-            (0..self.rows * self.cols).map(|k| self.count[k] as f32).collect(),
+            (0..self.rows * self.cols)
+                .map(|k| self.count[k] as f32)
+                .collect(),
         ));
         g
     }
@@ -282,7 +293,13 @@ fn summarise(s: f64, a: f64, q: f64, n: u64, cells: usize) -> ErrorSummary {
 mod tests {
     use super::*;
 
-    fn plane_map(res: f64, origin: [f64; 2], rows: usize, cols: usize, f: impl Fn(f64, f64) -> f64) -> GridMap {
+    fn plane_map(
+        res: f64,
+        origin: [f64; 2],
+        rows: usize,
+        cols: usize,
+        f: impl Fn(f64, f64) -> f64,
+    ) -> GridMap {
         let mut g = GridMap::new("odom", res, origin, rows, cols);
         let v: Vec<f32> = (0..rows * cols)
             .map(|k| {
@@ -339,6 +356,9 @@ mod tests {
         let count = maps.layer("count").unwrap();
         // The robot-frame centre cell was seen in both frames.
         assert_eq!(count[50 * 100 + 50], 2.0);
-        assert!(acc.add(&map, "nope", &truth, "elevation", [0.0; 3]).is_err());
+        assert!(
+            acc.add(&map, "nope", &truth, "elevation", [0.0; 3])
+                .is_err()
+        );
     }
 }

@@ -313,7 +313,15 @@ mod tests {
     fn naive_tent(h: &[f32], rows: usize, cols: usize) -> Vec<f32> {
         let k = [1.0f64, 2.0, 3.0, 2.0, 1.0];
         // Reflect twice through the edge: index −1 → 0, −2 → 1 (scipy "reflect").
-        let refl = |i: isize, n: isize| if i < 0 { -i - 1 } else if i >= n { 2 * n - 1 - i } else { i };
+        let refl = |i: isize, n: isize| {
+            if i < 0 {
+                -i - 1
+            } else if i >= n {
+                2 * n - 1 - i
+            } else {
+                i
+            }
+        };
         let mut out = vec![0.0; rows * cols];
         for r in 0..rows as isize {
             for c in 0..cols as isize {
@@ -339,7 +347,7 @@ mod tests {
         let h: Vec<f32> = (0..rows * cols)
             .map(|k| {
                 let (r, c) = (k / cols, k % cols);
-                if (r * 7 + c * 3) % 5 == 0 || (c >= 6 && c <= 8) {
+                if (r * 7 + c * 3) % 5 == 0 || (6..=8).contains(&c) {
                     f32::NAN
                 } else {
                     (0.1 * r as f32 - 0.05 * c as f32 + 0.3 * ((r * c) % 4) as f32).sin()
@@ -360,7 +368,12 @@ mod tests {
         assert!(smooth(&all_nan, 5, 5).unwrap().iter().all(|v| v.is_nan()));
         // A constant field is unchanged by the box filters (weights sum to 1).
         let c = vec![0.7f32; 20];
-        assert!(box_filter_3x3(&c, 4, 5).unwrap().iter().all(|v| (v - 0.7).abs() < 1e-6));
+        assert!(
+            box_filter_3x3(&c, 4, 5)
+                .unwrap()
+                .iter()
+                .all(|v| (v - 0.7).abs() < 1e-6)
+        );
         assert!(smooth(&c, 3, 5).is_err());
     }
 
@@ -420,7 +433,10 @@ mod tests {
                     .iter()
                     .map(|p| (p[0] - x).powi(2) + (p[1] - y).powi(2))
                     .enumerate()
-                    .fold((f64::INFINITY, 0), |b, (i, d)| if d < b.0 { (d, i) } else { b });
+                    .fold(
+                        (f64::INFINITY, 0),
+                        |b, (i, d)| if d < b.0 { (d, i) } else { b },
+                    );
                 assert_eq!(l[row * 30 + col], many[best.1][2] as f32);
             }
         }

@@ -49,7 +49,11 @@ impl Colormap {
             Colormap::Viridis => &VIRIDIS,
             Colormap::Traversability => &RDYLBU,
         };
-        let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+        let t = if t.is_finite() {
+            t.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let x = t * (stops.len() - 1) as f64;
         let i = (x.floor() as usize).min(stops.len() - 2);
         let f = x - i as f64;
@@ -220,7 +224,12 @@ pub fn render_layer(map: &GridMap, layer_name: &str, opts: &RenderOptions) -> Re
     let text_x = bar_x + BAR_WIDTH + MARGIN / 2;
     let glyph_h = 5 * FONT_SCALE;
     draw_text(&mut img, text_x, 1, &label(hi));
-    draw_text(&mut img, text_x, (height - glyph_h) / 2, &label(0.5 * (lo + hi)));
+    draw_text(
+        &mut img,
+        text_x,
+        (height - glyph_h) / 2,
+        &label(0.5 * (lo + hi)),
+    );
     draw_text(&mut img, text_x, height - glyph_h - 1, &label(lo));
     Ok(img)
 }

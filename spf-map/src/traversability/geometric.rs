@@ -79,7 +79,12 @@ impl GeometricTraversabilityConfig {
             check(v.is_finite() && v >= 0.0, name, v, "must be ≥ 0")?;
         }
         let wsum = self.weight_slope + self.weight_step + self.weight_roughness;
-        check(wsum > 0.0, "weight_slope", wsum, "weights must not all be 0")?;
+        check(
+            wsum > 0.0,
+            "weight_slope",
+            wsum,
+            "weights must not all be 0",
+        )?;
         check(
             (0.0..=1.0).contains(&self.min_valid_fraction),
             "min_valid_fraction",
@@ -237,8 +242,9 @@ mod tests {
         // score decreases monotonically and reaches 0 beyond 30°.
         let mut last = 1.0;
         for g in [0.05, 0.2, 0.4, 0.55] {
-            let t = traversability_geometric(&grid(40, 40, |x, _| (g * x) as f32), "elevation", &cfg)
-                .unwrap();
+            let t =
+                traversability_geometric(&grid(40, 40, |x, _| (g * x) as f32), "elevation", &cfg)
+                    .unwrap();
             assert!((f64::from(t.slope_rad[centre]) - g.atan()).abs() < 1e-4);
             assert!(t.roughness_m[centre] < 1e-4);
             assert!(t.traversability[centre] < last, "g {g}");

@@ -87,7 +87,12 @@ impl LearnedTraversability {
         let f = read(FINAL_NAME, &[1, 12, 1, 1])?;
         let mut final_weight = [0.0f32; 12];
         final_weight.copy_from_slice(&f);
-        let all_finite = branch.iter().flatten().flatten().flatten().all(|v| v.is_finite())
+        let all_finite = branch
+            .iter()
+            .flatten()
+            .flatten()
+            .flatten()
+            .all(|v| v.is_finite())
             && final_weight.iter().all(|v| v.is_finite());
         if !all_finite {
             return Err(MapError::Weights("non-finite weight".into()));
@@ -202,7 +207,10 @@ impl LearnedTraversability {
         dilation_size: usize,
     ) -> Result<Vec<f32>> {
         let h = crate::plugins::layer(map, layer)?;
-        let rel: Vec<f32> = h.iter().map(|&v| (f64::from(v) - reference_z_m) as f32).collect();
+        let rel: Vec<f32> = h
+            .iter()
+            .map(|&v| (f64::from(v) - reference_z_m) as f32)
+            .collect();
         self.evaluate(&rel, map.rows, map.cols, dilation_size)
     }
 
@@ -232,33 +240,35 @@ pub(crate) fn traversability_input_rel(map: &ElevationMap) -> Vec<f32> {
 pub fn dilation_fill(values: &[f32], rows: usize, cols: usize, size: usize) -> Vec<f32> {
     let s = size as isize;
     let mut out = values.to_vec();
-    out.par_chunks_mut(cols).enumerate().for_each(|(row, out_row)| {
-        for col in 0..cols {
-            if !values[row * cols + col].is_nan() {
-                continue;
-            }
-            let mut best: Option<(isize, f32)> = None;
-            for dx in -s..=s {
-                let c = col as isize + dx;
-                if c < 0 || c >= cols as isize {
+    out.par_chunks_mut(cols)
+        .enumerate()
+        .for_each(|(row, out_row)| {
+            for col in 0..cols {
+                if !values[row * cols + col].is_nan() {
                     continue;
                 }
-                for dy in -s..=s {
-                    let r = row as isize + dy;
-                    if r < 0 || r >= rows as isize {
+                let mut best: Option<(isize, f32)> = None;
+                for dx in -s..=s {
+                    let c = col as isize + dx;
+                    if c < 0 || c >= cols as isize {
                         continue;
                     }
-                    let v = values[r as usize * cols + c as usize];
-                    if !v.is_nan() && best.is_none_or(|(k, _)| dx + dy < k) {
-                        best = Some((dx + dy, v));
+                    for dy in -s..=s {
+                        let r = row as isize + dy;
+                        if r < 0 || r >= rows as isize {
+                            continue;
+                        }
+                        let v = values[r as usize * cols + c as usize];
+                        if !v.is_nan() && best.is_none_or(|(k, _)| dx + dy < k) {
+                            best = Some((dx + dy, v));
+                        }
                     }
                 }
+                if let Some((_, v)) = best {
+                    out_row[col] = v;
+                }
             }
-            if let Some((_, v)) = best {
-                out_row[col] = v;
-            }
-        }
-    });
+        });
     out
 }
 
@@ -318,13 +328,21 @@ mod tests {
         }
         m.branch[1][3][0][2] = -0.25;
         let bytes = m.to_safetensors_bytes().unwrap();
-        assert_eq!(LearnedTraversability::from_safetensors_bytes(&bytes).unwrap(), m);
+        assert_eq!(
+            LearnedTraversability::from_safetensors_bytes(&bytes).unwrap(),
+            m
+        );
         assert!(LearnedTraversability::from_safetensors_bytes(b"junk").is_err());
         // A file lacking conv_final.weight.
         let data = vec![0u8; 4 * 36];
         let views: Vec<(String, TensorView)> = BRANCH_NAMES
             .iter()
-            .map(|n| (n.to_string(), TensorView::new(Dtype::F32, vec![4, 1, 3, 3], &data).unwrap()))
+            .map(|n| {
+                (
+                    n.to_string(),
+                    TensorView::new(Dtype::F32, vec![4, 1, 3, 3], &data).unwrap(),
+                )
+            })
             .collect();
         let partial = safetensors::serialize(views, None).unwrap();
         let err = LearnedTraversability::from_safetensors_bytes(&partial).unwrap_err();

@@ -4,5 +4,7 @@
 pub mod geometric;
 pub mod learned;
 
-pub use geometric::{GeometricTraversability, GeometricTraversabilityConfig, traversability_geometric};
+pub use geometric::{
+    GeometricTraversability, GeometricTraversabilityConfig, traversability_geometric,
+};
 pub use learned::{LearnedTraversability, dilation_fill};
