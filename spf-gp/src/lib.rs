@@ -6,7 +6,9 @@
 //! into one [`spf_types::GridMap`] with layers `elevation` (m, mean of the tiles' predictions)
 //! and `variance` (m², maximum of the tiles' variances) ([`SupportSurface`]). Cells farther than
 //! a radius from every foothold are NaN. [`LocalMaps`] builds one surface per time window and
-//! picks the window for a camera frame. Variances are variances (m²), not standard deviations.
+//! picks the window for a camera frame. Variances are variances (m²), not standard deviations:
+//! the reference code's "variance" and the paper's label threshold `τ_max = 0.03` are on the GP
+//! standard deviation (notes A6.7, quirk G2), so compare `sqrt(variance)` against it.
 //!
 //! ```
 //! use spf_gp::{SupportSurface, TiledGpConfig};
@@ -52,5 +54,5 @@ pub use error::{GpError, Result};
 pub use exact::{ExactGp, Prediction};
 pub use grid::FootholdGrid;
 pub use kernel::{Kernel, RbfKernel};
-pub use local_maps::{LocalMaps, WindowConfig};
+pub use local_maps::{LocalMap, LocalMaps, WindowConfig};
 pub use surface::{HyperParameters, MergeRule, SupportSurface, TileStats, TiledGpConfig};

@@ -64,6 +64,7 @@ fn csv_tool_matches_sklearn_mean_and_std() -> Result<()> {
                 worst = worst.max((x - y).abs());
             }
         }
+        eprintln!("{case}: max |ours − sklearn| = {worst:e}");
         assert!(worst <= 1e-6, "{case}: max |ours − sklearn| = {worst:e}");
     }
     Ok(())
