@@ -16,6 +16,10 @@ use crate::hit::Material;
 use crate::noise::{Fractal, value_fbm2};
 use crate::rng::{Rng, mix64};
 
+/// Cell edge of the obstacle grid, metres: large enough that a ray crosses few (mostly empty)
+/// cells, small enough that a cell holds a handful of obstacles even in the forest.
+const OBSTACLE_CELL_M: f64 = 1.0;
+
 /// Empirical `q`-quantile of `f` over 4096 seeded random points of the world (for covers).
 fn quantile(f: impl Fn(f64, f64) -> f64, half: [f64; 2], q: f64, seed: u64) -> f64 {
     if q <= 0.0 {
@@ -97,7 +101,7 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
 
     // 3. Rigid obstacles.
     let obstacles = place_obstacles(desc, &terrain, &path);
-    let grid = ObstacleGrid::new(&obstacles, terrain.bounds(), 1.0);
+    let grid = ObstacleGrid::new(&obstacles, terrain.bounds(), OBSTACLE_CELL_M);
     let obstacle_top_m = obstacles
         .iter()
         .map(|o| o.shape.aabb()[1][2])

@@ -19,7 +19,14 @@ pub struct ObstacleGrid {
     z_top: Vec<f64>,
     /// Highest obstacle top overall.
     z_top_max: f64,
+    /// Highest obstacle top per coarse block of `COARSE × COARSE` cells (−∞ when empty).
+    block_top: Vec<f64>,
+    bnx: usize,
+    bny: usize,
 }
+
+/// Cells per coarse block along each axis.
+const COARSE: usize = 8;
 
 impl ObstacleGrid {
     /// Bucket `obstacles` on a grid of edge `cell_m` covering `bounds`.
@@ -48,8 +55,19 @@ impl ObstacleGrid {
         }
         start.push(ids.len() as u32);
         let z_top_max = z_top.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (bnx, bny) = (nx.div_ceil(COARSE), ny.div_ceil(COARSE));
+        let mut block_top = vec![f64::NEG_INFINITY; bnx * bny];
+        for j in 0..ny {
+            for i in 0..nx {
+                let b = &mut block_top[(j / COARSE) * bnx + i / COARSE];
+                *b = b.max(z_top[j * nx + i]);
+            }
+        }
         ObstacleGrid {
             z_top_max,
+            block_top,
+            bnx,
+            bny,
             origin: bounds[0],
             cell: cell_m,
             nx,
@@ -159,32 +177,117 @@ impl ObstacleGrid {
             return None;
         }
         let mut best: Option<(usize, f64, Vector3<f64>)> = None;
+        // Two levels: coarse blocks of COARSE × COARSE cells (skipped when empty or below the
+        // ray), then the cells inside.
+        let bsize = self.cell * COARSE as f64;
         dda(
             self.origin,
-            self.cell,
-            self.nx,
-            self.ny,
+            bsize,
+            self.bnx,
+            self.bny,
             o,
             d,
             ta,
             tb,
-            |i, j, t0, t1| {
-                let c = j * self.nx + i;
-                let zmin = (o.z + d.z * t0).min(o.z + d.z * t1);
-                if zmin <= self.z_top[c] {
-                    for &id in &self.ids[self.start[c] as usize..self.start[c + 1] as usize] {
-                        let lim = best.map_or(t_max, |b| b.1);
-                        if let Some((t, n)) =
-                            obstacles[id as usize].shape.intersect(o, d, t_min, lim)
-                            && best.is_none_or(|b| t < b.1)
-                        {
-                            best = Some((id as usize, t, n));
-                        }
-                    }
+            |bi, bj, b0, b1| {
+                let zmin = (o.z + d.z * b0).min(o.z + d.z * b1);
+                if zmin > self.block_top[bj * self.bnx + bi] {
+                    return false;
                 }
-                best.is_some_and(|b| b.1 <= t1)
+                dda(
+                    self.origin,
+                    self.cell,
+                    self.nx,
+                    self.ny,
+                    o,
+                    d,
+                    b0,
+                    b1,
+                    |i, j, t0, t1| {
+                        let c = j * self.nx + i;
+                        let zmin = (o.z + d.z * t0).min(o.z + d.z * t1);
+                        if zmin <= self.z_top[c] {
+                            for &id in &self.ids[self.start[c] as usize..self.start[c + 1] as usize]
+                            {
+                                let lim = best.map_or(t_max, |b| b.1);
+                                if let Some((t, n)) =
+                                    obstacles[id as usize].shape.intersect(o, d, t_min, lim)
+                                    && best.is_none_or(|b| t < b.1)
+                                {
+                                    best = Some((id as usize, t, n));
+                                }
+                            }
+                        }
+                        best.is_some_and(|b| b.1 <= t1)
+                    },
+                )
             },
         );
         best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Material;
+    use crate::rng::Rng;
+    use crate::world::obstacles::Shape;
+
+    #[test]
+    fn grid_cast_equals_brute_force_over_all_obstacles() {
+        let mut rng = Rng::new(4);
+        let obstacles: Vec<Obstacle> = (0..300)
+            .map(|k| {
+                let (x, y) = (rng.range(-40.0, 40.0), rng.range(-40.0, 40.0));
+                let shape = match k % 3 {
+                    0 => Shape::Cone {
+                        xy: [x, y],
+                        z0: -0.5,
+                        z1: rng.range(0.5, 12.0),
+                        r0: 0.3,
+                        r1: 0.15,
+                    },
+                    1 => Shape::Ellipsoid {
+                        center: [x, y, 0.0],
+                        radii: [0.5, 0.3, 0.4],
+                        yaw: 0.3,
+                    },
+                    _ => Shape::Box {
+                        center: [x, y, 0.5],
+                        half: [2.0, 0.1, 0.5],
+                        yaw: rng.range(0.0, 3.0),
+                    },
+                };
+                Obstacle {
+                    shape,
+                    material: Material::Rock,
+                }
+            })
+            .collect();
+        let grid = ObstacleGrid::new(&obstacles, [[-45.0, -45.0], [45.0, 45.0]], 1.0);
+        let mut hits = 0;
+        for _ in 0..3000 {
+            let o = Vector3::new(
+                rng.range(-40.0, 40.0),
+                rng.range(-40.0, 40.0),
+                rng.range(0.2, 3.0),
+            );
+            let d = Vector3::new(rng.normal(), rng.normal(), 0.3 * rng.normal()).normalize();
+            let brute = obstacles
+                .iter()
+                .enumerate()
+                .filter_map(|(k, ob)| ob.shape.intersect(&o, &d, 0.0, 60.0).map(|(t, _)| (k, t)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let fast = grid
+                .cast(&obstacles, &o, &d, 0.0, 60.0)
+                .map(|(k, t, _)| (k, t));
+            assert_eq!(brute.map(|b| b.0), fast.map(|f| f.0));
+            if let (Some(b), Some(f)) = (brute, fast) {
+                assert!((b.1 - f.1).abs() < 1e-12);
+                hits += 1;
+            }
+        }
+        assert!(hits > 300, "{hits}");
     }
 }
