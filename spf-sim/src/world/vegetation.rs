@@ -78,6 +78,10 @@ pub(crate) struct VegetationParams {
     pub seed: u64,
 }
 
+/// Height above the canopy top below which a ray keeps stepping instead of re-casting the
+/// canopy (a cast costs about as much as a dozen steps), metres.
+const SKIM_M: f64 = 0.3;
+
 /// Blades reach `U[0.5, 1]` of the canopy height: probability that a blade reaches `z_rel`.
 #[inline]
 pub fn taller_fraction(z_rel: f64) -> f64 {
@@ -256,8 +260,14 @@ impl Vegetation {
             };
             let (za, zb) = (zm - 0.5 * k * dt, zm + 0.5 * k * dt);
             if za.min(zb) >= 1.0 {
-                // Above the canopy (or over a gap): jump to where the ray enters it again.
-                t = self.canopy_top.cast(o, d, t + dt, t_max)?.t.max(t + 1e-6);
+                // Above the canopy (or over a gap). Close above it, stepping on is cheaper than
+                // a cast; farther up, jump to where the ray enters the canopy again.
+                let clearance = pm.z - g - s.height_m.max(0.0);
+                if clearance < SKIM_M {
+                    t += dt;
+                } else {
+                    t = self.canopy_top.cast(o, d, t + dt, t_max)?.t.max(t + 1e-6);
+                }
                 continue;
             }
             let c = c_unit * s.density;
@@ -387,7 +397,7 @@ impl Vegetation {
                         g_ray = ga;
                         let sa = self.sample_nearest(pa.x, pa.y);
                         s_ray = sa;
-                        if pa.z.min(o.z + d.z * t1) > ga + sa.height_m + 0.05 {
+                        if pa.z.min(o.z + d.z * t1) > ga + sa.height_m + SKIM_M {
                             // Left the canopy: re-enter through the canopy cast.
                             resume = Some(t1);
                             return true;
