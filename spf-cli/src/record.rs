@@ -10,9 +10,9 @@
 //! | `/tf_static` | `tf2_msgs/TFMessage` | once | `base → camera_optical`, `base → lidar` |
 //! | `/camera/image/compressed` | `sensor_msgs/CompressedImage` | camera rate | JPEG of the rendered fisheye image |
 //! | `/camera/camera_info` | `sensor_msgs/CameraInfo` | camera rate | `equidistant` model |
-//! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z intensity, NaN = no return |
+//! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z (quantised to 2⁻⁹ m) intensity (integer), NaN = no return |
 //! | `/gt/support` | `grid_map_msgs/GridMap` | once | layers `elevation`, `rigid`, `vegetation_height` around the path |
-//! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻¹⁰ m |
+//! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻⁸ m |
 //! | `/gt/class` | `sensor_msgs/Image` mono8 | camera rate | 0 rigid obstacle, 1 support surface, 255 none |
 //! | `/gt/contact` | `sensor_msgs/JointState` | joint rate | names `LF RF LH RH`, position 1 = foot in contact, 0 = swing |
 //! | `/gt/odom` | `tf2_msgs/TFMessage` | TF rate | the true (drift-free) `odom → base_gt` |
@@ -93,7 +93,7 @@ impl Default for RecordConfig {
             joint_rate_hz: 400.0,
             tf_rate_hz: 200.0,
             encoder_noise_rad: 2e-4,
-            jpeg_quality: 90,
+            jpeg_quality: 85,
             gt_resolution_m: 0.05,
             gt_margin_m: 8.0,
             drift: DriftConfig::default(),
@@ -133,14 +133,21 @@ fn drift_at(cfg: &DriftConfig, seed: u64, t_s: f64) -> Isometry {
     )
 }
 
-/// Quantise a range to 2⁻¹⁰ m (≤ 0.5 mm error) so the float image compresses well.
-fn quantise_range(r: f32) -> f32 {
-    if r.is_finite() {
-        (r * 1024.0).round() / 1024.0
+/// Round to a multiple of 2^-`bits` (exact in f32 for the ranges involved): the low mantissa
+/// bits become zero, so zstd compresses the floats, at an error of at most 2^-(bits+1).
+fn quantise(v: f32, bits: i32) -> f32 {
+    let s = (bits as f32).exp2();
+    if v.is_finite() {
+        (v * s).round() / s
     } else {
-        r
+        v
     }
 }
+
+/// Ground-truth range: 2⁻⁸ m steps (≤ 2 mm error, an order below the label errors measured).
+const GT_RANGE_BITS: i32 = 8;
+/// LiDAR coordinates: 2⁻⁹ m steps (≤ 1 mm error, far below the sensor's ≈ 2 cm noise).
+const LIDAR_BITS: i32 = 9;
 
 /// Record `sim` for `cfg.seconds` into `out`. `progress` is called with the fraction done.
 ///
@@ -336,7 +343,10 @@ pub fn record(
                     w.write("/camera/image/compressed", stamp, &jpeg)?;
                     w.write("/camera/camera_info", stamp, &sim.camera_info(*t))?;
                     let mut range = f.gt_range_m.clone();
-                    range.data.iter_mut().for_each(|r| *r = quantise_range(*r));
+                    range
+                        .data
+                        .iter_mut()
+                        .for_each(|r| *r = quantise(*r, GT_RANGE_BITS));
                     let to_io = |e: spf_io::error::FieldError| {
                         anyhow::anyhow!("t = {t:.3} s: gt image: {e}")
                     };
@@ -353,7 +363,16 @@ pub fn record(
                     report.camera_frames += 1;
                 }
                 Ev::Lidar((_, _, cloud)) => {
-                    let msg = PointCloud2Msg::from_point_cloud(cloud, &[])
+                    let mut cloud = cloud.clone();
+                    cloud
+                        .xyz
+                        .iter_mut()
+                        .flatten()
+                        .for_each(|v| *v = quantise(*v, LIDAR_BITS));
+                    for (_, ch) in &mut cloud.channels {
+                        ch.iter_mut().for_each(|v| *v = quantise(*v, 0));
+                    }
+                    let msg = PointCloud2Msg::from_point_cloud(&cloud, &[])
                         .map_err(|e| anyhow::anyhow!("t = {t:.3} s: lidar: {e}"))?;
                     w.write("/lidar/points", stamp, &msg)?;
                     report.lidar_scans += 1;
