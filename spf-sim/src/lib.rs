@@ -36,6 +36,8 @@
 //! # Ok::<(), spf_sim::SimError>(())
 //! ```
 
+#![warn(missing_docs)]
+
 /// The fisheye camera model, mount and `CameraInfo`.
 pub mod camera;
 /// The trot: base pose, feet, contacts, joint angles.
