@@ -2,6 +2,10 @@
 //! default (paper offline-evaluation) configuration on the global rayon pool and on local pools
 //! of 1 and 2 threads, plus the ROS-node configuration whose visibility clean-up marches every
 //! point's ray. Run with `taskset -c 0` or `RAYON_NUM_THREADS=1` for single-core numbers.
+//!
+//! On a shared machine wall-clock times swing with the load; `SPF_CPU_TIME=1 cargo bench -p
+//! spf-map --bench update` instead prints the CPU time per update on one rayon thread (from
+//! `/proc/thread-self/stat`, 10 ms ticks, averaged over many updates).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use spf_map::{ElevationMap, ElevationMapConfig};
@@ -32,6 +36,44 @@ fn bench(c: &mut Criterion) {
     let cloud = cloud();
     let map_from_cloud = Isometry::translation(0.0, 0.0, 0.6);
     let origin = [0.0, 0.0, 0.6];
+    if std::env::var_os("SPF_CPU_TIME").is_some() {
+        let cpu = || -> f64 {
+            let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("proc stat");
+            let f: Vec<&str> = stat
+                .rsplit(')')
+                .next()
+                .expect("stat fields")
+                .split_whitespace()
+                .collect();
+            (f[11].parse::<f64>().expect("utime") + f[12].parse::<f64>().expect("stime")) / 100.0
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            for (name, cfg, n) in [
+                ("default", ElevationMapConfig::default(), 1000),
+                ("ros_node_with_cleanup", ElevationMapConfig::ros_node(), 30),
+            ] {
+                let mut map = ElevationMap::new(cfg).expect("valid config");
+                let mut t = 0i64;
+                let t0 = cpu();
+                for _ in 0..n {
+                    t += 100_000_000;
+                    std::hint::black_box(
+                        map.update(&cloud, &map_from_cloud, origin, Stamp(t))
+                            .expect("update"),
+                    );
+                }
+                eprintln!(
+                    "{name}: {:.2} ms CPU per update (1 thread, 60k points, 200x200)",
+                    (cpu() - t0) / f64::from(n) * 1e3
+                );
+            }
+        });
+        std::process::exit(0);
+    }
     let mut group = c.benchmark_group("update_60k_points_200x200");
     group.sample_size(30);
     for (name, cfg) in [

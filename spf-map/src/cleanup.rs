@@ -9,7 +9,6 @@
 
 use rayon::prelude::*;
 
-use crate::fusion::Gated;
 use crate::map::ElevationMap;
 use crate::traversability::learned::{dilation_fill, traversability_input_rel};
 
@@ -106,12 +105,13 @@ fn normals(map: &ElevationMap) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// March the ray of every fused-candidate point (in-map, gated) from the sensor and lower the
+/// March the ray of every fused-candidate point (in-map, gated; relative to the map centre)
+/// from the sensor and lower the
 /// validity of cells the ray passes below (notes E4). `n_inliers` are the per-cell inlier counts
 /// of the error-counting pass; `t_rel` the sensor relative to the map centre.
 pub(crate) fn visibility_cleanup(
     map: &mut ElevationMap,
-    points: &[Gated],
+    points: &[[f64; 3]],
     n_inliers: &[u32],
     t_rel: [f64; 3],
     now_ns: i64,
@@ -134,7 +134,7 @@ pub(crate) fn visibility_cleanup(
                 ub_min: vec![f64::INFINITY; ncells],
             };
             for g in chunk {
-                let d = [g.p[0] - t_rel[0], g.p[1] - t_rel[1], g.p[2] - t_rel[2]];
+                let d = [g[0] - t_rel[0], g[1] - t_rel[1], g[2] - t_rel[2]];
                 let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                 if len <= 0.0 {
                     continue;
@@ -160,7 +160,7 @@ pub(crate) fn visibility_cleanup(
                         continue;
                     }
                     last = k;
-                    let e = [g.p[0] - s[0], g.p[1] - s[1], g.p[2] - s[2]];
+                    let e = [g[0] - s[0], g[1] - s[1], g[2] - s[2]];
                     if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] < END_CLEARANCE_M2 {
                         continue;
                     }

@@ -21,7 +21,7 @@
 //! All floating-point sums run over a fixed order (cells in index order, points in cloud order),
 //! so the result is bit-identical for any number of rayon threads.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use spf_types::{Isometry, PointCloud, Stamp};
 
@@ -34,16 +34,19 @@ const NON_FINITE: u32 = u32::MAX;
 const GATED_OUT: u32 = u32::MAX - 1;
 const OUTSIDE: u32 = u32::MAX - 2;
 
-/// A point after transform and gating: its cell, its position relative to the map centre and
-/// its measurement variance.
+/// A point after transform and gating: its cell, its height relative to the map centre, its
+/// measurement variance and its index in the cloud (16 bytes, so that the per-cell sort moves
+/// little memory; the clean-up re-transforms the few fields it needs).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct Gated {
     /// Cell index `row * n + col`, or one of the reject codes.
     pub cell: u32,
-    /// Position relative to `(c_x, c_y, c_z)`, map axes, m.
-    pub p: [f64; 3],
+    /// Height relative to `c_z`, m.
+    pub z: f32,
     /// Measurement variance, m².
-    pub var: f64,
+    pub var: f32,
+    /// Index of the point in the cloud.
+    pub idx: u32,
 }
 
 /// Pose uncertainty of an update, which triggers drift compensation (notes E2.4). The ROS node
@@ -179,7 +182,8 @@ impl ElevationMap {
         cloud
             .xyz
             .par_iter()
-            .map(|q| gate.apply(q))
+            .enumerate()
+            .map(|(i, q)| gate.apply(i as u32, q))
             .collect_into_vec(&mut scratch.gated);
 
         // 3. Stable counting sort by cell.
@@ -237,9 +241,10 @@ impl ElevationMap {
                     let mut n = 0u32;
                     let mut e = 0.0;
                     for p in points_of(k) {
-                        if (c.h - p.p[2]).abs() < c.v * cfg.mahalanobis_thresh {
+                        let z = f64::from(p.z);
+                        if (c.h - z).abs() < c.v * cfg.mahalanobis_thresh {
                             n += 1;
-                            e += p.p[2] - c.h;
+                            e += z - c.h;
                         }
                     }
                     (n, e)
@@ -281,7 +286,8 @@ impl ElevationMap {
                 let (mut sum_h, mut sum_v, mut cnt, mut n_out, mut n_edge) = (0.0, 0.0, 0, 0, 0);
                 let mut last_h = 0.0;
                 for p in pts {
-                    let z = p.p[2];
+                    let z = f64::from(p.z);
+                    let var = f64::from(p.var);
                     if (h - z).abs() > gate_dist {
                         n_out += 1;
                         continue;
@@ -290,11 +296,11 @@ impl ElevationMap {
                         n_edge += 1;
                         continue;
                     }
-                    let den = v + p.var;
+                    let den = v + var;
                     // Both variances zero (a noiseless point into a zero-variance cell): the
                     // outlier gate only passed `z == h`, so the estimate stays.
                     let (h_new, v_new) = if den > 0.0 {
-                        ((h * p.var + z * v) / den, v * p.var / den)
+                        ((h * var + z * v) / den, v * var / den)
                     } else {
                         (h, 0.0)
                     };
@@ -339,7 +345,11 @@ impl ElevationMap {
             report.cells_overlap_cleared = overlap_clearance(self, t_rel[2]);
         }
         if self.cfg.enable_visibility_cleanup {
-            report.cleanup = visibility_cleanup(self, sorted, &n_inliers, t_rel, stamp_ns);
+            let points_rel: Vec<[f64; 3]> = sorted
+                .iter()
+                .map(|g| gate.transform(&cloud.xyz[g.idx as usize]))
+                .collect();
+            report.cleanup = visibility_cleanup(self, &points_rel, &n_inliers, t_rel, stamp_ns);
         }
         self.scratch = scratch;
 
@@ -397,7 +407,14 @@ impl Gate {
         }
     }
 
-    fn apply(&self, q: &[f32; 3]) -> Gated {
+    /// The point relative to the map centre, map axes.
+    fn transform(&self, q: &[f32; 3]) -> [f64; 3] {
+        let p = self.rot * Vector3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]))
+            + self.trans_rel;
+        [p.x, p.y, p.z]
+    }
+
+    fn apply(&self, idx: u32, q: &[f32; 3]) -> Gated {
         let reject = |cell| Gated {
             cell,
             ..Default::default()
@@ -405,9 +422,9 @@ impl Gate {
         if !q.iter().all(|v| v.is_finite()) {
             return reject(NON_FINITE);
         }
-        let qv = Point3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));
-        let p = self.rot * qv.coords + self.trans_rel;
-        let d = p - self.t;
+        let qz = f64::from(q[2]);
+        let [px, py, pz] = self.transform(q);
+        let d = Vector3::new(px, py, pz) - self.t;
         if d.norm_squared() < self.min_d2 {
             return reject(GATED_OUT);
         }
@@ -415,14 +432,15 @@ impl Gate {
         let horiz = if self.ramp_from_sensor {
             (d.x * d.x + d.y * d.y).sqrt()
         } else {
-            (p.x * p.x + p.y * p.y).sqrt()
+            (px * px + py * py).sqrt()
         };
         let (a, b, c) = self.ramp;
         if dz > (horiz - b).max(0.0) * a + c || dz > self.max_h {
             return reject(GATED_OUT);
         }
-        let col = (p.x * self.inv_res + self.half).floor();
-        let row = (p.y * self.inv_res + self.half).floor();
+        // Non-negative in-map coordinates truncate to their floor (like the reference's trunc).
+        let col = px * self.inv_res + self.half;
+        let row = py * self.inv_res + self.half;
         let n = self.n as f64;
         if !(col >= 0.0 && row >= 0.0 && col < n && row < n) {
             return reject(OUTSIDE);
@@ -430,13 +448,14 @@ impl Gate {
         let var = self.k
             * match self.noise {
                 NoiseModel::HeightAboveSensor => dz * dz,
-                NoiseModel::CloudFrameZ => qv.z * qv.z,
+                NoiseModel::CloudFrameZ => qz * qz,
                 NoiseModel::Range => d.norm_squared(),
             };
         Gated {
             cell: (row as usize * self.n + col as usize) as u32,
-            p: [p.x, p.y, p.z],
-            var,
+            z: pz as f32,
+            var: var as f32,
+            idx,
         }
     }
 }
