@@ -170,10 +170,13 @@ pub fn record(
     } else {
         RosVersion::Ros2
     };
+    // zstd level 6: ~10 % smaller than the default 3 on clouds and float images, at a cost
+    // (≈ 0.2 s per recorded second) that is small next to rendering.
     let mut w = McapWriter::create(
         out,
         &WriterOptions {
             version,
+            zstd_level: Some(6),
             ..Default::default()
         },
     )?;
