@@ -3,6 +3,14 @@
 
 use crate::rng::{hash2, hash3, unit_f64};
 
+/// `x.floor()` without a libm call (these hot loops run on the baseline x86-64 target, which
+/// has no rounding instruction); exact for |x| < 2⁵².
+#[inline(always)]
+pub fn ffloor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
+}
+
 /// 16 unit gradient directions (every 22.5°).
 const GRAD: [[f64; 2]; 16] = {
     let mut g = [[0.0; 2]; 16];
@@ -47,7 +55,7 @@ fn fade(t: f64) -> (f64, f64) {
 /// (d/dx, d/dy) in 1/lattice units.
 #[inline]
 pub fn gradient_noise(seed: u64, x: f64, y: f64) -> (f64, [f64; 2]) {
-    let (xf, yf) = (x.floor(), y.floor());
+    let (xf, yf) = (ffloor(x), ffloor(y));
     let (i, j) = (xf as i64, yf as i64);
     let (fx, fy) = (x - xf, y - yf);
     let g = |di: i64, dj: i64| GRAD[(hash2(seed, i + di, j + dj) & 15) as usize];
@@ -141,7 +149,7 @@ fn smooth(t: f64) -> f64 {
 /// Value noise in [0, 1) at (x, y) in lattice units (textures; no gradient).
 #[inline]
 pub fn value_noise2(seed: u64, x: f64, y: f64) -> f64 {
-    let (xf, yf) = (x.floor(), y.floor());
+    let (xf, yf) = (ffloor(x), ffloor(y));
     let (i, j) = (xf as i64, yf as i64);
     let (u, v) = (smooth(x - xf), smooth(y - yf));
     let h = |di, dj| unit_f64(hash2(seed, i + di, j + dj));
@@ -153,7 +161,7 @@ pub fn value_noise2(seed: u64, x: f64, y: f64) -> f64 {
 /// Value noise in [0, 1) at (x, y, z) in lattice units (textures on 3-D surfaces).
 #[inline]
 pub fn value_noise3(seed: u64, x: f64, y: f64, z: f64) -> f64 {
-    let (xf, yf, zf) = (x.floor(), y.floor(), z.floor());
+    let (xf, yf, zf) = (ffloor(x), ffloor(y), ffloor(z));
     let (i, j, k) = (xf as i64, yf as i64, zf as i64);
     let (u, v, w) = (smooth(x - xf), smooth(y - yf), smooth(z - zf));
     let h = |di, dj, dk| unit_f64(hash3(seed, i + di, j + dj, k + dk));

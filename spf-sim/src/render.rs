@@ -245,7 +245,7 @@ impl RenderJob<'_> {
                         let dn = 255.0 * srgb.clamp(0.0, 1.0);
                         let sd = (read * read + shot * shot * dn / 255.0).sqrt();
                         rgb_row[col * 3 + ch] =
-                            (dn + sd * rng.normal_fast()).round().clamp(0.0, 255.0) as u8;
+                            (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
                     }
                 }
             });

@@ -130,7 +130,7 @@ fn soil(p: &Vector3<f64>, seed: u64) -> Rgb {
 /// `offset` cells) containing (x, y): its hash if (x, y) lies inside.
 fn blob(x: f64, y: f64, cell: f64, offset: f64, seed: u64, elong: f64) -> Option<u64> {
     let (gx, gy) = (x / cell + offset, y / cell + offset);
-    let (i, j) = (gx.floor(), gy.floor());
+    let (i, j) = (crate::noise::ffloor(gx), crate::noise::ffloor(gy));
     let h = hash2(seed, i as i64, j as i64);
     let (cx, cy) = (
         i + 0.3 + 0.4 * unit_f64(h),

@@ -379,8 +379,8 @@ pub(crate) fn dda(
     let p = [o.x + d.x * ta, o.y + d.y * ta];
     let gx = (p[0] - origin[0]) / cell;
     let gy = (p[1] - origin[1]) / cell;
-    let mut i = (gx.floor().max(0.0) as usize).min(nx - 1) as i64;
-    let mut j = (gy.floor().max(0.0) as usize).min(ny - 1) as i64;
+    let mut i = (crate::noise::ffloor(gx).max(0.0) as usize).min(nx - 1) as i64;
+    let mut j = (crate::noise::ffloor(gy).max(0.0) as usize).min(ny - 1) as i64;
     let axis = |g: i64, dcomp: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
         if dcomp > 0.0 {
             (

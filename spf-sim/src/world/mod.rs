@@ -141,8 +141,8 @@ impl World {
         let c = self.terrain.cell_m();
         let nx = ((x1 - x0) / c).round() as usize + 1;
         let ny = ((y1 - y0) / c).round() as usize + 1;
-        let i = (((x - x0) / c).round().max(0.0) as usize).min(nx - 1);
-        let j = (((y - y0) / c).round().max(0.0) as usize).min(ny - 1);
+        let i = (((x - x0) / c + 0.5).max(0.0) as usize).min(nx - 1);
+        let j = (((y - y0) / c + 0.5).max(0.0) as usize).min(ny - 1);
         GROUND_MATERIALS[self.ground_material[j * nx + i] as usize]
     }
 

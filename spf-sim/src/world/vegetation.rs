@@ -174,8 +174,8 @@ impl Vegetation {
     /// [`Vegetation::sample`], and constant per blade).
     #[inline]
     pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
-        let i = (((x - self.origin[0]) / self.cell).round().max(0.0) as usize).min(self.nx - 1);
-        let j = (((y - self.origin[1]) / self.cell).round().max(0.0) as usize).min(self.ny - 1);
+        let i = (((x - self.origin[0]) / self.cell + 0.5).max(0.0) as usize).min(self.nx - 1);
+        let j = (((y - self.origin[1]) / self.cell + 0.5).max(0.0) as usize).min(self.ny - 1);
         let n = self.nodes[j * self.nx + i];
         VegetationSample {
             height_m: f64::from(n[0]),
@@ -311,8 +311,8 @@ impl Vegetation {
                 let cell = self.blade_cell_m;
                 let blade = hash2(
                     self.seed,
-                    ((ph.x - lx * ph.z) / cell).floor() as i64,
-                    ((ph.y - ly * ph.z) / cell).floor() as i64,
+                    crate::noise::ffloor((ph.x - lx * ph.z) / cell) as i64,
+                    crate::noise::ffloor((ph.y - ly * ph.z) / cell) as i64,
                 );
                 let along = (z_rel / (0.5 + 0.5 * unit_f64(mix64(blade ^ 3)))).min(1.0);
                 return Some(VegetationHit {
