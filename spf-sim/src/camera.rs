@@ -220,8 +220,9 @@ impl FisheyeCamera {
         theta * (1.0 + t2 * (self.k[0] + t2 * (self.k[1] + t2 * (self.k[2] + t2 * self.k[3]))))
     }
 
-    /// Project a point in `camera_optical` to the image point (u, v), px; `None` behind the
-    /// camera's 180° field (θ ≥ 90°... the model allows θ up to where θ_d stops growing).
+    /// Project a point in `camera_optical` to the image point (u, v), px (it may lie outside
+    /// the image); `None` for points more than 90° + 0.3 rad off the optical axis, where the
+    /// polynomial is no longer a valid lens model.
     pub fn project(&self, p: &Vector3<f64>) -> Option<[f64; 2]> {
         let r = p.x.hypot(p.y);
         let theta = r.atan2(p.z);
