@@ -122,6 +122,7 @@ pub(crate) fn visibility_cleanup(
     let res = cfg.resolution_m;
     let step = res / std::f64::consts::SQRT_2;
     let half = n as f64 * 0.5;
+    let inv_res = 1.0 / res;
     let normal = normals(map);
     let cells = &map.cells;
     let chunk_len = points.len().div_ceil(CHUNKS).max(1);
@@ -150,8 +151,9 @@ pub(crate) fn visibility_cleanup(
                         t_rel[1] + dir[1] * i as f64 * step,
                         t_rel[2] + dir[2] * i as f64 * step,
                     ];
-                    let col = (s[0] / res + half).floor();
-                    let row = (s[1] / res + half).floor();
+                    // Non-negative coordinates truncate to their floor (no libm call).
+                    let col = s[0] * inv_res + half;
+                    let row = s[1] * inv_res + half;
                     if !(col >= 0.0 && row >= 0.0 && col < n as f64 && row < n as f64) {
                         continue;
                     }

@@ -10,6 +10,18 @@
 //! `x = origin_x + (col + 0.5)·res`, `y = origin_y + (row + 0.5)·res`. The *Raw* and *SPF*
 //! maps of the paper are two [`ElevationMap`] instances fed with the raw and filtered clouds.
 //!
+//! Deviations from the GPU mapper (all to make results independent of thread scheduling; see
+//! [`fusion`] and [`cleanup`]): outlier variance increments apply after the scan's fusion pass,
+//! a cell's post-fusion upper bound is its last point's estimate in cloud order, clean-up rays
+//! run after the averaging, the time layer and variance growth come from update stamps instead
+//! of ROS timers, and f64 replaces the kernels' fp16 arguments. Reference quirks that define its
+//! numbers (variance-times-threshold outlier test, sensor-frame-z noise, map-centre ramp) are
+//! the defaults; [`OutlierTest`], [`NoiseModel`] and `ramp_from_sensor` select corrected modes.
+//!
+//! Cost (criterion bench `update`, 60 000 points into 200 × 200 cells, default config, shared
+//! 2-core machine): 1.8 ms CPU per update on one thread, 1.3 ms wall on two threads; with the
+//! ROS preset's visibility clean-up (every point's ray marched) about 86 ms CPU.
+//!
 //! ```
 //! use spf_map::{ElevationMap, ElevationMapConfig, smooth_layer};
 //! use spf_types::{Isometry, PointCloud, Stamp};
