@@ -1,4 +1,4 @@
-//! The robot-centric grid: storage, re-centring and the [`GridMap`] output (reference notes E1,
+//! The robot-centric grid: storage, re-centring and the [`GridMap`](spf_types::GridMap) output (reference notes E1,
 //! E5).
 
 use spf_types::{GridMap, Stamp};

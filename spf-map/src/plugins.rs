@@ -3,7 +3,7 @@
 //! footholds (*Foothold* baseline).
 //!
 //! All functions work on a row-major height grid (`rows × cols`, row along y, NaN = unknown),
-//! with [`GridMap`] conveniences.
+//! with [`GridMap`](spf_types::GridMap) conveniences.
 
 use serde::{Deserialize, Serialize};
 use spf_types::GridMap;

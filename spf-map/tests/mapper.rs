@@ -278,6 +278,16 @@ fn visibility_cleanup_removes_a_vanished_obstacle() {
             total.cells_invalidated += r.cleanup.cells_invalidated;
             total.rays += r.cleanup.rays;
         }
+        // Unmeasured cells under the rays got an upper bound: the lowest ray over x = 1.5 m
+        // (to the nearest ground point, x ≈ 3.01 m) passes at 0.6·(1 − 1.5/3.01) ≈ 0.30 m.
+        let g = map.grid_map();
+        let (r, c) = g.cell_of(1.5, 0.01).unwrap();
+        let ub = g.layer("upper_bound").unwrap()[r * g.cols + c];
+        if cleanup {
+            assert!((0.25..0.35).contains(&ub), "upper bound {ub}");
+        } else {
+            assert!(ub.is_nan());
+        }
         (map.height_at(2.1, 0.0), total)
     };
     let (kept, t) = run(false);
@@ -430,4 +440,65 @@ fn results_are_identical_for_one_and_two_threads() {
         assert_eq!(last.cleanup.cells_penalised > 0, cleanup);
         assert!(a == b, "maps differ between 1 and 2 threads");
     }
+}
+
+#[test]
+fn edge_sharpening_skips_points_just_below_a_wall_cell() {
+    let mut map = ElevationMap::new(ElevationMapConfig::default()).unwrap();
+    let origin = [0.0, 0.0, 0.5];
+    // One cell (x, y ∈ [1.0, 1.04)) hit by 25 points per scan; converge at 0.0.
+    let cell_pts = |z: f32| -> Vec<[f32; 3]> {
+        (0..25)
+            .map(|i| {
+                [
+                    1.004 + 0.008 * (i % 5) as f32,
+                    0.004 + 0.008 * (i / 5) as f32,
+                    z,
+                ]
+            })
+            .collect()
+    };
+    for k in 0..3 {
+        update(&mut map, cell_pts(0.0), origin, k * S);
+    }
+    let (h, v) = map.height_at(1.02, 0.02).unwrap();
+    // 3 of 25 points 1 mm below: inside the outlier gate 2·v (v = v_p/3 ≈ 0.0042 m²) but below
+    // h − 2·v/N_all (N_all = 25 > wall_num_thresh 20) → skipped; the other 22 fuse.
+    let mut pts = cell_pts(0.0);
+    for p in pts.iter_mut().take(3) {
+        p[2] = -0.001;
+    }
+    assert!(0.001 < 2.0 * v && 0.001 > 2.0 * v / 25.0);
+    let r = update(&mut map, pts, origin, 3 * S);
+    assert_eq!((r.points_edge_skipped, r.points_fused), (3, 22));
+    assert!(map.height_at(1.02, 0.02).unwrap().0 >= h - 1e-9);
+    let off = ElevationMapConfig {
+        enable_edge_sharpen: false,
+        ..Default::default()
+    };
+    let mut map = ElevationMap::new(off).unwrap();
+    for k in 0..3 {
+        update(&mut map, cell_pts(0.0), origin, k * S);
+    }
+    let mut pts = cell_pts(0.0);
+    pts[0][2] = -0.001;
+    assert_eq!(update(&mut map, pts, origin, 3 * S).points_edge_skipped, 0);
+}
+
+#[test]
+fn overlap_clearance_resets_cells_far_from_the_sensor_height() {
+    let cfg = ElevationMapConfig {
+        enable_overlap_clearance: true,
+        ..Default::default()
+    };
+    let mut map = ElevationMap::new(cfg).unwrap();
+    // Ground at 0 m near the robot and a spurious patch at 3 m, both inside the central 4 m
+    // square; sensor at 0.5 m, band ±2 m → the 3 m cells (0.02 m grid, 0.2 m square: 25 cells)
+    // are reset, the ground stays.
+    let mut pts = patch(1.0, 1.2, 0.0, 0.2, 0.02, |_, _| 0.0);
+    pts.extend(patch(-1.2, -1.0, 0.0, 0.2, 0.02, |_, _| 3.0));
+    let r = update(&mut map, pts, [0.0, 0.0, 0.5], 0);
+    assert_eq!(r.cells_overlap_cleared, 25);
+    assert!(map.height_at(1.1, 0.1).is_some());
+    assert!(map.height_at(-1.1, 0.1).is_none());
 }
