@@ -4,7 +4,17 @@
 //!
 //! For one foot's contact-point heights `z(t)` (odom frame):
 //!
-//! - **Big windows** `W_B` tile the trajectory in time: block `k` holds the samples with
+//! - **Big window** `W_B`, two readings of "after evaluating all points, `W_B` is moved forward"
+//!   ([`BigWindow`]):
+//!   - [`BigWindow::Centred`] (default): `W_B` moves forward sample by sample, centred on the
+//!     sample, `[t − t_B/2, t + t_B/2]` clipped to the recording; `mean_B` is the mean height in
+//!     it. On a slope the terrain under a non-overlapping block rises (or falls) through it, so
+//!     a block's mean lies up to half the block's height change away from the stance early or
+//!     late in the block, and downhill stances at a block's start fail `mean_S ≤ mean_B`
+//!     (measured on spf-sim's `meadow`: 4 of ~50 stance phases in 10 s lost with blocks, none
+//!     centred). The centred window's mean follows a linear trend exactly.
+//!   - [`BigWindow::Blocks`]: the literal reading, described next.
+//! - **Blocks** (`BigWindow::Blocks`) tile the trajectory in time: block `k` holds the samples with
 //!   `t0 + k·t_B ≤ t < t0 + (k+1)·t_B` (`t0` = first stamp). `mean_B` is the mean height of the
 //!   block's samples. "After evaluating all points, `W_B` is moved forward": the blocks do not
 //!   overlap. The trailing block is usually cut short by the end of the recording: if it spans
@@ -54,6 +64,19 @@ pub struct FootholdConfig {
     pub short_window_s: f64,
     /// Height-range threshold `r_t` within `W_S`, m (paper: 0.015).
     pub range_threshold_m: f64,
+    /// Placement of `W_B` (see the [module docs](self)).
+    pub big_window: BigWindow,
+}
+
+/// How the big window `W_B` moves forward.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BigWindow {
+    /// Sliding, centred on each sample (default).
+    #[default]
+    Centred,
+    /// Non-overlapping blocks of `t_B` from the first stamp.
+    Blocks,
 }
 
 impl Default for FootholdConfig {
@@ -62,6 +85,7 @@ impl Default for FootholdConfig {
             big_window_s: 1.5,
             short_window_s: 0.07,
             range_threshold_m: 0.015,
+            big_window: BigWindow::Centred,
         }
     }
 }
@@ -172,6 +196,9 @@ fn scan_paper(
     let stamps = trajectory.stamps();
     let points = trajectory.points_odom();
     let blocks = big_window_blocks(stamps, points, config.big_window_ns());
+    // Centred W_B: running sum over [t − t_B/2, t + t_B/2], re-summed like the short window.
+    let half_big = config.big_window_ns() / 2;
+    let (mut big_lo, mut big_next, mut big_sum) = (0usize, 0usize, 0.0f64);
 
     let half = config.half_short_window_ns();
     let (t_first, t_last) = (stamps[0].ns(), stamps[n - 1].ns());
@@ -202,16 +229,31 @@ fn scan_paper(
         while i >= blocks[block].0 {
             block += 1;
         }
+        if config.big_window == BigWindow::Centred {
+            while big_next < n && stamps[big_next].ns() <= t + half_big {
+                big_sum += points[big_next][2] - z0;
+                big_next += 1;
+            }
+            while stamps[big_lo].ns() < t - half_big {
+                big_sum -= points[big_lo][2] - z0;
+                big_lo += 1;
+            }
+            if i % RESUM == 0 {
+                big_sum = points[big_lo..big_next].iter().map(|p| p[2] - z0).sum();
+            }
+        }
         if t - half < t_first || t + half > t_last {
             continue;
         }
         let Some((min_s, max_s)) = extrema.extrema() else {
             continue;
         };
+        let mean_b_rel = match config.big_window {
+            BigWindow::Blocks => blocks[block].1 - z0,
+            BigWindow::Centred => big_sum / (big_next - big_lo) as f64,
+        };
         // mean_S ≤ mean_B, multiplied out to avoid a division per sample.
-        if sum <= (blocks[block].1 - z0) * (next - lo) as f64
-            && max_s - min_s <= config.range_threshold_m
-        {
+        if sum <= mean_b_rel * (next - lo) as f64 && max_s - min_s <= config.range_threshold_m {
             emit(i);
         }
     }
@@ -276,9 +318,16 @@ mod tests {
                 continue;
             }
             let k = block_of(i);
-            let mean_b = match previous_block {
-                Some(p) if k == last_block && trailing_short => block_mean(p),
-                _ => block_mean(k),
+            let mean_b = match (cfg.big_window, previous_block) {
+                (BigWindow::Centred, _) => {
+                    let w: Vec<f64> = (0..n)
+                        .filter(|&j| (t[j] - t[i]).abs() <= big / 2)
+                        .map(|j| z[j])
+                        .collect();
+                    w.iter().sum::<f64>() / w.len() as f64
+                }
+                (BigWindow::Blocks, Some(p)) if k == last_block && trailing_short => block_mean(p),
+                (BigWindow::Blocks, _) => block_mean(k),
             };
             let w: Vec<f64> = (0..n)
                 .filter(|&j| (t[j] - t[i]).abs() <= half)
@@ -319,15 +368,26 @@ mod tests {
                 big_window_s: 0.5,
                 short_window_s: 0.02,
                 range_threshold_m: 0.005,
+                ..Default::default()
             },
             FootholdConfig {
                 big_window_s: 3.0,
                 short_window_s: 0.2,
                 range_threshold_m: 0.03,
+                ..Default::default()
             },
         ];
         let mut total = 0;
-        for cfg in &configs {
+        let both: Vec<FootholdConfig> = configs
+            .iter()
+            .flat_map(|c| {
+                [BigWindow::Centred, BigWindow::Blocks].map(|b| FootholdConfig {
+                    big_window: b,
+                    ..c.clone()
+                })
+            })
+            .collect();
+        for cfg in &both {
             for traj in &trot.feet.feet {
                 let fast = detect_footholds(traj, cfg).unwrap();
                 let slow = brute_force(traj, cfg);

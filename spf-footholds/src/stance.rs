@@ -91,11 +91,16 @@ pub struct FootholdEvaluation {
     pub detected_stance_phases: usize,
     /// `detected_stance_phases / true_stance_phases`; `None` when the truth has no stance.
     pub recall: Option<f64>,
+    /// Stance phases cut by the start or end of the series (not in `true_stance_phases`).
+    pub clipped_stance_phases: usize,
 }
 
 /// Precision of `leg`'s detected foothold samples and recall of its true stance phases, given
 /// `truth_in_contact[i]` = "sample `i` of that foot's trajectory is truly in contact" (e.g. from
 /// the simulator's ground truth). Footholds of other legs are ignored; duplicates count once.
+/// Stance phases cut by the start or the end of the series (in contact at its first or last
+/// sample) are not counted in the recall: the recording holds only part of them, too little for
+/// a complete short window; they are reported in `clipped_stance_phases`.
 ///
 /// # Errors
 /// [`FootholdError::TruthIndexOutOfRange`] when a foothold of `leg` indexes past the truth.
@@ -121,7 +126,7 @@ pub fn evaluate_against_truth(
         .zip(truth_in_contact)
         .filter(|&(&d, &t)| d && t)
         .count();
-    let (mut true_phases, mut hit_phases) = (0, 0);
+    let (mut true_phases, mut hit_phases, mut clipped) = (0, 0, 0);
     let mut i = 0;
     while i < len {
         if !truth_in_contact[i] {
@@ -131,6 +136,10 @@ pub fn evaluate_against_truth(
         let start = i;
         while i < len && truth_in_contact[i] {
             i += 1;
+        }
+        if start == 0 || i == len {
+            clipped += 1;
+            continue;
         }
         true_phases += 1;
         if detected[start..i].iter().any(|&d| d) {
@@ -145,6 +154,7 @@ pub fn evaluate_against_truth(
         true_stance_phases: true_phases,
         detected_stance_phases: hit_phases,
         recall: ratio(hit_phases, true_phases),
+        clipped_stance_phases: clipped,
     })
 }
 
@@ -186,7 +196,7 @@ mod tests {
     #[test]
     fn evaluation_counts_samples_and_phases() {
         // truth: two stance phases [1..=3] and [6..=7]; detections at 2, 3 (true) and 5 (false).
-        let truth = [false, true, true, true, false, false, true, true];
+        let truth = [false, true, true, true, false, false, true, true, false];
         let f = vec![
             fh(Leg::LH, 2, 0.0),
             fh(Leg::LH, 3, 0.0),
@@ -200,6 +210,12 @@ mod tests {
         assert_eq!(e.recall, Some(0.5));
         let e = evaluate_against_truth(&[], Leg::LF, &[false; 3]).unwrap();
         assert_eq!((e.precision, e.recall), (None, None));
+        // Phases cut by either end of the series are not counted in the recall.
+        let e = evaluate_against_truth(&[], Leg::LF, &[true, false, true, false, true]).unwrap();
+        assert_eq!(
+            (e.true_stance_phases, e.clipped_stance_phases, e.recall),
+            (1, 2, Some(0.0))
+        );
         let err = evaluate_against_truth(&f, Leg::RH, &truth[..4]).unwrap_err();
         assert_eq!(
             err,

@@ -40,8 +40,13 @@ fn paper_rule_finds_every_stance_at_the_right_height() {
     for leg in Leg::ALL {
         let footholds = detect_footholds(trot.feet.foot(leg), &FootholdConfig::default()).unwrap();
         let eval = evaluate_against_truth(&footholds, leg, &trot.in_contact[leg.index()]).unwrap();
-        // 12 s / 0.8 s = 15 gait cycles, so 15 or 16 (partial) stance phases per foot.
-        assert!(eval.true_stance_phases >= 15, "{leg:?} {eval:?}");
+        // 12 s / 0.8 s = 15 gait cycles, so 15 or 16 stance phases per foot, of which those cut
+        // by the start or end of the recording are counted apart.
+        assert!(
+            eval.true_stance_phases + eval.clipped_stance_phases >= 15,
+            "{leg:?} {eval:?}"
+        );
+        assert!(eval.true_stance_phases >= 14, "{leg:?} {eval:?}");
         assert_eq!(eval.recall, Some(1.0), "{leg:?} {eval:?}");
         // Swing samples never pass (the foot leaves the ground at ~0.8 m/s, i.e. > r_t within
         // W_S/2), so precision is ~1; allow 1 % for noise.
@@ -56,7 +61,11 @@ fn paper_rule_finds_every_stance_at_the_right_height() {
         // One detected phase per true phase, each at the true ground height (< 1 cm; noise of
         // 1 mm averages down to ~0.1 mm).
         let phases = stance_phases(&footholds, MAX_GAP_S);
-        assert_eq!(phases.len(), eval.true_stance_phases, "{leg:?}");
+        assert!(
+            (eval.true_stance_phases..=eval.true_stance_phases + eval.clipped_stance_phases)
+                .contains(&phases.len()),
+            "{leg:?}"
+        );
         for p in &phases {
             let [x, y, z] = p.mean_position_odom;
             let ground = cfg.ground_height_m(x, y);
