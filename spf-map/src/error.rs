@@ -30,6 +30,14 @@ pub enum MapError {
         /// The previous stamp, ns.
         previous_ns: i64,
     },
+    /// A cloud has more points than the per-point indices can address.
+    #[error("cloud has {points} points, at most {max} are supported")]
+    TooManyPoints {
+        /// Points in the cloud.
+        points: usize,
+        /// The limit.
+        max: usize,
+    },
     /// A grid map lacks a layer.
     #[error("grid map has no layer `{name}` (layers: {available:?})")]
     MissingLayer {

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use spf_types::{Isometry, PointCloud, Stamp};
 
 use crate::cleanup::{CleanupReport, overlap_clearance, visibility_cleanup};
-use crate::config::{NoiseModel, OutlierTest};
+use crate::config::{ElevationMapConfig, NoiseModel, OutlierTest};
 use crate::error::{MapError, Result};
 use crate::map::ElevationMap;
 
@@ -147,6 +147,12 @@ impl ElevationMap {
                 });
             }
         }
+        if cloud.len() >= OUTSIDE as usize {
+            return Err(MapError::TooManyPoints {
+                points: cloud.len(),
+                max: OUTSIDE as usize - 1,
+            });
+        }
         if let Some(prev) = self.last_stamp
             && stamp < prev
         {
@@ -234,15 +240,20 @@ impl ElevationMap {
                 .map(|(k, c)| {
                     if !c.is_valid()
                         || c.v >= cfg.drift_compensation_variance_inlier / 2.0
-                        || trav.is_some_and(|t| f64::from(t[k]) <= cfg.traversability_inlier)
+                        || trav.is_some_and(|t| {
+                            // NaN (no estimate) is not an inlier.
+                            f64::from(t[k]).partial_cmp(&cfg.traversability_inlier)
+                                != Some(std::cmp::Ordering::Greater)
+                        })
                     {
                         return (0, 0.0);
                     }
+                    let gate_dist = outlier_gate(cfg, c.v);
                     let mut n = 0u32;
                     let mut e = 0.0;
                     for p in points_of(k) {
                         let z = f64::from(p.z);
-                        if (c.h - z).abs() < c.v * cfg.mahalanobis_thresh {
+                        if (c.h - z).abs() < gate_dist {
                             n += 1;
                             e += z - c.h;
                         }
@@ -276,10 +287,7 @@ impl ElevationMap {
             .map(|(k, cell)| {
                 let pts = points_of(k);
                 let (h, v) = (cell.h, cell.v);
-                let gate_dist = match cfg.outlier_test {
-                    OutlierTest::VarianceTimesThreshold => v * cfg.mahalanobis_thresh,
-                    OutlierTest::StdTimesThreshold => v.sqrt() * cfg.mahalanobis_thresh,
-                };
+                let gate_dist = outlier_gate(cfg, v);
                 let n_all = pts.len();
                 let wall = cfg.enable_edge_sharpen && n_all > cfg.wall_num_thresh;
                 let edge_floor = h - gate_dist / n_all.max(1) as f64;
@@ -361,6 +369,15 @@ impl ElevationMap {
             }
         }
         Ok(report)
+    }
+}
+
+/// Largest `|h − z|` that is not an outlier for a cell of variance `v` (also the scale of the
+/// inlier count and of edge sharpening).
+fn outlier_gate(cfg: &ElevationMapConfig, v: f64) -> f64 {
+    match cfg.outlier_test {
+        OutlierTest::VarianceTimesThreshold => v * cfg.mahalanobis_thresh,
+        OutlierTest::StdTimesThreshold => v.sqrt() * cfg.mahalanobis_thresh,
     }
 }
 
