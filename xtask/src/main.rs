@@ -1,5 +1,7 @@
 //! `cargo xtask`: project automation (rust-analyzer style: a plain binary, no build scripts).
 //!
+//! - `cargo xtask pipeline [--preset quick|standard|paper] [--out DIR] [--seeds N]`: the chain on
+//!   the built-in synthetic worlds (see [`pipeline`]).
 //! - `cargo xtask bench <crate>`: the crate's criterion benchmarks (`cargo bench -p spf-<crate>`),
 //!   then its Python peer, if it has one (`spf-<crate>/bench/run_peer.sh`), so both are measured
 //!   in the same run on the same machine.
@@ -9,16 +11,23 @@ use std::process::Command;
 
 use anyhow::{Context, bail};
 
+mod pipeline;
+
 const HELP: &str = "\
 cargo xtask <command>
 
 commands:
+  pipeline [--preset quick|standard|paper] [--out DIR] [--seeds N]
+                  simulate the built-in worlds, generate labels, write report.md/report.json
   bench <crate>   criterion benchmarks of spf-<crate> and its Python peer (if any), same run
                   crates: io, footholds, gp, project, sim
 ";
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_owned()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_owned()
 }
 
 fn run(cmd: &mut Command) -> anyhow::Result<()> {
@@ -36,7 +45,9 @@ fn bench(krate: &str) -> anyhow::Result<()> {
         bail!("no crate spf-{krate} (looked in {})", dir.display());
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    run(Command::new(&cargo).current_dir(root()).args(["bench", "-p", &format!("spf-{krate}")]))?;
+    run(Command::new(&cargo)
+        .current_dir(root())
+        .args(["bench", "-p", &format!("spf-{krate}")]))?;
     let peer = dir.join("bench/run_peer.sh");
     if peer.exists() {
         run(Command::new("bash").arg(&peer).current_dir(&dir))?;
@@ -44,10 +55,41 @@ fn bench(krate: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Build the `spf` binary (release) and return its path.
+fn build_spf() -> anyhow::Result<PathBuf> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    run(Command::new(&cargo).current_dir(root()).args([
+        "build",
+        "--release",
+        "-p",
+        "spf-cli",
+        "--bin",
+        "spf",
+    ]))?;
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target"));
+    let spf = target.join("release/spf");
+    if !spf.exists() {
+        bail!("built spf but {} does not exist", spf.display());
+    }
+    Ok(spf)
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+    match args
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .as_slice()
+    {
         ["bench", krate] => bench(krate),
+        ["pipeline", rest @ ..] => {
+            let spf = build_spf()?;
+            let rest: Vec<String> = rest.iter().map(|s| s.to_string()).collect();
+            pipeline::run(&root(), &spf, &rest)
+        }
         [] | ["help"] | ["--help"] | ["-h"] => {
             print!("{HELP}");
             Ok(())
