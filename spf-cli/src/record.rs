@@ -113,6 +113,8 @@ pub struct RecordReport {
     pub lidar_scans: usize,
     /// Joint-state messages written.
     pub joint_states: usize,
+    /// Joint-state samples dropped because a foot was out of the leg's reach (IK failed).
+    pub joint_states_dropped: usize,
     /// File size, bytes.
     pub bytes: u64,
 }
@@ -221,6 +223,7 @@ pub fn record(
         camera_frames: 0,
         lidar_scans: 0,
         joint_states: 0,
+        joint_states_dropped: 0,
         bytes: 0,
     };
 
@@ -283,9 +286,11 @@ pub fn record(
                 Ev::Joint(k) => {
                     let s = sim.robot_state(t);
                     let Some(q) = s.joint_positions else {
-                        bail!(
-                            "t = {t:.3} s: a foot is out of the leg's reach (IK failed); the gait does not fit the leg model"
-                        );
+                        // The gait put a foot out of the leg's reach: no joint angles reproduce
+                        // it, so this encoder sample is dropped (counted and reported) rather
+                        // than written with angles whose FK disagrees with the truth.
+                        report.joint_states_dropped += 1;
+                        continue;
                     };
                     let names: Vec<String> = spf_footholds::JOINT_NAMES
                         .iter()

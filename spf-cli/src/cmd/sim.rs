@@ -98,6 +98,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let report = record(&sim, &rc, &a.out, |f| bar.set_position((f * 1000.0) as u64))?;
     bar.finish_and_clear();
+    if report.joint_states_dropped > 0 {
+        log::warn!(
+            "{}: {} of {} joint-state samples dropped: the gait put a foot out of the leg's reach there (IK failed)",
+            a.out.display(),
+            report.joint_states_dropped,
+            report.joint_states + report.joint_states_dropped
+        );
+    }
     eprintln!(
         "{}: {:.0} s simulated in {:.1} s, {} camera frames, {} scans, {:.2} MB ({:.2} MB per recorded s)",
         a.out.display(),
