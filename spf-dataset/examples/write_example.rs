@@ -3,7 +3,12 @@
 //! `safetensors.numpy.load_file(OUT)` gives the tensors of the table in the crate docs.
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = std::env::args().nth(1).ok_or("usage: write_example OUT.safetensors")?;
-    spf_dataset::write_sample(std::path::Path::new(&out), &spf_dataset::Sample::example(6, 4))?;
+    let out = std::env::args()
+        .nth(1)
+        .ok_or("usage: write_example OUT.safetensors")?;
+    spf_dataset::write_sample(
+        std::path::Path::new(&out),
+        &spf_dataset::Sample::example(6, 4),
+    )?;
     Ok(())
 }

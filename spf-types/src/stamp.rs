@@ -1,7 +1,9 @@
 use serde::{Deserialize, Serialize};
 
 /// A point in time: signed integer nanoseconds since the recording's clock epoch (ROS time).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize,
+)]
 pub struct Stamp(pub i64);
 
 impl Stamp {
