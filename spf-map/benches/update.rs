@@ -8,7 +8,7 @@
 //! `/proc/thread-self/stat`, 10 ms ticks, averaged over many updates).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use spf_map::{ElevationMap, ElevationMapConfig};
+use spf_map::{ElevationMap, ElevationMapConfig, LearnedTraversability};
 use spf_types::{Isometry, PointCloud, Stamp};
 
 /// 60 000 points over the map in the sensor frame (sensor 0.6 m above ground at the centre):
@@ -52,11 +52,31 @@ fn bench(c: &mut Criterion) {
             .build()
             .expect("pool");
         pool.install(|| {
-            for (name, cfg, n) in [
-                ("default", ElevationMapConfig::default(), 1000),
-                ("ros_node_with_cleanup", ElevationMapConfig::ros_node(), 30),
+            for (name, cfg, n, learned) in [
+                ("default", ElevationMapConfig::default(), 1000, false),
+                (
+                    "default_with_learned_traversability",
+                    ElevationMapConfig::default(),
+                    300,
+                    true,
+                ),
+                (
+                    "ros_node_with_cleanup",
+                    ElevationMapConfig::ros_node(),
+                    30,
+                    false,
+                ),
             ] {
                 let mut map = ElevationMap::new(cfg).expect("valid config");
+                if learned {
+                    // Weights of the reference's magnitude (final 1×1 weights ≈ 3.7).
+                    let mut m = LearnedTraversability {
+                        branch: [[[[0.1; 3]; 3]; 4]; 3],
+                        final_weight: [3.7; 12],
+                    };
+                    m.branch[0][0][1][1] = -0.8;
+                    map.set_traversability_model(Some(m));
+                }
                 let mut t = 0i64;
                 let t0 = cpu();
                 for _ in 0..n {

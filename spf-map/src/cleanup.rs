@@ -172,7 +172,7 @@ pub(crate) fn visibility_cleanup(
                         continue;
                     }
                     let age_s = c
-                        .last_update_ns
+                        .last_update()
                         .map_or(f64::INFINITY, |t| (now_ns - t) as f64 * 1e-9);
                     if age_s < MIN_AGE_S {
                         continue;

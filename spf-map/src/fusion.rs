@@ -308,7 +308,8 @@ impl ElevationMap {
                     // Both variances zero (a noiseless point into a zero-variance cell): the
                     // outlier gate only passed `z == h`, so the estimate stays.
                     let (h_new, v_new) = if den > 0.0 {
-                        ((h * var + z * v) / den, v * var / den)
+                        let inv = 1.0 / den;
+                        ((h * var + z * v) * inv, v * var * inv)
                     } else {
                         (h, 0.0)
                     };
@@ -328,7 +329,7 @@ impl ElevationMap {
                         cell.v = mv;
                         cell.valid = 1.0;
                     }
-                    cell.last_update_ns = Some(stamp_ns);
+                    cell.last_update_ns = stamp_ns;
                     cell.ub = last_h;
                     cell.is_ub = false;
                 } else if cell.valid < 0.5 {
@@ -446,14 +447,20 @@ impl Gate {
             return reject(GATED_OUT);
         }
         let dz = d.z;
-        let horiz = if self.ramp_from_sensor {
-            (d.x * d.x + d.y * d.y).sqrt()
-        } else {
-            (px * px + py * py).sqrt()
-        };
-        let (a, b, c) = self.ramp;
-        if dz > (horiz - b).max(0.0) * a + c || dz > self.max_h {
+        if dz > self.max_h {
             return reject(GATED_OUT);
+        }
+        let (a, b, c) = self.ramp;
+        // With a ≥ 0 the ramp never lies below c: skip the square root for points below it.
+        if dz > c || a < 0.0 {
+            let horiz = if self.ramp_from_sensor {
+                (d.x * d.x + d.y * d.y).sqrt()
+            } else {
+                (px * px + py * py).sqrt()
+            };
+            if dz > (horiz - b).max(0.0) * a + c {
+                return reject(GATED_OUT);
+            }
         }
         // Non-negative in-map coordinates truncate to their floor (like the reference's trunc).
         let col = px * self.inv_res + self.half;

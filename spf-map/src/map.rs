@@ -21,11 +21,20 @@ pub(crate) struct Cell {
     pub ub: f64,
     /// The upper bound comes from clean-up rays (the cell was never measured directly).
     pub is_ub: bool,
-    /// Stamp of the last fusion into this cell.
-    pub last_update_ns: Option<i64>,
+    /// Stamp of the last fusion into this cell, ns; [`Cell::NEVER`] if none (a sentinel instead
+    /// of an `Option` keeps the cell at 40 bytes, which the per-scan pass over all cells feels).
+    pub last_update_ns: i64,
 }
 
 impl Cell {
+    /// `last_update_ns` of a cell never fused.
+    pub(crate) const NEVER: i64 = i64::MIN;
+
+    /// Stamp of the last fusion, if any.
+    pub(crate) fn last_update(&self) -> Option<i64> {
+        (self.last_update_ns != Cell::NEVER).then_some(self.last_update_ns)
+    }
+
     pub(crate) fn empty(initial_variance: f64) -> Self {
         Cell {
             h: 0.0,
@@ -33,7 +42,7 @@ impl Cell {
             valid: 0.0,
             ub: 0.0,
             is_ub: false,
-            last_update_ns: None,
+            last_update_ns: Cell::NEVER,
         }
     }
 
@@ -249,7 +258,7 @@ impl ElevationMap {
         let time: Vec<f32> = self
             .cells
             .iter()
-            .map(|c| match (c.last_update_ns, now) {
+            .map(|c| match (c.last_update(), now) {
                 (Some(t), Some(now)) => ((now - t) as f64 * 1e-9) as f32,
                 _ => nan,
             })
