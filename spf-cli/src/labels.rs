@@ -218,6 +218,15 @@ pub enum SegSource {
     None,
 }
 
+/// One processed sample with its error accumulators.
+struct Processed {
+    sample: Sample,
+    label: ErrAcc,
+    lidar: ErrAcc,
+    label_on_lidar: ErrAcc,
+    valid_px: u64,
+}
+
 struct Frame {
     image_index: usize,
     cloud_index: usize,
@@ -486,7 +495,7 @@ pub fn run_labels(
         } else {
             (Vec::new(), Vec::new())
         };
-        let results: Vec<anyhow::Result<(Sample, ErrAcc, ErrAcc, ErrAcc, u64)>> = batch
+        let results: Vec<anyhow::Result<Processed>> = batch
             .par_iter()
             .enumerate()
             .map(|(j, f)| {
@@ -598,11 +607,23 @@ pub fn run_labels(
                     recording: rec_name.clone(),
                     environment: environment.to_owned(),
                 };
-                Ok((sample, la, li, ll, n_valid))
+                Ok(Processed {
+                    sample,
+                    label: la,
+                    lidar: li,
+                    label_on_lidar: ll,
+                    valid_px: n_valid,
+                })
             })
             .collect();
         for (f, r) in batch.iter().zip(results) {
-            let (sample, la, li, ll, n_valid) = r?;
+            let Processed {
+                sample,
+                label: la,
+                lidar: li,
+                label_on_lidar: ll,
+                valid_px: n_valid,
+            } = r?;
             label_acc.merge(&la);
             lidar_acc.merge(&li);
             label_on_lidar_acc.merge(&ll);
