@@ -18,9 +18,10 @@
 //! numbers (variance-times-threshold outlier test, sensor-frame-z noise, map-centre ramp) are
 //! the defaults; [`OutlierTest`], [`NoiseModel`] and `ramp_from_sensor` select corrected modes.
 //!
-//! Cost (criterion bench `update`, 60 000 points into 200 × 200 cells, default config, shared
-//! 2-core machine): 1.8 ms CPU per update on one thread, 1.3 ms wall on two threads; with the
-//! ROS preset's visibility clean-up (every point's ray marched) about 86 ms CPU.
+//! Cost (bench `update`: 60 000 points into 200 × 200 cells, default config, shared 2-core
+//! machine): 1.8–1.9 ms CPU per update on one rayon thread (`SPF_CPU_TIME=1`), 1.3 ms wall on two
+//! threads when the machine is quiet; a learned traversability model adds about 3.5 ms; the ROS
+//! preset's visibility clean-up (every point's ray marched) costs about 86 ms CPU.
 //!
 //! ```
 //! use spf_map::{ElevationMap, ElevationMapConfig, smooth_layer};
