@@ -10,7 +10,7 @@
 use rayon::prelude::*;
 
 use crate::map::ElevationMap;
-use crate::traversability::learned::{dilation_fill, traversability_input_rel};
+use crate::traversability::learned::{dilation_fill_unchecked, traversability_input_rel};
 
 /// Squared distance to a ray's end point below which samples do not clean, m² (notes E4).
 const END_CLEARANCE_M2: f64 = 0.1;
@@ -87,7 +87,7 @@ fn normals(map: &ElevationMap) -> Vec<[f64; 3]> {
     let n = map.n;
     let res = map.cfg.resolution_m;
     let input = traversability_input_rel(map);
-    let d = dilation_fill(&input, n, n, map.cfg.dilation_size);
+    let d = dilation_fill_unchecked(&input, n, n, map.cfg.dilation_size);
     (0..n * n)
         .into_par_iter()
         .map(|k| {

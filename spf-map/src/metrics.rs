@@ -16,9 +16,12 @@ use spf_types::GridMap;
 use crate::error::{MapError, Result};
 use crate::plugins::layer;
 
-/// Bilinear sample of `truth`'s layer at `(x, y)`, nodes at cell centres; NaN outside or next
-/// to an unknown node.
+/// Bilinear sample of a layer `values` of `truth` at `(x, y)`, nodes at cell centres; NaN
+/// outside the node grid, next to an unknown node, or if `values` is not `rows × cols` long.
 pub fn sample_bilinear(truth: &GridMap, values: &[f32], x_m: f64, y_m: f64) -> f64 {
+    if truth.rows == 0 || truth.cols == 0 || values.len() != truth.rows * truth.cols {
+        return f64::NAN;
+    }
     let res = truth.resolution_m;
     let u = (x_m - truth.origin_xy_m[0]) / res - 0.5;
     let v = (y_m - truth.origin_xy_m[1]) / res - 0.5;

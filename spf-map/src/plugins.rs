@@ -5,6 +5,7 @@
 //! All functions work on a row-major height grid (`rows × cols`, row along y, NaN = unknown),
 //! with [`GridMap`](spf_types::GridMap) conveniences.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use spf_types::GridMap;
 
@@ -72,39 +73,52 @@ pub fn min_filter(
     cfg: &MinFilterConfig,
 ) -> Result<Vec<f32>> {
     check_len(heights, rows, cols)?;
+    if heights.is_empty() {
+        return Ok(Vec::new());
+    }
     let s = cfg.dilation_size as isize;
     let mut cur = heights.to_vec();
     let mut next = cur.clone();
-    let unknown: Vec<usize> = (0..cur.len()).filter(|&k| heights[k].is_nan()).collect();
     for _ in 0..cfg.iterations {
         if cur.iter().all(|v| !v.is_nan()) {
             break;
         }
-        let mut changed = false;
-        for &k in &unknown {
-            let (row, col) = ((k / cols) as isize, (k % cols) as isize);
-            let mut m = f32::INFINITY;
-            for dy in -s..=s {
-                let r = row + dy;
-                if r < 0 || r >= rows as isize {
-                    continue;
-                }
-                for dx in -s..=s {
-                    let c = col + dx;
-                    if c < 0 || c >= cols as isize {
+        let prev = &cur;
+        let changed = next
+            .par_chunks_mut(cols)
+            .enumerate()
+            .map(|(row, next_row)| {
+                let mut changed = false;
+                for col in 0..cols {
+                    let k = row * cols + col;
+                    if !heights[k].is_nan() {
                         continue;
                     }
-                    let v = cur[r as usize * cols + c as usize];
-                    if v < m {
-                        m = v;
+                    let mut m = f32::INFINITY;
+                    for dy in -s..=s {
+                        let r = row as isize + dy;
+                        if r < 0 || r >= rows as isize {
+                            continue;
+                        }
+                        for dx in -s..=s {
+                            let c = col as isize + dx;
+                            if c < 0 || c >= cols as isize {
+                                continue;
+                            }
+                            let v = prev[r as usize * cols + c as usize];
+                            if v < m {
+                                m = v;
+                            }
+                        }
+                    }
+                    if m.is_finite() && (prev[k].is_nan() || m < prev[k]) {
+                        next_row[col] = m;
+                        changed = true;
                     }
                 }
-            }
-            if m.is_finite() && (cur[k].is_nan() || m < cur[k]) {
-                next[k] = m;
-                changed = true;
-            }
-        }
+                changed
+            })
+            .reduce(|| false, |a, b| a || b);
         cur.copy_from_slice(&next);
         if !changed {
             break;
@@ -192,7 +206,7 @@ pub fn foothold_layer(
         .filter(|(_, p)| p.iter().all(|v| v.is_finite()))
         .collect();
     let mut out = vec![f32::NAN; rows * cols];
-    if pts.is_empty() {
+    if pts.is_empty() || out.is_empty() {
         return out;
     }
     // Uniform buckets over the footholds' bounding box, searched ring by ring.
@@ -217,60 +231,63 @@ pub fn foothold_layer(
     }
     let max_ring = nb[0].max(nb[1]) as isize;
     let max_d2 = max_distance_m.map_or(f64::INFINITY, |d| d * d);
-    for row in 0..rows {
-        for col in 0..cols {
-            let [x, y] = geometry.cell_center(row, col);
-            // Bucket of the query, possibly outside the bucket grid.
-            let qx = ((x - lo[0]) / bucket).floor() as isize;
-            let qy = ((y - lo[1]) / bucket).floor() as isize;
-            // Distance from the query to the bucket grid, so rings start where buckets exist.
-            let mut best: Option<(f64, usize, f64)> = None;
-            let dist_out = |q: isize, n: usize| -> isize {
-                if q < 0 {
-                    -q
-                } else if q >= n as isize {
-                    q - n as isize + 1
-                } else {
-                    0
-                }
-            };
-            let r0 = dist_out(qx, nb[0]).max(dist_out(qy, nb[1]));
-            let mut ring = r0;
-            loop {
-                for by in qy - ring..=qy + ring {
-                    if by < 0 || by >= nb[1] as isize {
-                        continue;
+    out.par_chunks_mut(cols)
+        .enumerate()
+        .for_each(|(row, out_row)| {
+            for col in 0..cols {
+                let [x, y] = geometry.cell_center(row, col);
+                // Bucket of the query, possibly outside the bucket grid.
+                let qx = ((x - lo[0]) / bucket).floor() as isize;
+                let qy = ((y - lo[1]) / bucket).floor() as isize;
+                // Distance from the query to the bucket grid, so rings start where buckets exist.
+                let mut best: Option<(f64, usize, f64)> = None;
+                let dist_out = |q: isize, n: usize| -> isize {
+                    if q < 0 {
+                        -q
+                    } else if q >= n as isize {
+                        q - n as isize + 1
+                    } else {
+                        0
                     }
-                    for bx in qx - ring..=qx + ring {
-                        if bx < 0 || bx >= nb[0] as isize {
+                };
+                let r0 = dist_out(qx, nb[0]).max(dist_out(qy, nb[1]));
+                let mut ring = r0;
+                loop {
+                    for by in qy - ring..=qy + ring {
+                        if by < 0 || by >= nb[1] as isize {
                             continue;
                         }
-                        if (by - qy).abs() != ring && (bx - qx).abs() != ring {
-                            continue;
-                        }
-                        for &i in &buckets[by as usize * nb[0] + bx as usize] {
-                            let (orig, p) = pts[i];
-                            let d2 = (p[0] - x).powi(2) + (p[1] - y).powi(2);
-                            if best.is_none_or(|(bd, bi, _)| d2 < bd || (d2 == bd && orig < bi)) {
-                                best = Some((d2, orig, p[2]));
+                        for bx in qx - ring..=qx + ring {
+                            if bx < 0 || bx >= nb[0] as isize {
+                                continue;
+                            }
+                            if (by - qy).abs() != ring && (bx - qx).abs() != ring {
+                                continue;
+                            }
+                            for &i in &buckets[by as usize * nb[0] + bx as usize] {
+                                let (orig, p) = pts[i];
+                                let d2 = (p[0] - x).powi(2) + (p[1] - y).powi(2);
+                                if best.is_none_or(|(bd, bi, _)| d2 < bd || (d2 == bd && orig < bi))
+                                {
+                                    best = Some((d2, orig, p[2]));
+                                }
                             }
                         }
                     }
+                    // Every point in ring r + 1 or beyond is at least r · bucket away.
+                    let bound = ring as f64 * bucket;
+                    if best.is_some_and(|(bd, _, _)| bd <= bound * bound) || ring > max_ring + r0 {
+                        break;
+                    }
+                    ring += 1;
                 }
-                // Every point in ring r + 1 or beyond is at least r · bucket away.
-                let bound = ring as f64 * bucket;
-                if best.is_some_and(|(bd, _, _)| bd <= bound * bound) || ring > max_ring + r0 {
-                    break;
+                if let Some((d2, _, z)) = best
+                    && d2 <= max_d2
+                {
+                    out_row[col] = z as f32;
                 }
-                ring += 1;
             }
-            if let Some((d2, _, z)) = best
-                && d2 <= max_d2
-            {
-                out[row * cols + col] = z as f32;
-            }
-        }
-    }
+        });
     out
 }
 

@@ -165,7 +165,7 @@ impl LearnedTraversability {
                 reason: "the dilated 3×3 kernels need at least 7×7 cells",
             });
         }
-        let filled = dilation_fill(heights, rows, cols, dilation_size);
+        let filled = dilation_fill_unchecked(heights, rows, cols, dilation_size);
         let mut out = vec![f32::NAN; rows * cols];
         out.par_chunks_mut(cols)
             .enumerate()
@@ -237,7 +237,28 @@ pub(crate) fn traversability_input_rel(map: &ElevationMap) -> Vec<f32> {
 /// known cell within ±`size` cells along x and y — the one with the smallest **signed**
 /// `dx + dy` (the reference's quirk, not the nearest); ties go to the smallest `dx`. Only
 /// originally known cells are sources. Cells with no known neighbour stay NaN.
-pub fn dilation_fill(values: &[f32], rows: usize, cols: usize, size: usize) -> Vec<f32> {
+pub fn dilation_fill(values: &[f32], rows: usize, cols: usize, size: usize) -> Result<Vec<f32>> {
+    if values.len() != rows * cols {
+        return Err(MapError::SizeMismatch {
+            name: "values",
+            len: values.len(),
+            rows,
+            cols,
+        });
+    }
+    Ok(dilation_fill_unchecked(values, rows, cols, size))
+}
+
+/// [`dilation_fill`] for `values.len() == rows * cols`.
+pub(crate) fn dilation_fill_unchecked(
+    values: &[f32],
+    rows: usize,
+    cols: usize,
+    size: usize,
+) -> Vec<f32> {
+    if values.is_empty() {
+        return Vec::new();
+    }
     let s = size as isize;
     let mut out = values.to_vec();
     out.par_chunks_mut(cols)
@@ -358,7 +379,7 @@ mod tests {
         let mut v = vec![f32::NAN; 25];
         v[2 * 5 + 4] = 1.0;
         v[3 * 5 + 2] = 2.0;
-        let f = dilation_fill(&v, 5, 5, 3);
+        let f = dilation_fill(&v, 5, 5, 3).unwrap();
         assert_eq!(f[2 * 5 + 2], 2.0);
         assert_eq!(f[0], 2.0);
         // Cell (4,4): (2,4) has dx=0, dy=−2 → −2; (3,2) has dx=−2, dy=−1 → −3 → takes 2.
@@ -368,7 +389,8 @@ mod tests {
         // Cell (0,4): (2,4) → dx 0, dy 2 → 2; (3,2) → dx −2, dy 3 → 1 → 2.
         assert_eq!(f[4], 2.0);
         // Cell (1,4) with size 1: only (2,4) in reach → 1.
-        assert_eq!(dilation_fill(&v, 5, 5, 1)[5 + 4], 1.0);
-        assert!(dilation_fill(&v, 5, 5, 1)[0].is_nan());
+        assert_eq!(dilation_fill(&v, 5, 5, 1).unwrap()[5 + 4], 1.0);
+        assert!(dilation_fill(&v, 5, 5, 1).unwrap()[0].is_nan());
+        assert!(dilation_fill(&v, 4, 5, 1).is_err());
     }
 }
