@@ -328,3 +328,45 @@ impl RosMessage for CameraInfo {
         ])
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::{decode, encode};
+    use crate::schema::Schema;
+
+    /// ROS 1 bags converted to ROS 2 keep CameraInfo's capital `D K R P` field names in a CDR
+    /// file: the reader takes them like `d k r p`.
+    #[test]
+    fn camera_info_with_ros1_names_in_a_ros2_file() {
+        let text = crate::msg::defs::schema_text("sensor_msgs/CameraInfo", RosVersion::Ros2)
+            .unwrap()
+            .replace("float64[] d\n", "float64[] D\n")
+            .replace("float64[9] k\n", "float64[9] K\n")
+            .replace("float64[9] r\n", "float64[9] R\n")
+            .replace("float64[12] p\n", "float64[12] P\n");
+        assert!(text.contains("float64[] D\n"));
+        let schema = Schema::parse("sensor_msgs/msg/CameraInfo", &text, RosVersion::Ros2).unwrap();
+        let info = CameraInfo {
+            stamp: Stamp(3),
+            frame_id: "cam".into(),
+            width: 4,
+            height: 3,
+            distortion_model: DistortionModel::PlumbBob,
+            d: vec![0.1, -0.2, 0.001, 0.002, 0.0],
+            k: [100.0, 0.0, 2.0, 0.0, 101.0, 1.5, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                100.0, 0.0, 2.0, 0.0, 0.0, 101.0, 1.5, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            binning_x: 0,
+            binning_y: 0,
+            roi: [0; 4],
+            roi_do_rectify: false,
+        };
+        // The encoder looks fields up by name, case-insensitively, too.
+        let bytes = encode(&schema, &info.to_value(RosVersion::Ros2)).unwrap();
+        let back = CameraInfo::from_value(&decode(&schema, &bytes).unwrap()).unwrap();
+        assert_eq!(back, info);
+    }
+}
