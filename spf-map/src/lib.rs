@@ -14,8 +14,9 @@
 //! [`fusion`] and [`cleanup`]): outlier variance increments apply after the scan's fusion pass,
 //! a cell's post-fusion upper bound is its last point's estimate in cloud order, clean-up rays
 //! run after the averaging, the time layer and variance growth come from update stamps instead
-//! of ROS timers, and f64 maths (f32 point heights) replaces the kernels' fp16 arguments. Reference quirks that define its
-//! numbers (variance-times-threshold outlier test, sensor-frame-z noise, map-centre ramp) are
+//! of ROS timers, and f64 maths (f32 point heights) replaces the kernels' fp16 arguments.
+//! Reference quirks that define its numbers (variance-times-threshold outlier test,
+//! sensor-frame-z noise, map-centre ramp) are
 //! the defaults; [`OutlierTest`], [`NoiseModel`] and `ramp_from_sensor` select corrected modes.
 //!
 //! Cost (bench `update`: 60 000 points into 200 × 200 cells, default config, shared 2-core
