@@ -3,6 +3,8 @@
 
 /// `spf labels`: recording → self-supervised labels → dataset.
 pub mod labels;
+/// `spf map`: elevation maps with the paper's baselines and their errors.
+pub mod map;
 /// PNG renderings with colour maps.
 pub mod png;
 /// `spf sim`: a simulation recorded like a real robot's MCAP, with ground truth.

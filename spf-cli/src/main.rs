@@ -25,6 +25,8 @@ enum Command {
     Labels(cmd::labels::Args),
     /// A synthetic recording with ground truth.
     Sim(cmd::sim::Args),
+    /// Elevation maps with the paper's baselines and their errors against ground truth.
+    Map(cmd::map::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,5 +36,6 @@ fn main() -> anyhow::Result<()> {
         Command::Gp(a) => cmd::gp::run(a),
         Command::Labels(a) => cmd::labels::run(a),
         Command::Sim(a) => cmd::sim::run(a),
+        Command::Map(a) => cmd::map::run(a),
     }
 }

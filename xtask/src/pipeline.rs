@@ -5,8 +5,11 @@
 //! 1. `spf sim`: a training and a test recording for `meadow`, `hillside`, `forest`, and an
 //!    `urban` test recording (domain shift), seeded;
 //! 2. `spf labels` on each, measured against the simulator's ground truth;
-//! 3. `report.md` + `report.json`: label quality and the raw LiDAR error per environment (the
-//!    error SPF must beat), foothold precision/recall, run times, parameters, machine.
+//! 3. `spf map` on the test recordings: elevation maps Raw, Smooth and Foothold at the 10 Hz
+//!    cloud rate, errors against the true support surface accumulated in the robot frame;
+//! 4. `report.md` + `report.json`: label quality and the raw LiDAR error per environment (the
+//!    error SPF must beat), foothold precision/recall, elevation-map errors, run times,
+//!    parameters, machine.
 //!
 //! Training, evaluation, filtering and mapping (issues 5, 7 and 8) join the chain when they are
 //! built; the report lists them as not run.
@@ -220,14 +223,41 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &std::fs::read_to_string(ds.join("report.json"))
                 .with_context(|| format!("{}/report.json", ds.display()))?,
         )?;
-        rows.push(json!({ "environment": env, "split": split, "seed": seed, "recording": rec, "dataset": ds, "labels": report, "seconds": { "sim": t_sim, "labels": t_labels } }));
+        let (maps, t_map) = if split == "test" {
+            let dir = out.join("maps").join(&name);
+            let map_args: Vec<String> = [
+                "map",
+                &rec.to_string_lossy(),
+                "--out",
+                &dir.to_string_lossy(),
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let (t, _) = stage(
+                spf,
+                &map_args,
+                &[&rec],
+                &dir.join("stage.key"),
+                &format!("map {name}"),
+            )?;
+            let r: Value = serde_json::from_str(
+                &std::fs::read_to_string(dir.join("report.json"))
+                    .with_context(|| format!("{}/report.json", dir.display()))?,
+            )?;
+            (r, t)
+        } else {
+            (Value::Null, 0.0)
+        };
+        rows.push(json!({ "environment": env, "split": split, "seed": seed, "recording": rec, "dataset": ds, "labels": report, "maps": maps, "seconds": { "sim": t_sim, "labels": t_labels, "map": t_map } }));
     }
     let report = json!({
         "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
-        "not_run": ["train (issue 5)", "eval: Tables I and II (issues 5, 8)", "filter (issue 7)", "elevation maps and traversability (issues 7, 8)"],
+        "not_run": ["train (issue 5)", "eval: Tables I and II (issues 5, 8)", "filter and the SPF elevation map (issues 5, 7)", "traversability maps (issues 7, 8)"],
     });
     std::fs::write(
         out.join("report.json"),
@@ -260,6 +290,35 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             f(&l["label_rmse_on_lidar_pixels_m"]),
             r["seconds"]["sim"].as_f64().unwrap_or(0.0),
             r["seconds"]["labels"].as_f64().unwrap_or(0.0),
+        ));
+    }
+    md.push_str(
+        "\n## Elevation-map RMSE against the true support surface (m; robot frame, all cells / camera FoV; updates at the 10 Hz cloud rate)\n\n\
+         | environment | seed | Raw | Smooth | Foothold | updates | map (s) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in report["runs"]
+        .as_array()
+        .expect("built above")
+        .iter()
+        .filter(|r| !r["maps"].is_null())
+    {
+        let e = &r["maps"]["errors"];
+        let cell = |l: &str| {
+            format!(
+                "{} / {}",
+                f(&e[l]["all"]["rmse_m"]),
+                f(&e[l]["fov"]["rmse_m"])
+            )
+        };
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {:.1} |\n",
+            r["environment"].as_str().unwrap_or(""),
+            r["seed"],
+            cell("raw"),
+            cell("smooth"),
+            cell("foothold"),
+            r["maps"]["updates"],
+            r["seconds"]["map"].as_f64().unwrap_or(0.0)
         ));
     }
     md.push_str("\nTimes are 0 for stages reused from the cache. Preview PNGs (label range, variance, LiDAR image, GP map) are in each dataset's `preview/` folder.\n\n## Not run yet\n\n");

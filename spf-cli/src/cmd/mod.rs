@@ -6,5 +6,7 @@ pub mod gp;
 pub mod inspect;
 /// `spf labels`.
 pub mod labels;
+/// `spf map`.
+pub mod map;
 /// `spf sim`.
 pub mod sim;

@@ -1,0 +1,274 @@
+//! `spf map REC.mcap --out DIR`: elevation maps of a recording's point clouds (spf-map, the
+//! CPU elevation mapper) with the paper's baselines, and their errors against the simulator's
+//! true support surface (paper IV-D, Fig. 7).
+//!
+//! Per cloud (the map update rate is the cloud rate, 10 Hz for spf-sim and the paper): the map
+//! moves to the robot, fuses the cloud (`Raw`, or `SPF` when `--points-topic /spf/points`), and
+//! the layers are measured against `/gt/support`, errors accumulated in the robot frame:
+//! - `raw`: the mapper's elevation;
+//! - `smooth`: min-filter fill then 3×3 box smoothing twice of `raw` (notes E6);
+//! - `foothold`: each cell takes the nearest foothold detected so far (one point per stance
+//!   phase: the mean contact point of its foothold samples, counted once the stance has ended).
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+use spf_footholds::{
+    Foothold, FootholdConfig, Leg, LegModel, StancePhase, detect_footholds, foot_trajectories_with,
+    stance_phases,
+};
+use spf_io::msg::PointCloud2Msg;
+use spf_io::recording::RecordingOptions;
+use spf_io::topics::TopicConfig;
+use spf_io::{McapWriter, Recording, WriterOptions};
+use spf_map::{
+    ElevationMap, ElevationMapConfig, ErrorSummary, FovSector, MapErrorAccumulator, RenderOptions,
+    foothold_layer, render_png, smooth_layer,
+};
+use spf_types::GridMap;
+
+/// The `[map]` section of `spf.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MapRunConfig {
+    /// Point-cloud topic (default: detected by type, spf's own `/spf/…` topics excluded).
+    pub points_topic: Option<String>,
+    /// World frame.
+    pub odom_frame: String,
+    /// Robot base frame.
+    pub base_frame: String,
+    /// True support surface topic.
+    pub gt_support_topic: String,
+    /// Mapper.
+    pub elevation: ElevationMapConfig,
+    /// The camera's field of view in the robot frame, for the FoV error (paper Fig. 7).
+    pub fov: FovSector,
+    /// Leg model (Foothold baseline).
+    pub legs: LegModel,
+    /// Foothold rule (Foothold baseline).
+    pub footholds: FootholdConfig,
+    /// Write the layers to `maps.mcap` every this many updates (0: never).
+    pub mcap_every: usize,
+}
+
+impl Default for MapRunConfig {
+    fn default() -> Self {
+        MapRunConfig {
+            points_topic: None,
+            odom_frame: "odom".into(),
+            base_frame: "base".into(),
+            gt_support_topic: "/gt/support".into(),
+            elevation: ElevationMapConfig::default(),
+            // spf-sim's front camera: ±60° about +x, 0.5–4 m (the map's half-size).
+            fov: FovSector {
+                center_bearing_rad: 0.0,
+                half_angle_rad: 60f64.to_radians(),
+                min_range_m: 0.5,
+                max_range_m: 4.0,
+            },
+            legs: LegModel::default(),
+            footholds: FootholdConfig::default(),
+            mcap_every: 10,
+        }
+    }
+}
+
+/// Errors of one layer.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LayerErrors {
+    /// All robot-frame cells.
+    pub all: ErrorSummary,
+    /// Cells in the camera's field of view.
+    pub fov: ErrorSummary,
+}
+
+/// `report.json` of `spf map`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapReport {
+    /// Cloud topic mapped.
+    pub points_topic: String,
+    /// Map updates.
+    pub updates: usize,
+    /// Per layer (`raw`, `smooth`, `foothold`), when ground truth exists.
+    pub errors: Option<std::collections::BTreeMap<String, LayerErrors>>,
+    /// Median update time (fusion only), ms.
+    pub update_ms_median: f64,
+}
+
+/// Run `spf map`.
+pub fn run_map(
+    recording: &Path,
+    out: &Path,
+    cfg: &MapRunConfig,
+    topics: &TopicConfig,
+) -> anyhow::Result<MapReport> {
+    let mut topics = topics.clone();
+    if cfg.points_topic.is_some() {
+        topics.points = cfg.points_topic.clone();
+    }
+    let rec = Recording::open(
+        recording,
+        &RecordingOptions {
+            topics,
+            ..Default::default()
+        },
+    )?;
+    let points = rec.topic("points")?.to_owned();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let truth: Option<GridMap> = if rec.topics.contains_key(&cfg.gt_support_topic) {
+        rec.load(&cfg.gt_support_topic, &[0])?.pop()
+    } else {
+        None
+    };
+
+    // Footholds for the Foothold baseline (empty without joint states).
+    let mut footholds: Vec<StancePhase> = Vec::new();
+    if !rec.joint_states.is_empty() {
+        let traj = foot_trajectories_with(
+            &rec.joint_states,
+            |t| rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, t).ok(),
+            &cfg.legs,
+        )?;
+        let mut samples: Vec<Foothold> = Vec::new();
+        for leg in Leg::ALL {
+            samples.extend(detect_footholds(traj.foot(leg), &cfg.footholds)?);
+        }
+        // One foothold per step; a 50 ms gap bridges samples lost to noise.
+        footholds = stance_phases(&samples, 0.05);
+        footholds.sort_by_key(|p| p.end);
+    }
+
+    let mut map = ElevationMap::new(ElevationMapConfig {
+        frame_id: cfg.odom_frame.clone(),
+        ..cfg.elevation.clone()
+    })?;
+    let n = map.cells_per_side();
+    let mut acc: Vec<(&str, MapErrorAccumulator)> = ["raw", "smooth", "foothold"]
+        .into_iter()
+        .map(|l| MapErrorAccumulator::new(n, n, cfg.elevation.resolution_m).map(|a| (l, a)))
+        .collect::<Result<_, _>>()?;
+    let mut writer = if cfg.mcap_every > 0 {
+        Some(McapWriter::create(
+            out.join("maps.mcap"),
+            &WriterOptions::default(),
+        )?)
+    } else {
+        None
+    };
+    let mut times_ms = Vec::new();
+    let mut last: Option<GridMap> = None;
+    let count = rec.topics.get(&points).map_or(0, |t| t.1 as usize);
+    let mut order: Vec<usize> = (0..count).collect();
+    order.sort_by_key(|&i| rec.cloud_stamps[i]);
+    for (k, chunk) in order.chunks(32).enumerate() {
+        let clouds: Vec<PointCloud2Msg> = rec.load(&points, chunk)?;
+        for (j, msg) in clouds.iter().enumerate() {
+            let cloud = msg
+                .to_point_cloud()
+                .map_err(|e| anyhow::anyhow!("{}: {points}: {e}", recording.display()))?;
+            let stamp = cloud.stamp;
+            let Ok(odom_from_cloud) = rec.tf.lookup(&cfg.odom_frame, &cloud.frame_id, stamp) else {
+                continue;
+            };
+            let odom_from_base = rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, stamp)?;
+            let b = odom_from_base.translation.vector;
+            map.move_to([b.x, b.y, b.z])?;
+            let t0 = std::time::Instant::now();
+            let origin = odom_from_cloud.translation.vector;
+            map.update(
+                &cloud,
+                &odom_from_cloud,
+                [origin.x, origin.y, origin.z],
+                stamp,
+            )?;
+            times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            let mut g = map.grid_map();
+            let smooth = smooth_layer(&g, "elevation")?;
+            g.add_layer("smooth").copy_from_slice(&smooth);
+            let upto = footholds.partition_point(|p| p.end <= stamp);
+            let pts: Vec<[f64; 3]> = footholds[..upto]
+                .iter()
+                .map(|p| p.mean_position_odom)
+                .collect();
+            let fh = foothold_layer(&g, &pts, None);
+            g.add_layer("foothold").copy_from_slice(&fh);
+            let yaw = odom_from_base.rotation.euler_angles().2;
+            if let Some(t) = &truth {
+                for (layer, a) in &mut acc {
+                    let name = if *layer == "raw" { "elevation" } else { layer };
+                    a.add(&g, name, t, "elevation", [b.x, b.y, yaw])?;
+                }
+            }
+            let index = k * 32 + j;
+            if let Some(w) = &mut writer
+                && index % cfg.mcap_every == 0
+            {
+                w.write("/spf/elevation_map", stamp, &g)?;
+            }
+            last = Some(g);
+        }
+    }
+    if let Some(w) = writer {
+        w.finish()?;
+    }
+    let Some(last) = last else {
+        bail!(
+            "{}: no cloud on {points} could be placed with TF",
+            recording.display()
+        )
+    };
+    for (layer, file, opts) in [
+        ("elevation", "raw_height.png", RenderOptions::default()),
+        ("smooth", "smooth_height.png", RenderOptions::default()),
+        ("foothold", "foothold_height.png", RenderOptions::default()),
+        ("variance", "raw_variance.png", RenderOptions::default()),
+    ] {
+        render_png(&last, layer, out.join(file), &opts)?;
+    }
+    let errors = truth.as_ref().map(|_| {
+        acc.iter()
+            .map(|(layer, a)| {
+                let cells = a.per_cell_maps();
+                let _ = render_png(
+                    &cells,
+                    "rmse",
+                    out.join(format!("{layer}_rmse_robot_frame.png")),
+                    &RenderOptions {
+                        range: Some([0.0, 0.5]),
+                        ..Default::default()
+                    },
+                );
+                let _ = render_png(
+                    &cells,
+                    "var_abs",
+                    out.join(format!("{layer}_error_variance_robot_frame.png")),
+                    &RenderOptions::default(),
+                );
+                (
+                    layer.to_string(),
+                    LayerErrors {
+                        all: a.summary(None),
+                        fov: a.summary_in(&cfg.fov),
+                    },
+                )
+            })
+            .collect()
+    });
+    times_ms.sort_by(f64::total_cmp);
+    let report = MapReport {
+        points_topic: points,
+        updates: times_ms.len(),
+        errors,
+        update_ms_median: times_ms
+            .get(times_ms.len() / 2)
+            .copied()
+            .unwrap_or(f64::NAN),
+    };
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )
+    .context("writing report.json")?;
+    Ok(report)
+}
