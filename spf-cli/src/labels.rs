@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use spf_dataset::{MANIFEST_FORMAT, Manifest, Sample, SampleEntry, write_sample};
 use spf_footholds::{
-    Foothold, FootholdConfig, Leg, LegModel, detect_footholds, evaluate_against_truth,
-    foot_trajectories_with,
+    FootTrajectories, FootTrajectory, Foothold, FootholdConfig, Leg, LegModel, detect_footholds,
+    evaluate_against_truth, foot_trajectories_with,
 };
 use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
 use spf_io::msg::{CompressedImageMsg, ImageMsg, PointCloud2Msg, header_stamp_of};
@@ -60,6 +60,11 @@ pub struct LabelsConfig {
     pub gt_contact_topic: String,
     /// True support surface topic.
     pub gt_support_topic: String,
+    /// Where foot trajectories come from.
+    pub foot_source: FootSource,
+    /// With [`FootSource::TfFrames`]: height of the contact point relative to the foot frame's
+    /// origin along world z, m (foot frames at the foot-sphere centre: minus the radius, −0.03).
+    pub tf_foot_contact_offset_m: f64,
     /// Leg model.
     pub legs: LegModel,
     /// Foothold rule.
@@ -89,6 +94,8 @@ impl Default for LabelsConfig {
             gt_class_topic: "/gt/class".into(),
             gt_contact_topic: "/gt/contact".into(),
             gt_support_topic: "/gt/support".into(),
+            foot_source: FootSource::Kinematics,
+            tf_foot_contact_offset_m: -0.03,
             legs: LegModel::default(),
             footholds: FootholdConfig::default(),
             gp: TiledGpConfig::default(),
@@ -97,6 +104,53 @@ impl Default for LabelsConfig {
             range_image: RangeImageConfig::default(),
         }
     }
+}
+
+/// Source of the foot trajectories.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FootSource {
+    /// Leg forward kinematics of the joint states with the base pose from TF (default).
+    #[default]
+    Kinematics,
+    /// The recording's foot TF frames (`LF_FOOT`, `RF_FOOT`, `LH_FOOT`, `RH_FOOT`), looked up in
+    /// the odom frame at the joint-state stamps.
+    TfFrames,
+}
+
+/// Foot trajectories from the recording's foot TF frames, sampled at the joint-state stamps.
+fn trajectories_from_tf(rec: &Recording, cfg: &LabelsConfig) -> anyhow::Result<FootTrajectories> {
+    let stamps: Vec<Stamp> = rec.joint_states.iter().map(|j| j.stamp).collect();
+    let mut skipped = 0;
+    let mut feet = Vec::with_capacity(4);
+    for leg in Leg::ALL {
+        let (mut ts, mut ps) = (
+            Vec::with_capacity(stamps.len()),
+            Vec::with_capacity(stamps.len()),
+        );
+        for &t in &stamps {
+            match rec.tf.lookup(&cfg.odom_frame, leg.foot_frame(), t) {
+                Ok(iso) => {
+                    let p = iso.translation.vector;
+                    ts.push(t);
+                    ps.push([p.x, p.y, p.z + cfg.tf_foot_contact_offset_m]);
+                }
+                Err(spf_io::IoError::UnknownFrame { frame, known }) => {
+                    bail!(
+                        "{}: foot frame `{frame}` is not on /tf (frames: {known}); use foot_source = \"kinematics\"",
+                        rec.path().display()
+                    )
+                }
+                Err(_) => skipped += 1,
+            }
+        }
+        feet.push(FootTrajectory::new(leg, ts, ps)?);
+    }
+    let feet: [FootTrajectory; 4] = feet.try_into().map_err(|_| anyhow::anyhow!("four legs"))?;
+    Ok(FootTrajectories {
+        feet,
+        skipped_without_pose: skipped,
+    })
 }
 
 /// `spf.toml` as far as `spf labels` reads it.
@@ -325,11 +379,14 @@ pub fn run_labels(
     let rays = PixelRays::new(&camera);
 
     // 1. Footholds.
-    let trajectories = foot_trajectories_with(
-        &rec.joint_states,
-        |t| rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, t).ok(),
-        &cfg.legs,
-    )?;
+    let trajectories = match cfg.foot_source {
+        FootSource::Kinematics => foot_trajectories_with(
+            &rec.joint_states,
+            |t| rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, t).ok(),
+            &cfg.legs,
+        )?,
+        FootSource::TfFrames => trajectories_from_tf(&rec, cfg)?,
+    };
     let mut footholds: Vec<Foothold> = Vec::new();
     for leg in Leg::ALL {
         footholds.extend(detect_footholds(trajectories.foot(leg), &cfg.footholds)?);

@@ -6,7 +6,7 @@
 //! | topic | type | rate | content |
 //! |---|---|---|---|
 //! | `/joint_states` | `sensor_msgs/JointState` | 400 Hz | 12 joints (`LF_HAA` … `RH_KFE`), IK angles + encoder noise |
-//! | `/tf` | `tf2_msgs/TFMessage` | 200 Hz | `odom → base` (with odometry drift when configured) |
+//! | `/tf` | `tf2_msgs/TFMessage` | 200 Hz | `odom → base` (with odometry drift when configured), `base → LF_FOOT`, `RF_FOOT`, `LH_FOOT`, `RH_FOOT` (foot-sphere centres) |
 //! | `/tf_static` | `tf2_msgs/TFMessage` | once | `base → camera_optical`, `base → lidar` |
 //! | `/camera/image/compressed` | `sensor_msgs/CompressedImage` | camera rate | JPEG of the rendered fisheye image |
 //! | `/camera/camera_info` | `sensor_msgs/CameraInfo` | camera rate | `equidistant` model |
@@ -84,6 +84,9 @@ pub struct RecordConfig {
     pub drift: DriftConfig,
     /// Write ROS 1 (`ros1msg`) instead of ROS 2 CDR.
     pub ros1: bool,
+    /// Also publish `base → LF_FOOT …` on `/tf` (origin at the foot-sphere centre), as a robot
+    /// running robot_state_publisher does.
+    pub foot_frames: bool,
 }
 
 impl Default for RecordConfig {
@@ -98,6 +101,7 @@ impl Default for RecordConfig {
             gt_margin_m: 8.0,
             drift: DriftConfig::default(),
             ros1: false,
+            foot_frames: true,
         }
     }
 }
@@ -337,7 +341,21 @@ pub fn record(
                         child_frame: child.to_owned(),
                         parent_from_child: iso,
                     };
-                    w.write("/tf", stamp, &TfMessage(vec![tf(&base, published)]))?;
+                    let mut transforms = vec![tf(&base, published)];
+                    if cfg.foot_frames {
+                        // robot_state_publisher-style foot frames: origin at the foot-sphere
+                        // centre (what the leg FK gives), axes parallel to the base.
+                        let feet = sim.robot_state(t).feet_base;
+                        for (leg, p) in spf_footholds::Leg::ALL.iter().zip(feet) {
+                            transforms.push(StampedTransform {
+                                stamp,
+                                parent_frame: base.clone(),
+                                child_frame: leg.foot_frame().to_owned(),
+                                parent_from_child: Isometry::translation(p[0], p[1], p[2]),
+                            });
+                        }
+                    }
+                    w.write("/tf", stamp, &TfMessage(transforms))?;
                     w.write(
                         "/gt/odom",
                         stamp,

@@ -1,7 +1,7 @@
 //! spf-sim → recorder (spf-io writer) → spf-io reader → spf labels (footholds, GP, ray casting)
 //! → spf-dataset, on a tiny meadow recording, checked against the simulator's ground truth.
 
-use spf_cli::labels::{LabelsConfig, SegSource, run_labels};
+use spf_cli::labels::{FootSource, LabelsConfig, SegSource, run_labels};
 use spf_cli::record::{RecordConfig, record};
 use spf_sim::{SimConfig, Simulation, World, WorldDesc};
 
@@ -106,6 +106,39 @@ fn simulated_recording_reads_back_and_yields_accurate_labels() {
     assert_eq!((sample.rgb.width, sample.rgb.height), (96, 72));
     assert!(sample.gt_range_m.is_some() && sample.gt_class.is_some());
     assert!(sample.lidar_range_m.data.iter().any(|&r| r > 0.0));
+
+    // The recording's foot TF frames (foot-sphere centres) as the trajectory source give the
+    // same footholds as leg kinematics: both describe the same feet (FK(IK) < 1 µm).
+    let tf_cfg = LabelsConfig {
+        foot_source: FootSource::TfFrames,
+        ..cfg
+    };
+    let tf_report = run_labels(
+        &rec,
+        &dir.path().join("ds_tf"),
+        &tf_cfg,
+        &Default::default(),
+        "meadow",
+        &SegSource::None,
+        None,
+    )
+    .unwrap();
+    let rel =
+        (tf_report.footholds as f64 - report.footholds as f64).abs() / report.footholds as f64;
+    assert!(
+        rel < 0.02,
+        "{} vs {} footholds",
+        tf_report.footholds,
+        report.footholds
+    );
+    assert!(
+        tf_report.foothold_height_rmse_m.unwrap() < 0.01,
+        "{tf_report:?}"
+    );
+    assert!(
+        (tf_report.label_rmse_m.unwrap() - report.label_rmse_m.unwrap()).abs() < 0.01,
+        "{tf_report:?}"
+    );
 }
 
 #[test]
