@@ -69,7 +69,13 @@ pub struct LabelsConfig {
     pub legs: LegModel,
     /// Foothold rule.
     pub footholds: FootholdConfig,
-    /// Tiled GP.
+    /// Tiled GP. Default: spf-gp's tiling with a signal variance of 0.01 m² instead of the unit
+    /// amplitude of paper eq. 3: with unit amplitude the posterior variance exceeds
+    /// τ_max = 0.03 m² beyond ≈ 0.09 m from a foothold (0.17 length scales), so only the
+    /// footprints are labelled (2 % of the pixels on a 10 s meadow recording); 0.01 m² is the
+    /// order of the terrain's height variance within a 1 m tile, close to what maximum-likelihood
+    /// fitting gives on the same data (`hyper_parameters = "fit_global"`: 31 % coverage, 2.6 cm
+    /// RMSE), and labels the walked strip continuously as in the paper's Fig. 3 (31 %, 2.4 cm).
     pub gp: TiledGpConfig,
     /// Local-map windows.
     pub windows: WindowConfig,
@@ -98,7 +104,13 @@ impl Default for LabelsConfig {
             tf_foot_contact_offset_m: -0.03,
             legs: LegModel::default(),
             footholds: FootholdConfig::default(),
-            gp: TiledGpConfig::default(),
+            gp: TiledGpConfig {
+                gp: spf_gp::GpConfig {
+                    signal_variance_m2: 0.01,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
             windows: WindowConfig::default(),
             raycast: RaycastConfig::default(),
             range_image: RangeImageConfig::default(),
