@@ -69,13 +69,14 @@ pub struct LabelsConfig {
     pub legs: LegModel,
     /// Foothold rule.
     pub footholds: FootholdConfig,
-    /// Tiled GP. Default: spf-gp's tiling with a signal variance of 0.01 m² instead of the unit
-    /// amplitude of paper eq. 3: with unit amplitude the posterior variance exceeds
-    /// τ_max = 0.03 m² beyond ≈ 0.09 m from a foothold (0.17 length scales), so only the
-    /// footprints are labelled (2 % of the pixels on a 10 s meadow recording); 0.01 m² is the
-    /// order of the terrain's height variance within a 1 m tile, close to what maximum-likelihood
-    /// fitting gives on the same data (`hyper_parameters = "fit_global"`: 31 % coverage, 2.6 cm
-    /// RMSE), and labels the walked strip continuously as in the paper's Fig. 3 (31 %, 2.4 cm).
+    /// Tiled GP. Default: spf-gp's tiling with a signal variance of 0.1 m² instead of the unit
+    /// amplitude of paper eq. 3. With unit amplitude the posterior variance exceeds
+    /// τ_max = 0.03 m² beyond ≈ 0.09 m of a foothold (0.17 length scales), so only footprints
+    /// are labelled (2–4 % of the pixels on spf-sim's meadow); with 0.1 m² the variance test
+    /// keeps the cells the GP is confident about (τ_max/σ² = 0.3) along the whole walked strip,
+    /// as in the paper's Fig. 3 — measured on 40 s recordings (360×270, seed 7): coverage 16 %,
+    /// RMSE meadow 1.2 cm, hillside 4.3 cm, forest 2.2 cm. (0.01 m² labels 35 % but errs 9 cm
+    /// on hillside, where the GP extrapolates along the slope.)
     pub gp: TiledGpConfig,
     /// Local-map windows.
     pub windows: WindowConfig,
