@@ -107,7 +107,7 @@ impl Default for LabelsConfig {
             footholds: FootholdConfig::default(),
             gp: TiledGpConfig {
                 gp: spf_gp::GpConfig {
-                    signal_variance_m2: 0.01,
+                    signal_variance_m2: 0.1,
                     ..Default::default()
                 },
                 ..Default::default()
