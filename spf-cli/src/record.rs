@@ -296,6 +296,9 @@ pub fn record(
                         report.joint_states_dropped += 1;
                         continue;
                     };
+                    // Velocities as the robot's state estimator reports them: central differences
+                    // of the true angles over ±1 ms (empty where a neighbour is out of reach).
+                    let velocity = sim.joint_state(t).map(|j| j.velocity).unwrap_or_default();
                     let names: Vec<String> = spf_footholds::JOINT_NAMES
                         .iter()
                         .map(|n| n.to_string())
@@ -315,7 +318,7 @@ pub fn record(
                             stamp,
                             names,
                             position,
-                            velocity: Vec::new(),
+                            velocity,
                             effort: Vec::new(),
                         },
                     )?;
