@@ -264,22 +264,18 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&report)?,
     )
     .context("writing report.json")?;
+    let machine_line = format!(
+        "{}, {} threads, {}",
+        report["machine"]["cpu"].as_str().unwrap_or("?"),
+        report["machine"]["threads"],
+        report["machine"]["rustc"].as_str().unwrap_or("?")
+    );
     let mut md = format!(
         "# spf pipeline report\n\nPreset `{}`: {} s per recording, camera {}, LiDAR {} columns, {} seed(s). Machine: {}.\n\n\
          ## Self-supervised labels vs ground truth (pixels with a valid label within 5 m)\n\n\
          | environment | split | seed | samples | footholds | precision | recall | foothold height RMSE (m) | label coverage | label RMSE (m) | label median (m) | raw LiDAR RMSE (m) | label RMSE, same pixels (m) | sim (s) | labels (s) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-        p.name,
-        p.seconds,
-        p.image_size,
-        p.lidar_columns,
-        a.seeds,
-        format!(
-            "{}, {} threads, {}",
-            report["machine"]["cpu"].as_str().unwrap_or("?"),
-            report["machine"]["threads"],
-            report["machine"]["rustc"].as_str().unwrap_or("?")
-        )
+        p.name, p.seconds, p.image_size, p.lidar_columns, a.seeds, machine_line
     );
     for r in report["runs"].as_array().expect("built above") {
         let l = &r["labels"];
