@@ -135,21 +135,14 @@ mod tests {
     use spf_types::{CameraInfo, DistortionModel, Image, Stamp};
 
     fn camera() -> Camera {
-        camera_from_info(&CameraInfo {
-            stamp: Stamp::default(),
-            frame_id: "cam".into(),
-            width: 64,
-            height: 48,
-            distortion_model: DistortionModel::Equidistant,
-            d: vec![-0.01, 0.003, -0.001, 0.0002],
-            k: [30.0, 0.0, 32.0, 0.0, 30.0, 24.0, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [0.0; 12],
-            binning_x: 0,
-            binning_y: 0,
-            roi: [0; 4],
-            roi_do_rectify: false,
-        })
+        camera_from_info(&CameraInfo::new(
+            "cam",
+            64,
+            48,
+            DistortionModel::Equidistant,
+            [30.0, 30.0, 32.0, 24.0],
+            vec![-0.01, 0.003, -0.001, 0.0002],
+        ))
         .unwrap()
     }
 

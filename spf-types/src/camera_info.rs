@@ -69,6 +69,34 @@ pub struct CameraInfo {
 }
 
 impl CameraInfo {
+    /// A camera with intrinsics `[fx, fy, cx, cy]` (px), distortion `d` of `model`, no
+    /// rectification (`R` = I), `P = [K | 0]`, no binning and no ROI.
+    pub fn new(
+        frame_id: impl Into<String>,
+        width: u32,
+        height: u32,
+        distortion_model: DistortionModel,
+        fx_fy_cx_cy: [f64; 4],
+        d: Vec<f64>,
+    ) -> Self {
+        let [fx, fy, cx, cy] = fx_fy_cx_cy;
+        CameraInfo {
+            stamp: Stamp::default(),
+            frame_id: frame_id.into(),
+            width,
+            height,
+            distortion_model,
+            d,
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: [0; 4],
+            roi_do_rectify: false,
+        }
+    }
+
     /// Focal lengths and principal point (fx, fy, cx, cy), px, from `K`.
     pub fn fx_fy_cx_cy(&self) -> [f64; 4] {
         [self.k[0], self.k[4], self.k[2], self.k[5]]
