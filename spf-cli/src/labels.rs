@@ -69,14 +69,16 @@ pub struct LabelsConfig {
     pub legs: LegModel,
     /// Foothold rule.
     pub footholds: FootholdConfig,
-    /// Tiled GP. Default: spf-gp's tiling with a signal variance of 0.1 m² instead of the unit
+    /// Tiled GP. Default: spf-gp's tiling with a signal variance of 0.3 m² instead of the unit
     /// amplitude of paper eq. 3. With unit amplitude the posterior variance exceeds
     /// τ_max = 0.03 m² beyond ≈ 0.09 m of a foothold (0.17 length scales), so only footprints
-    /// are labelled (2–4 % of the pixels on spf-sim's meadow); with 0.1 m² the variance test
-    /// keeps the cells the GP is confident about (τ_max/σ² = 0.3) along the whole walked strip,
-    /// as in the paper's Fig. 3 — measured on 40 s recordings (360×270, seed 7): coverage 16 %,
-    /// RMSE meadow 1.2 cm, hillside 4.3 cm, forest 2.2 cm. (0.01 m² labels 35 % but errs 9 cm
-    /// on hillside, where the GP extrapolates along the slope.)
+    /// are labelled (2–4 % of the pixels on spf-sim's meadow). With 0.3 m² the variance test
+    /// keeps the cells where the GP has removed 90 % of its prior variance (τ_max/σ² = 0.1),
+    /// which labels the walked strip as in the paper's Fig. 3. Measured on the `standard`
+    /// pipeline's 40 s recordings: coverage 8.5–9 %, label RMSE meadow 1.1 cm, hillside 3.6–3.8
+    /// cm, forest 1.5–1.8 cm. Larger-coverage settings err more on slopes, where the GP
+    /// extrapolates along the hill: 0.1 m² labels 14–15 % at 4.6–6.1 cm on hillside, 0.01 m²
+    /// 35 % at 9 cm.
     pub gp: TiledGpConfig,
     /// Local-map windows.
     pub windows: WindowConfig,
@@ -107,7 +109,7 @@ impl Default for LabelsConfig {
             footholds: FootholdConfig::default(),
             gp: TiledGpConfig {
                 gp: spf_gp::GpConfig {
-                    signal_variance_m2: 0.1,
+                    signal_variance_m2: 0.3,
                     ..Default::default()
                 },
                 ..Default::default()
