@@ -189,7 +189,12 @@ impl McapWriter {
     /// Write `msg` on `topic` at `log_time` (publish time = log time).
     pub fn write<M: RosMessage>(&mut self, topic: &str, log_time: Stamp, msg: &M) -> Result<()> {
         let (id, schema) = self.channel(topic, M::TYPE)?;
-        let value = msg.to_value(self.version);
+        let mut value = msg.to_value(self.version);
+        if self.version == RosVersion::Ros1 {
+            // ROS 1 headers count their messages: `seq` = this message's number on the topic.
+            let seq = self.sequence.get(&id).copied().unwrap_or(0);
+            set_header_seq(&mut value, seq);
+        }
         let data = codec::encode(&schema, &value).map_err(|e| IoError::Encode {
             type_name: M::TYPE.into(),
             field: e.field,
@@ -251,6 +256,22 @@ impl McapWriter {
                 .map_err(|e| self.err(e))?;
         }
         Ok(())
+    }
+}
+
+/// Set `header.seq` of a ROS 1 message value (no-op for messages without a top-level header).
+fn set_header_seq(value: &mut crate::value::Value<'_>, seq: u32) {
+    use crate::value::Value;
+    let Value::Struct(names, values) = value else {
+        return;
+    };
+    let Some(h) = names.iter().position(|n| &**n == "header") else {
+        return;
+    };
+    if let Value::Struct(hn, hv) = &mut values[h]
+        && let Some(k) = hn.iter().position(|n| &**n == "seq")
+    {
+        hv[k] = Value::U32(seq);
     }
 }
 

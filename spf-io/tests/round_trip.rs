@@ -179,6 +179,48 @@ fn round_trip(version: RosVersion) {
 }
 
 #[test]
+fn ros1_headers_count_their_messages() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("seq.mcap");
+    let mut w = McapWriter::create(
+        &path,
+        &WriterOptions {
+            version: RosVersion::Ros1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let js = |k: i64| JointState {
+        stamp: Stamp(k),
+        names: vec!["LF_HAA".into()],
+        position: vec![0.0],
+        velocity: vec![],
+        effort: vec![],
+    };
+    for k in 0..3 {
+        w.write("/joint_states", Stamp(k), &js(k)).unwrap();
+    }
+    w.finish().unwrap();
+    let file = McapFile::open(&path).unwrap();
+    let mut seqs = Vec::new();
+    file.for_each_message(|m| {
+        let v = m.decode_value(file.path())?;
+        seqs.push(
+            v.field("header")
+                .unwrap()
+                .field("seq")
+                .unwrap()
+                .as_u64()
+                .unwrap(),
+        );
+        Ok(())
+    })
+    .unwrap();
+    // ROS 1 convention: consecutive numbers per topic (spf starts at 0).
+    assert_eq!(seqs, vec![0, 1, 2]);
+}
+
+#[test]
 fn ros2_round_trip_of_every_written_type() {
     round_trip(RosVersion::Ros2);
 }
