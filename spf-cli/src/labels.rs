@@ -21,7 +21,7 @@ use spf_footholds::{
 };
 use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
 use spf_io::msg::{CompressedImageMsg, ImageMsg, PointCloud2Msg, header_stamp_of};
-use spf_io::recording::RecordingOptions;
+use spf_io::recording::{OwnedMessage, RecordingOptions};
 use spf_io::topics::TopicConfig;
 use spf_io::{Recording, sync};
 use spf_project::{
@@ -98,7 +98,7 @@ impl Default for LabelsConfig {
             base_frame: "base".into(),
             eval_max_range_m: 5.0,
             tf_tolerance_s: 0.05,
-            batch: 16,
+            batch: 48,
             gt_range_topic: "/gt/range".into(),
             gt_class_topic: "/gt/class".into(),
             gt_contact_topic: "/gt/contact".into(),
@@ -317,39 +317,26 @@ fn stamps_of(rec: &Recording, topic: &str) -> anyhow::Result<Vec<Stamp>> {
     Ok(out)
 }
 
-fn load_rgb(rec: &Recording, topic: &str, indices: &[usize]) -> anyhow::Result<Vec<ImageU8>> {
-    let ty = rec.topics.get(topic).map(|t| t.0.as_str()).unwrap_or("");
-    let decoded = if ty == "sensor_msgs/CompressedImage" {
-        rec.load::<CompressedImageMsg>(topic, indices)?
-            .iter()
-            .map(|m| m.decode())
-            .collect::<Result<Vec<_>, _>>()
+/// Decode an image message (Image or CompressedImage) to RGB8.
+fn rgb_of(rec: &Recording, m: &OwnedMessage) -> anyhow::Result<ImageU8> {
+    let topic = &m.channel.topic;
+    let decoded = if m.channel.type_name == "sensor_msgs/CompressedImage" {
+        m.decode::<CompressedImageMsg>(rec.path())?.decode()
     } else {
-        rec.load::<ImageMsg>(topic, indices)?
-            .iter()
-            .map(|m| m.decode())
-            .collect::<Result<Vec<_>, _>>()
+        m.decode::<ImageMsg>(rec.path())?.decode()
     };
     let decoded =
         decoded.map_err(|e| anyhow::anyhow!("{}: topic {topic}: {e}", rec.path().display()))?;
     decoded
-        .into_iter()
-        .map(|d| d.into_rgb8().map_err(|e| anyhow::anyhow!("{topic}: {e}")))
-        .collect()
+        .into_rgb8()
+        .map_err(|e| anyhow::anyhow!("{topic}: {e}"))
 }
 
-fn load_decoded(
-    rec: &Recording,
-    topic: &str,
-    indices: &[usize],
-) -> anyhow::Result<Vec<spf_io::msg::DecodedImage>> {
-    rec.load::<ImageMsg>(topic, indices)?
-        .iter()
-        .map(|m| {
-            m.decode()
-                .map_err(|e| anyhow::anyhow!("{}: topic {topic}: {e}", rec.path().display()))
-        })
-        .collect()
+/// Decode a raw `sensor_msgs/Image`.
+fn image_of(rec: &Recording, m: &OwnedMessage) -> anyhow::Result<spf_io::msg::DecodedImage> {
+    m.decode::<ImageMsg>(rec.path())?
+        .decode()
+        .map_err(|e| anyhow::anyhow!("{}: topic {}: {e}", rec.path().display(), m.channel.topic))
 }
 
 fn gt_contacts(rec: &Recording, topic: &str) -> anyhow::Result<BTreeMap<i64, [bool; 4]>> {
@@ -556,13 +543,34 @@ pub fn run_labels(
     for batch in frames.chunks(cfg.batch.max(1)) {
         let img_idx: Vec<usize> = batch.iter().map(|f| f.image_index).collect();
         let cloud_idx: Vec<usize> = batch.iter().map(|f| f.cloud_index).collect();
-        let rgbs = load_rgb(&rec, &image_topic, &img_idx)?;
-        let clouds: Vec<PointCloud2Msg> = rec.load(&points_topic, &cloud_idx)?;
         let gt_idx: Vec<usize> = batch.iter().filter_map(|f| f.gt_index).collect();
-        let (gt_ranges, gt_classes) = if has_gt && gt_idx.len() == batch.len() {
+        let with_gt = has_gt && gt_idx.len() == batch.len();
+        // One pass over the file for everything the batch needs.
+        let mut requests: Vec<(&str, &[usize])> =
+            vec![(&image_topic, &img_idx), (&points_topic, &cloud_idx)];
+        if with_gt {
+            requests.push((&cfg.gt_range_topic, &gt_idx));
+            requests.push((&cfg.gt_class_topic, &gt_idx));
+        }
+        let raw = rec.load_raw(&requests)?;
+        let rgbs: Vec<ImageU8> = raw[0]
+            .iter()
+            .map(|m| rgb_of(&rec, m))
+            .collect::<anyhow::Result<_>>()?;
+        let clouds: Vec<PointCloud2Msg> = raw[1]
+            .iter()
+            .map(|m| m.decode(rec.path()))
+            .collect::<Result<_, _>>()?;
+        let (gt_ranges, gt_classes) = if with_gt {
             (
-                load_decoded(&rec, &cfg.gt_range_topic, &gt_idx)?,
-                load_decoded(&rec, &cfg.gt_class_topic, &gt_idx)?,
+                raw[2]
+                    .iter()
+                    .map(|m| image_of(&rec, m))
+                    .collect::<anyhow::Result<Vec<_>>>()?,
+                raw[3]
+                    .iter()
+                    .map(|m| image_of(&rec, m))
+                    .collect::<anyhow::Result<Vec<_>>>()?,
             )
         } else {
             (Vec::new(), Vec::new())

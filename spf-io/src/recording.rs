@@ -9,7 +9,9 @@ use spf_types::{CameraInfo, JointState, Odometry, Stamp};
 
 use crate::error::{IoError, Result};
 use crate::msg::{RosMessage, TfMessage};
-use crate::reader::McapFile;
+use std::sync::Arc;
+
+use crate::reader::{ChannelInfo, McapFile, RawMessage};
 use crate::tf_buffer::TfBuffer;
 use crate::topics::{StreamRole, TopicConfig, resolve};
 use crate::value::Value;
@@ -171,32 +173,104 @@ impl Recording {
     /// Decode the messages of `topic` whose indices (on that topic) are in `indices` (sorted or
     /// not), returned in the order of `indices`.
     pub fn load<M: RosMessage>(&self, topic: &str, indices: &[usize]) -> Result<Vec<M>> {
-        let mut want: Vec<(usize, usize)> =
-            indices.iter().enumerate().map(|(k, &i)| (i, k)).collect();
-        want.sort_unstable();
-        let mut out: Vec<Option<M>> = (0..indices.len()).map(|_| None).collect();
         let path = self.path().to_owned();
-        let mut next = 0;
+        let mut lists = self.load_raw(&[(topic, indices)])?;
+        lists
+            .pop()
+            .unwrap_or_default()
+            .iter()
+            .map(|m| m.decode(&path))
+            .collect()
+    }
+
+    /// The serialised messages of several topics in ONE pass over the file: for each request
+    /// `(topic, indices on that topic)`, the messages in the order of `indices`. Decode them with
+    /// [`OwnedMessage::decode`]. Use this rather than several [`Recording::load`] calls when a
+    /// step needs messages of several topics (each pass decompresses the whole file).
+    pub fn load_raw(&self, requests: &[(&str, &[usize])]) -> Result<Vec<Vec<OwnedMessage>>> {
+        // topic → [(index on topic, request, position in its list)], sorted by index.
+        let mut want: BTreeMap<&str, Vec<(usize, usize, usize)>> = BTreeMap::new();
+        for (r, (topic, indices)) in requests.iter().enumerate() {
+            let list = want.entry(topic).or_default();
+            list.extend(indices.iter().enumerate().map(|(k, &i)| (i, r, k)));
+        }
+        for list in want.values_mut() {
+            list.sort_unstable();
+        }
+        let mut next: BTreeMap<&str, usize> = want.keys().map(|t| (*t, 0)).collect();
+        let mut out: Vec<Vec<Option<OwnedMessage>>> = requests
+            .iter()
+            .map(|(_, idx)| (0..idx.len()).map(|_| None).collect())
+            .collect();
         self.file.for_each_message(|m| {
-            if m.channel.topic != topic {
+            let Some(list) = want.get(m.channel.topic.as_str()) else {
                 return Ok(());
-            }
-            while next < want.len() && want[next].0 == m.index_on_topic as usize {
-                out[want[next].1] = Some(m.decode(&path)?);
-                next += 1;
+            };
+            let n = next
+                .get_mut(m.channel.topic.as_str())
+                .expect("same keys as want");
+            while *n < list.len() && list[*n].0 == m.index_on_topic as usize {
+                let (_, r, k) = list[*n];
+                out[r][k] = Some(OwnedMessage {
+                    channel: m.channel.clone(),
+                    index_on_topic: m.index_on_topic,
+                    log_time: m.log_time,
+                    data: m.data.to_vec(),
+                });
+                *n += 1;
             }
             Ok(())
         })?;
+        let path = self.path().to_owned();
         out.into_iter()
-            .zip(indices)
-            .map(|(m, &i)| {
-                m.ok_or_else(|| IoError::MissingTopic {
-                    path: path.clone(),
-                    what: format!("{topic} message {i}"),
-                    present: format!("{} messages", self.topics.get(topic).map_or(0, |t| t.1)),
-                })
+            .zip(requests)
+            .map(|(list, (topic, indices))| {
+                list.into_iter()
+                    .zip(indices.iter())
+                    .map(|(m, &i)| {
+                        m.ok_or_else(|| IoError::MissingTopic {
+                            path: path.clone(),
+                            what: format!("{topic} message {i}"),
+                            present: format!(
+                                "{} messages",
+                                self.topics.get(*topic).map_or(0, |t| t.1)
+                            ),
+                        })
+                    })
+                    .collect()
             })
             .collect()
+    }
+}
+
+/// A message copied out of the file, to be decoded later.
+#[derive(Debug, Clone)]
+pub struct OwnedMessage {
+    /// Its channel.
+    pub channel: Arc<ChannelInfo>,
+    /// Index of the message on its topic.
+    pub index_on_topic: u64,
+    /// Log time.
+    pub log_time: Stamp,
+    /// Serialised message.
+    pub data: Vec<u8>,
+}
+
+impl OwnedMessage {
+    /// Decode into a typed message (as [`RawMessage::decode`]).
+    pub fn decode<M: RosMessage>(&self, path: &Path) -> Result<M> {
+        self.as_raw().decode(path)
+    }
+
+    fn as_raw(&self) -> RawMessage<'_> {
+        RawMessage {
+            channel: &self.channel,
+            index_on_topic: self.index_on_topic,
+            sequence: 0,
+            log_time: self.log_time,
+            publish_time: self.log_time,
+            data: &self.data,
+        }
     }
 }
 
