@@ -158,18 +158,23 @@ pub fn run_map(
     };
     let mut times_ms = Vec::new();
     let mut last: Option<GridMap> = None;
-    let count = rec.topics.get(&points).map_or(0, |t| t.1 as usize);
-    let mut order: Vec<usize> = (0..count).collect();
-    order.sort_by_key(|&i| rec.cloud_stamps[i]);
-    for (k, chunk) in order.chunks(32).enumerate() {
-        let clouds: Vec<PointCloud2Msg> = rec.load(&points, chunk)?;
-        for (j, msg) in clouds.iter().enumerate() {
+    // One streaming pass in file (log-time) order: each cloud is decoded, fused and measured as
+    // it is read, so memory stays at one cloud and the file is decompressed once.
+    let path = recording.to_owned();
+    let mut index = 0usize;
+    let mut failure: Option<anyhow::Error> = None;
+    rec.file().for_each_message(|m| {
+        if failure.is_some() || m.channel.topic != points {
+            return Ok(());
+        }
+        let msg: PointCloud2Msg = m.decode(&path)?;
+        let mut step = || -> anyhow::Result<()> {
             let cloud = msg
                 .to_point_cloud()
                 .map_err(|e| anyhow::anyhow!("{}: {points}: {e}", recording.display()))?;
             let stamp = cloud.stamp;
             let Ok(odom_from_cloud) = rec.tf.lookup(&cfg.odom_frame, &cloud.frame_id, stamp) else {
-                continue;
+                return Ok(());
             };
             let odom_from_base = rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, stamp)?;
             let b = odom_from_base.translation.vector;
@@ -200,14 +205,22 @@ pub fn run_map(
                     a.add(&g, name, t, "elevation", [b.x, b.y, yaw])?;
                 }
             }
-            let index = k * 32 + j;
             if let Some(w) = &mut writer
-                && index % cfg.mcap_every == 0
+                && index.is_multiple_of(cfg.mcap_every)
             {
                 w.write("/spf/elevation_map", stamp, &g)?;
             }
+            index += 1;
             last = Some(g);
+            Ok(())
+        };
+        if let Err(e) = step() {
+            failure = Some(e);
         }
+        Ok(())
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
     }
     if let Some(w) = writer {
         w.finish()?;
