@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use spf_dataset::{MANIFEST_FORMAT, Manifest, Sample, SampleEntry, write_sample};
 use spf_footholds::{
-    FootTrajectories, FootTrajectory, Foothold, FootholdConfig, Leg, LegModel, detect_footholds,
+    FootTrajectories, FootTrajectory, FootholdConfig, Leg, LegModel, detect_footholds_all,
     evaluate_against_truth, foot_trajectories_with,
 };
 use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
@@ -168,30 +168,25 @@ fn trajectories_from_tf(rec: &Recording, cfg: &LabelsConfig) -> anyhow::Result<F
     })
 }
 
-/// `spf.toml` as far as `spf labels` reads it.
-#[derive(Debug, Clone, Default, Deserialize)]
-#[serde(default)]
-pub struct SpfToml {
-    /// `[labels]`.
-    pub labels: LabelsConfig,
-}
-
 impl LabelsConfig {
     /// `[labels]` and `[io.topics]` of a TOML file.
     pub fn from_toml_file(path: &Path) -> anyhow::Result<(LabelsConfig, TopicConfig)> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let root: toml::Table =
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-        let labels: LabelsConfig = match root.get("labels") {
-            Some(v) => v
-                .clone()
-                .try_into()
-                .with_context(|| format!("{}: [labels]", path.display()))?,
-            None => LabelsConfig::default(),
-        };
-        Ok((labels, TopicConfig::from_toml(&text)?))
+        crate::config::section_from_toml(path, "labels")
     }
+}
+
+/// Foot trajectories by leg kinematics: joint states with `odom_from_base` from TF.
+pub fn kinematic_trajectories(
+    rec: &Recording,
+    odom_frame: &str,
+    base_frame: &str,
+    legs: &LegModel,
+) -> anyhow::Result<FootTrajectories> {
+    Ok(foot_trajectories_with(
+        &rec.joint_states,
+        |t| rec.tf.lookup(odom_frame, base_frame, t).ok(),
+        legs,
+    )?)
 }
 
 /// Label quality against ground truth (`report.json`).
@@ -382,17 +377,12 @@ pub fn run_labels(
 
     // 1. Footholds.
     let trajectories = match cfg.foot_source {
-        FootSource::Kinematics => foot_trajectories_with(
-            &rec.joint_states,
-            |t| rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, t).ok(),
-            &cfg.legs,
-        )?,
+        FootSource::Kinematics => {
+            kinematic_trajectories(&rec, &cfg.odom_frame, &cfg.base_frame, &cfg.legs)?
+        }
         FootSource::TfFrames => trajectories_from_tf(&rec, cfg)?,
     };
-    let mut footholds: Vec<Foothold> = Vec::new();
-    for leg in Leg::ALL {
-        footholds.extend(detect_footholds(trajectories.foot(leg), &cfg.footholds)?);
-    }
+    let footholds = detect_footholds_all(&trajectories, &cfg.footholds)?;
     if footholds.is_empty() {
         bail!(
             "{}: no footholds detected from {} joint states",

@@ -1,6 +1,8 @@
 //! The library behind the `spf` binary: the commands that tie several crates together
 //! (`spf labels`), so that tests and `cargo xtask pipeline` can call them directly.
 
+/// `spf.toml` sections.
+pub mod config;
 /// `spf labels`: recording → self-supervised labels → dataset.
 pub mod labels;
 /// `spf map`: elevation maps with the paper's baselines and their errors.

@@ -14,10 +14,7 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use spf_footholds::{
-    Foothold, FootholdConfig, Leg, LegModel, StancePhase, detect_footholds, foot_trajectories_with,
-    stance_phases,
-};
+use spf_footholds::{FootholdConfig, LegModel, StancePhase, detect_footholds_all, stance_phases};
 use spf_io::msg::PointCloud2Msg;
 use spf_io::recording::RecordingOptions;
 use spf_io::topics::TopicConfig;
@@ -125,15 +122,13 @@ pub fn run_map(
     // Footholds for the Foothold baseline (empty without joint states).
     let mut footholds: Vec<StancePhase> = Vec::new();
     if !rec.joint_states.is_empty() {
-        let traj = foot_trajectories_with(
-            &rec.joint_states,
-            |t| rec.tf.lookup(&cfg.odom_frame, &cfg.base_frame, t).ok(),
+        let traj = crate::labels::kinematic_trajectories(
+            &rec,
+            &cfg.odom_frame,
+            &cfg.base_frame,
             &cfg.legs,
         )?;
-        let mut samples: Vec<Foothold> = Vec::new();
-        for leg in Leg::ALL {
-            samples.extend(detect_footholds(traj.foot(leg), &cfg.footholds)?);
-        }
+        let samples = detect_footholds_all(&traj, &cfg.footholds)?;
         // One foothold per step; a 50 ms gap bridges samples lost to noise.
         footholds = stance_phases(&samples, 0.05);
         footholds.sort_by_key(|p| p.end);

@@ -142,6 +142,21 @@ pub fn detect_footholds(
     Ok(out)
 }
 
+/// The footholds of all four feet, leg after leg ([`Leg::ALL`] order), each in sample order.
+///
+/// # Errors
+/// As [`detect_footholds`].
+pub fn detect_footholds_all(
+    trajectories: &crate::FootTrajectories,
+    config: &FootholdConfig,
+) -> Result<Vec<Foothold>> {
+    let mut all = Vec::new();
+    for leg in Leg::ALL {
+        all.extend(detect_footholds(trajectories.foot(leg), config)?);
+    }
+    Ok(all)
+}
+
 /// [`detect_footholds`] writing into `out` (cleared first), so that a caller processing many
 /// trajectories reuses one allocation.
 ///

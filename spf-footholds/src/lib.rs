@@ -60,8 +60,8 @@ mod error;
 mod window;
 
 pub use detect::{
-    BigWindow, Foothold, FootholdConfig, detect_footholds, detect_footholds_into,
-    foothold_indices_into,
+    BigWindow, Foothold, FootholdConfig, detect_footholds, detect_footholds_all,
+    detect_footholds_into, foothold_indices_into,
 };
 pub use error::{FootholdError, Result};
 pub use kinematics::LegModel;

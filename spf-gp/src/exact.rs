@@ -69,23 +69,7 @@ impl<K: Kernel> ExactGp<K> {
         jitter_m2: f64,
         max_jitter_m2: f64,
     ) -> Result<Self> {
-        if xy_m.len() != z_m.len() {
-            return Err(GpError::LengthMismatch {
-                inputs: xy_m.len(),
-                targets: z_m.len(),
-            });
-        }
-        if xy_m.is_empty() {
-            return Err(GpError::TooFewPoints { min: 1, got: 0 });
-        }
-        check_finite_xy("training input", xy_m)?;
-        if let Some((index, &value)) = z_m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(GpError::NonFinite {
-                what: "training height",
-                index,
-                value,
-            });
-        }
+        check_training_data(xy_m, z_m)?;
         let mean_m = z_m.iter().sum::<f64>() / z_m.len() as f64;
         let gram = kernel.gram_matrix(xy_m);
         let (chol_lower, jitter_m2) =
@@ -164,6 +148,28 @@ impl<K: Kernel> ExactGp<K> {
     pub fn is_empty(&self) -> bool {
         self.train_xy_m.is_empty()
     }
+}
+
+/// Training inputs and heights: same length, at least one, all finite.
+pub(crate) fn check_training_data(xy_m: &[[f64; 2]], z_m: &[f64]) -> Result<()> {
+    if xy_m.len() != z_m.len() {
+        return Err(GpError::LengthMismatch {
+            inputs: xy_m.len(),
+            targets: z_m.len(),
+        });
+    }
+    if xy_m.is_empty() {
+        return Err(GpError::TooFewPoints { min: 1, got: 0 });
+    }
+    check_finite_xy("training input", xy_m)?;
+    if let Some((index, &value)) = z_m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(GpError::NonFinite {
+            what: "training height",
+            index,
+            value,
+        });
+    }
+    Ok(())
 }
 
 pub(crate) fn check_finite_xy(what: &'static str, xy: &[[f64; 2]]) -> Result<()> {

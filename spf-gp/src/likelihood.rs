@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::GpConfig;
 use crate::error::{GpError, Result, check_positive};
-use crate::exact::check_finite_xy;
+use crate::exact::check_training_data;
 use crate::kernel::Kernel;
 use crate::linalg;
 
@@ -131,23 +131,7 @@ pub fn log_marginal_likelihood(
     cfg: &GpConfig,
 ) -> Result<LogMarginalLikelihood> {
     cfg.validate()?;
-    if xy_m.len() != z_m.len() {
-        return Err(GpError::LengthMismatch {
-            inputs: xy_m.len(),
-            targets: z_m.len(),
-        });
-    }
-    if xy_m.is_empty() {
-        return Err(GpError::TooFewPoints { min: 1, got: 0 });
-    }
-    check_finite_xy("training input", xy_m)?;
-    if let Some((index, &value)) = z_m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(GpError::NonFinite {
-            what: "training height",
-            index,
-            value,
-        });
-    }
+    check_training_data(xy_m, z_m)?;
     let n = xy_m.len();
     let kernel = cfg.kernel()?;
     let mean = z_m.iter().sum::<f64>() / n as f64;

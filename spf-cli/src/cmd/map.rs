@@ -23,20 +23,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let (mut cfg, topics) = match &a.config {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let root: toml::Table =
-                toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-            let cfg: MapRunConfig = match root.get("map") {
-                Some(v) => v
-                    .clone()
-                    .try_into()
-                    .with_context(|| format!("{}: [map]", p.display()))?,
-                None => MapRunConfig::default(),
-            };
-            (cfg, spf_io::topics::TopicConfig::from_toml(&text)?)
-        }
+        Some(p) => spf_cli::config::section_from_toml::<MapRunConfig>(p, "map")?,
         None => (MapRunConfig::default(), Default::default()),
     };
     if a.points_topic.is_some() {
