@@ -40,6 +40,16 @@ fn num(j: &Json) -> f64 {
 /// a few doubles in the JSON print 1 ULP away from the bytes in the file (checked with Python's
 /// `struct.unpack('<d')` on ros1_sample.mcap /tf_static: the file holds 0.9987502603949663, the
 /// JSON says …664; the 32FC1 pixel 1.980169f32 is …0691 in one JSON list and …0693 in the other).
+/// The `pixels` list of an image's derived values, as f64.
+fn pixels(derived: &Json) -> Vec<f64> {
+    derived["pixels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(num)
+        .collect()
+}
+
 fn same_f64(a: f64, b: f64) -> bool {
     if (a.is_nan() && b.is_nan()) || a == b {
         return true;
@@ -184,24 +194,18 @@ fn typed_conversions_match_the_derived_values() {
                             );
                         }
                         (DecodedImage::Rgb8(rgb), _) => assert_eq!(rgb.data.len(), 6 * 4 * 3), // bayer: raw only
-                        (DecodedImage::Mono8(g), d) => assert_eq!(
-                            g.data.iter().map(|&v| v as f64).collect::<Vec<_>>(),
-                            d["pixels"]
-                                .as_array()
-                                .unwrap()
-                                .iter()
-                                .map(num)
-                                .collect::<Vec<_>>()
-                        ),
-                        (DecodedImage::Mono16(g), d) => assert_eq!(
-                            g.data.iter().map(|&v| v as f64).collect::<Vec<_>>(),
-                            d["pixels"]
-                                .as_array()
-                                .unwrap()
-                                .iter()
-                                .map(num)
-                                .collect::<Vec<_>>()
-                        ),
+                        (DecodedImage::Mono8(g), d) => {
+                            assert_eq!(
+                                g.data.iter().map(|&v| v as f64).collect::<Vec<_>>(),
+                                pixels(d)
+                            )
+                        }
+                        (DecodedImage::Mono16(g), d) => {
+                            assert_eq!(
+                                g.data.iter().map(|&v| v as f64).collect::<Vec<_>>(),
+                                pixels(d)
+                            )
+                        }
                         (DecodedImage::F32(f), d) => {
                             for (a, b) in f.data.iter().zip(d["pixels"].as_array().unwrap()) {
                                 assert!(
