@@ -163,7 +163,7 @@ pub fn synthetic_trot(config: &SyntheticTrotConfig) -> Result<SyntheticTrot> {
         });
     }
     let n = (config.duration_s * config.rate_hz).floor() as usize;
-    let mut rng = SplitMix64(config.seed);
+    let mut rng = spf_types::rng::Rng::from_state(config.seed);
     let epoch_ns = 1_000_000_000_000_i64;
     let mut stamps = Vec::with_capacity(n);
     let mut times = Vec::with_capacity(n);
@@ -198,32 +198,6 @@ pub fn synthetic_trot(config: &SyntheticTrotConfig) -> Result<SyntheticTrot> {
         },
         in_contact,
     })
-}
-
-/// SplitMix64 (Steele, Lea & Flood 2014): a tiny, well-mixed seeded generator.
-#[derive(Debug)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Standard normal (Box–Muller, one of the pair).
-    fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform(); // (0, 1]
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
 }
 
 #[cfg(test)]

@@ -52,8 +52,8 @@ pub mod noise;
 pub mod preview;
 /// Image formation and the camera's ground truth.
 pub mod render;
-/// Deterministic hashes and random streams.
-pub mod rng;
+/// Deterministic hashes and random streams (shared with spf-net: `spf_types::rng`).
+pub use spf_types::rng;
 /// The simulation API a recorder drives.
 pub mod sim;
 /// Procedural material albedos.

@@ -28,6 +28,8 @@ pub mod image;
 pub mod motion;
 /// Point clouds with xyz and named per-point channels.
 pub mod point_cloud;
+/// Deterministic hashes and a seeded SplitMix64 stream whose state can be saved.
+pub mod rng;
 /// Timestamps in integer nanoseconds.
 pub mod stamp;
 

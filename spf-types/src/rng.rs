@@ -23,6 +23,13 @@ pub fn hash3(seed: u64, i: i64, j: i64, k: i64) -> u64 {
     mix64(hash2(seed, i, j) ^ (k as u64).wrapping_mul(0x1656_67b1_9e37_79f9))
 }
 
+/// FNV-1a hash of a string (per-name streams: `Rng::from_state(seed ^ fnv1a(name))`).
+pub fn fnv1a(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
 /// Uniform in [0, 1) from the top 53 bits of a hash.
 #[inline]
 pub fn unit_f64(h: u64) -> f64 {
@@ -41,6 +48,22 @@ impl Rng {
         Rng {
             state: mix64(seed ^ 0x6a09_e667_f3bc_c909),
         }
+    }
+
+    /// The stream's state (checkpoints: [`Rng::from_state`] resumes the stream exactly).
+    pub fn state(&self) -> u64 {
+        self.state
+    }
+
+    /// Resume a stream from a saved [`Rng::state`].
+    pub fn from_state(state: u64) -> Self {
+        Rng { state }
+    }
+
+    /// Uniform integer in `0..n` (`n > 0`; multiply-shift, bias < 2⁻³²·n).
+    #[inline]
+    pub fn below(&mut self, n: usize) -> usize {
+        (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 
     /// Next raw 64-bit value.
@@ -86,6 +109,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn from_state_is_the_reference_splitmix64() {
+        // First outputs of SplitMix64 seeded with 0 (the reference C implementation,
+        // https://prng.di.unimi.it/splitmix64.c): 0xe220a8397b1dcdaf, 0x6e789e6aa1b965f4.
+        let mut r = Rng::from_state(0);
+        assert_eq!(r.next_u64(), 0xe220_a839_7b1d_cdaf);
+        assert_eq!(r.next_u64(), 0x6e78_9e6a_a1b9_65f4);
+    }
+
+    #[test]
     fn uniform_mean_and_normal_moments_match_their_distributions() {
         // Mean of U(0,1) is 1/2, of N(0,1) is 0 with variance 1; with 20 000 samples the standard
         // errors are 0.002 and 0.007, so the tolerances below are > 4 standard errors.
@@ -103,5 +135,15 @@ mod tests {
         assert!(m.abs() < 0.03 && (v - 1.0).abs() < 0.05, "fast: {m} {v}");
         assert_eq!(Rng::new(3).next_u64(), Rng::new(3).next_u64());
         assert_ne!(Rng::new(3).next_u64(), Rng::new(4).next_u64());
+        let mut a = Rng::new(9);
+        a.next_u64();
+        let mut b = Rng::from_state(a.state());
+        assert_eq!(a.next_u64(), b.next_u64());
+        // below(n): every value of 0..5 appears, none outside (20 000 draws, p(miss) ≈ 0).
+        let mut seen = [0usize; 5];
+        for _ in 0..20_000 {
+            seen[rng.below(5)] += 1;
+        }
+        assert!(seen.iter().all(|&c| c > 3_000), "{seen:?}");
     }
 }
