@@ -1,0 +1,541 @@
+//! The convolution engine shared by every convolution kernel: a zero-padded, column-phase-split
+//! copy of the input ("source") in which every (input channel, tap) of an output row is one
+//! contiguous run, so that forward, input-gradient (a forward pass over the zero-inserted output
+//! gradient with flipped weights) and weight-gradient all reduce to dense row kernels.
+//!
+//! Source layout per channel: `hp` rows × `sw` column phases × `wq` columns, where padded column
+//! `j·sw + p` is stored at phase `p`, index `j`. Output column `ox` of tap `kx` then reads phase
+//! `(kx·dw) mod sw` at index `ox + ⌊kx·dw / sw⌋`: contiguous in `ox` for every stride.
+
+use rayon::prelude::*;
+
+use crate::float::{Float, SyncPtr};
+use crate::simd::Level;
+
+/// Activation applied in the fused epilogue.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Activation {
+    /// Identity.
+    None,
+    /// max(x, 0).
+    Relu,
+    /// min(max(x, 0), 6).
+    Relu6,
+    /// x if x ≥ 0 else slope·x.
+    LeakyRelu(f32),
+    /// x·σ(x).
+    Silu,
+}
+
+impl Activation {
+    #[inline]
+    fn apply<T: Float>(self, v: T) -> T {
+        match self {
+            Activation::None => v,
+            Activation::Relu => {
+                if v > T::ZERO {
+                    v
+                } else {
+                    T::ZERO
+                }
+            }
+            Activation::Relu6 => {
+                let six = T::from_f64(6.0);
+                if v > six {
+                    six
+                } else if v > T::ZERO {
+                    v
+                } else {
+                    T::ZERO
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                if v >= T::ZERO {
+                    v
+                } else {
+                    T::from_f64(s as f64) * v
+                }
+            }
+            Activation::Silu => v / (T::ONE + (T::ZERO - v).exp()),
+        }
+    }
+}
+
+/// Full geometry of one convolution call over an `n`×`cin`×`h`×`w` input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ConvGeom {
+    pub n: usize,
+    pub cin: usize,
+    pub h: usize,
+    pub w: usize,
+    pub cout: usize,
+    pub kh: usize,
+    pub kw: usize,
+    pub stride: [usize; 2],
+    pub dilation: [usize; 2],
+    /// Padding (top, bottom, left, right) in zero-inserted input pixels; negative crops.
+    pub pad: [isize; 4],
+    pub groups: usize,
+    /// Zero insertion factor (rows, cols): input pixel i sits at position i·up (transposed conv).
+    pub up: [usize; 2],
+}
+
+impl ConvGeom {
+    pub fn cin_g(&self) -> usize {
+        self.cin / self.groups
+    }
+    pub fn cout_g(&self) -> usize {
+        self.cout / self.groups
+    }
+    pub fn kg(&self) -> usize {
+        self.cin_g() * self.kh * self.kw
+    }
+    fn eff_k(&self) -> [usize; 2] {
+        [
+            (self.kh - 1) * self.dilation[0] + 1,
+            (self.kw - 1) * self.dilation[1] + 1,
+        ]
+    }
+    /// Padded source height and width (may be smaller than the kernel: then no output).
+    fn padded(&self) -> [isize; 2] {
+        let hi = ((self.h - 1) * self.up[0] + 1) as isize;
+        let wi = ((self.w - 1) * self.up[1] + 1) as isize;
+        [
+            hi + self.pad[0] + self.pad[1],
+            wi + self.pad[2] + self.pad[3],
+        ]
+    }
+    /// Output height and width, or `None` when the padded input is smaller than the kernel.
+    pub fn out_hw(&self) -> Option<[usize; 2]> {
+        let [hp, wp] = self.padded();
+        let [ekh, ekw] = self.eff_k();
+        if hp < ekh as isize || wp < ekw as isize {
+            return None;
+        }
+        Some([
+            (hp as usize - ekh) / self.stride[0] + 1,
+            (wp as usize - ekw) / self.stride[1] + 1,
+        ])
+    }
+    fn src(&self) -> SrcGeom {
+        let [hp, wp] = self.padded();
+        let sw = self.stride[1];
+        let wq = (wp as usize).div_ceil(sw);
+        SrcGeom {
+            c: self.cin,
+            hin: self.h,
+            win: self.w,
+            up: self.up,
+            pt: self.pad[0],
+            pl: self.pad[2],
+            hp: hp as usize,
+            wp: wp as usize,
+            sw,
+            wq,
+        }
+    }
+    /// Source offsets of every (channel-in-group, ky, kx) tap for output row 0, column 0.
+    fn offsets(&self, s: &SrcGeom) -> Vec<usize> {
+        let mut offs = Vec::with_capacity(self.kg());
+        for ci in 0..self.cin_g() {
+            for ky in 0..self.kh {
+                for kx in 0..self.kw {
+                    let c = kx * self.dilation[1];
+                    offs.push(
+                        ci * s.plane()
+                            + ky * self.dilation[0] * s.rowlen()
+                            + (c % s.sw) * s.wq
+                            + c / s.sw,
+                    );
+                }
+            }
+        }
+        offs
+    }
+}
+
+/// The padded, phase-split source of one image.
+#[derive(Debug, Clone, Copy)]
+struct SrcGeom {
+    c: usize,
+    hin: usize,
+    win: usize,
+    up: [usize; 2],
+    pt: isize,
+    pl: isize,
+    hp: usize,
+    wp: usize,
+    sw: usize,
+    wq: usize,
+}
+
+impl SrcGeom {
+    fn rowlen(&self) -> usize {
+        self.sw * self.wq
+    }
+    fn plane(&self) -> usize {
+        self.hp * self.rowlen()
+    }
+    /// Index into the input of padded position `q` along one axis, if it holds a pixel.
+    #[inline]
+    fn map(q: usize, pad: isize, up: usize, n: usize) -> Option<usize> {
+        let r = q as isize - pad;
+        if r < 0 || !(r as usize).is_multiple_of(up) {
+            return None;
+        }
+        let i = r as usize / up;
+        (i < n).then_some(i)
+    }
+    /// Build the source of one image `data` [c][hin][win]; `slack` zeros follow the planes so
+    /// that vector loads past a row's end stay inside the buffer.
+    fn build<T: Float>(&self, data: &[T], slack: usize) -> Vec<T> {
+        let plane = self.plane();
+        let mut buf = vec![T::ZERO; self.c * plane + slack];
+        let cols: Vec<Option<usize>> = (0..self.rowlen())
+            .map(|q| {
+                let (p, j) = (q / self.wq, q % self.wq);
+                let col = j * self.sw + p;
+                if col >= self.wp {
+                    None
+                } else {
+                    SrcGeom::map(col, self.pl, self.up[1], self.win)
+                }
+            })
+            .collect();
+        // Runs of consecutive input columns (the common case: stride 1, no zero insertion).
+        let contiguous = self.sw == 1 && self.up[1] == 1;
+        buf[..self.c * plane]
+            .par_chunks_mut(plane)
+            .zip(data.par_chunks(self.hin * self.win))
+            .for_each(|(dst, src)| {
+                for r in 0..self.hp {
+                    let Some(iy) = SrcGeom::map(r, self.pt, self.up[0], self.hin) else {
+                        continue;
+                    };
+                    let srow = &src[iy * self.win..(iy + 1) * self.win];
+                    let drow = &mut dst[r * self.rowlen()..(r + 1) * self.rowlen()];
+                    if contiguous {
+                        let d0 = self.pl.max(0) as usize;
+                        let s0 = (-self.pl).max(0) as usize;
+                        let len = (self.win - s0.min(self.win))
+                            .min(self.rowlen() - d0.min(self.rowlen()));
+                        if len > 0 {
+                            drow[d0..d0 + len].copy_from_slice(&srow[s0..s0 + len]);
+                        }
+                    } else {
+                        for (d, c) in drow.iter_mut().zip(&cols) {
+                            if let Some(ix) = c {
+                                *d = srow[*ix];
+                            }
+                        }
+                    }
+                }
+            });
+        buf
+    }
+}
+
+/// Pack `cout_g`×`kg` weights of every group: blocks of 4 output channels interleaved
+/// (`[k][4]`), then the remaining channels one by one (`[k]`).
+fn pack_weights<T: Float>(w: &[T], groups: usize, cout_g: usize, kg: usize) -> Vec<T> {
+    let mut out = vec![T::ZERO; w.len()];
+    let nb = cout_g / 4;
+    for g in 0..groups {
+        let wg = &w[g * cout_g * kg..(g + 1) * cout_g * kg];
+        let og = &mut out[g * cout_g * kg..(g + 1) * cout_g * kg];
+        for co in 0..cout_g {
+            for k in 0..kg {
+                og[packed_index(co, k, kg, nb)] = wg[co * kg + k];
+            }
+        }
+    }
+    out
+}
+
+#[inline]
+pub(crate) fn packed_index(co: usize, k: usize, kg: usize, nb: usize) -> usize {
+    if co < nb * 4 {
+        (co / 4) * 4 * kg + k * 4 + co % 4
+    } else {
+        nb * 4 * kg + (co - nb * 4) * kg + k
+    }
+}
+
+/// One forward task: rows `oy0..oy1` of every output channel of one group of one image.
+#[derive(Debug)]
+pub(crate) struct FwdTask<'a, T> {
+    pub kg: usize,
+    pub cout_g: usize,
+    /// The group's packed weights.
+    pub wp: &'a [T],
+    /// The group's first source channel.
+    pub src: *const T,
+    pub offs: &'a [usize],
+    /// Source elements between consecutive output rows.
+    pub row_step: usize,
+    pub ow: usize,
+    /// Output of the group's first channel, row 0.
+    pub y: *mut T,
+    /// Elements between output channels.
+    pub y_cstride: usize,
+    pub oy0: usize,
+    pub oy1: usize,
+}
+
+/// One weight-gradient task: rows `oy0..oy1` of one image, every group.
+#[derive(Debug)]
+pub(crate) struct WgradTask<'a, T> {
+    pub groups: usize,
+    pub kg: usize,
+    pub cout_g: usize,
+    pub src: *const T,
+    /// Source elements between groups.
+    pub src_gstride: usize,
+    pub offs: &'a [usize],
+    pub row_step: usize,
+    /// Output gradient of the image, rows padded with zeros to `owr` (a multiple of 16).
+    pub dy: *const T,
+    pub owr: usize,
+    pub ow: usize,
+    pub oh: usize,
+    pub oy0: usize,
+    pub oy1: usize,
+}
+
+/// Slack (elements) after the source so that 4×16-lane loads past a row end stay in bounds.
+fn slack(ow: usize) -> usize {
+    ow.next_multiple_of(16) + 128
+}
+
+/// Rows per task so that a task holds roughly 2¹⁸ multiply-adds, with at least a few tasks per
+/// thread when the problem allows.
+fn rows_per_task(work_per_row: usize, rows: usize, other_tasks: usize) -> usize {
+    let by_work = (1usize << 18).div_ceil(work_per_row.max(1));
+    let threads = rayon::current_num_threads().max(1);
+    let want_tasks = 4 * threads;
+    let by_count = (rows * other_tasks)
+        .div_ceil(want_tasks)
+        .div_ceil(other_tasks)
+        .max(1);
+    by_work.min(by_count).clamp(1, rows.max(1))
+}
+
+/// Convolution forward: `x` [n][cin][h][w], `w` [cout][cin/groups][kh][kw] → [n][cout][oh][ow],
+/// each output value passed through `act(v + bias[co])`.
+pub(crate) fn forward<T: Float>(
+    level: Level,
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    let offs = g.offsets(&s);
+    let (kg, cout_g) = (g.kg(), g.cout_g());
+    let wp = pack_weights(w, g.groups, cout_g, kg);
+    let mut y = vec![T::ZERO; g.n * g.cout * oh * ow];
+    let rows = rows_per_task(cout_g * kg * ow, oh, g.groups);
+    let chunks = oh.div_ceil(rows);
+    for n in 0..g.n {
+        let src = s.build(
+            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
+            slack(ow),
+        );
+        let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr());
+        let srcp = SyncPtr(src.as_ptr() as *mut T);
+        (0..g.groups * chunks).into_par_iter().for_each(|t| {
+            let (gi, c) = (t / chunks, t % chunks);
+            let (oy0, oy1) = (c * rows, ((c + 1) * rows).min(oh));
+            let task = FwdTask {
+                kg,
+                cout_g,
+                wp: &wp[gi * cout_g * kg..(gi + 1) * cout_g * kg],
+                // SAFETY: group offsets stay inside the source (cin_g planes per group).
+                src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) },
+                offs: &offs,
+                row_step: g.stride[0] * s.rowlen(),
+                ow,
+                y: unsafe { yimg.get().add(gi * cout_g * oh * ow) },
+                y_cstride: oh * ow,
+                oy0,
+                oy1,
+            };
+            T::fwd_task(level, &task);
+            if bias.is_some() || act != Activation::None {
+                for co in 0..cout_g {
+                    let b = bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
+                    // SAFETY: rows oy0..oy1 of this channel belong to this task alone.
+                    let row = unsafe {
+                        std::slice::from_raw_parts_mut(
+                            task.y.add(co * oh * ow + oy0 * ow),
+                            (oy1 - oy0) * ow,
+                        )
+                    };
+                    for v in row {
+                        *v = act.apply(*v + b);
+                    }
+                }
+            }
+        });
+    }
+    y
+}
+
+/// Weight gradient: Σ over images and output pixels of dy·x → [cout][cin/groups][kh][kw].
+pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    let offs = g.offsets(&s);
+    let (kg, cout_g) = (g.kg(), g.cout_g());
+    let owr = ow.next_multiple_of(16);
+    let mut total = vec![T::ZERO; g.cout * kg];
+    let rows = rows_per_task(g.cout * kg * ow, oh, 1).min(8);
+    let chunks = oh.div_ceil(rows);
+    for n in 0..g.n {
+        let src = s.build(
+            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
+            slack(owr),
+        );
+        let mut dyp = vec![T::ZERO; g.cout * oh * owr];
+        dyp.par_chunks_mut(owr)
+            .zip(dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow].par_chunks(ow))
+            .for_each(|(d, s)| d[..ow].copy_from_slice(s));
+        let srcp = SyncPtr(src.as_ptr() as *mut T);
+        let dyp_p = SyncPtr(dyp.as_ptr() as *mut T);
+        let part = (0..chunks)
+            .into_par_iter()
+            .fold(
+                || vec![T::ZERO; g.cout * kg],
+                |mut acc, c| {
+                    let task = WgradTask {
+                        groups: g.groups,
+                        kg,
+                        cout_g,
+                        src: srcp.get(),
+                        src_gstride: g.cin_g() * s.plane(),
+                        offs: &offs,
+                        row_step: g.stride[0] * s.rowlen(),
+                        dy: dyp_p.get(),
+                        owr,
+                        ow,
+                        oh,
+                        oy0: c * rows,
+                        oy1: ((c + 1) * rows).min(oh),
+                    };
+                    T::wgrad_task(level, &task, &mut acc);
+                    acc
+                },
+            )
+            .reduce(
+                || vec![T::ZERO; g.cout * kg],
+                |mut a, b| {
+                    for (x, y) in a.iter_mut().zip(b) {
+                        *x += y;
+                    }
+                    a
+                },
+            );
+        for (t, p) in total.iter_mut().zip(part) {
+            *t += p;
+        }
+    }
+    total
+}
+
+/// Input gradient: the transposed convolution of `dy` [n][cout][oh][ow] with `w` → [n][cin][h][w],
+/// computed as a stride-1 forward pass over the zero-inserted `dy` with flipped, transposed weights.
+pub(crate) fn input_grad<T: Float>(level: Level, g: &ConvGeom, dy: &[T], w: &[T]) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
+    let (kh, kw) = (g.kh, g.kw);
+    // w_t[g·cin_g + ci][co][ky][kx] = w[g·cout_g + co][ci][kh-1-ky][kw-1-kx]
+    let mut wt = vec![T::ZERO; w.len()];
+    for gi in 0..g.groups {
+        for co in 0..cout_g {
+            for ci in 0..cin_g {
+                for ky in 0..kh {
+                    for kx in 0..kw {
+                        let src = (((gi * cout_g + co) * cin_g + ci) * kh + (kh - 1 - ky)) * kw
+                            + (kw - 1 - kx);
+                        let dst = (((gi * cin_g + ci) * cout_g + co) * kh + ky) * kw + kx;
+                        wt[dst] = w[src];
+                    }
+                }
+            }
+        }
+    }
+    let [ekh, ekw] = g.eff_k();
+    let pt = ekh as isize - 1 - g.pad[0];
+    let pl = ekw as isize - 1 - g.pad[2];
+    let hd = ((oh - 1) * g.stride[0] + 1) as isize;
+    let wd = ((ow - 1) * g.stride[1] + 1) as isize;
+    let pb = (g.h + ekh - 1) as isize - hd - pt;
+    let pr = (g.w + ekw - 1) as isize - wd - pl;
+    let tg = ConvGeom {
+        n: g.n,
+        cin: g.cout,
+        h: oh,
+        w: ow,
+        cout: g.cin,
+        kh,
+        kw,
+        stride: [1, 1],
+        dilation: g.dilation,
+        pad: [pt, pb, pl, pr],
+        groups: g.groups,
+        up: g.stride,
+    };
+    debug_assert_eq!(tg.out_hw(), Some([g.h, g.w]));
+    forward(level, &tg, dy, &wt, None, Activation::None)
+}
+
+/// Portable forward rows (f64, and f32 on CPUs without AVX2).
+pub(crate) fn fwd_task_portable<T: Float>(t: &FwdTask<T>) {
+    let nb = t.cout_g / 4;
+    for oy in t.oy0..t.oy1 {
+        for co in 0..t.cout_g {
+            // SAFETY: the task owns rows oy0..oy1 of its channels; source rows are in bounds.
+            let yrow = unsafe {
+                std::slice::from_raw_parts_mut(t.y.add(co * t.y_cstride + oy * t.ow), t.ow)
+            };
+            yrow.fill(T::ZERO);
+            for (k, &off) in t.offs.iter().enumerate().take(t.kg) {
+                let wv = t.wp[packed_index(co, k, t.kg, nb)];
+                let srow =
+                    unsafe { std::slice::from_raw_parts(t.src.add(oy * t.row_step + off), t.ow) };
+                for (y, &x) in yrow.iter_mut().zip(srow) {
+                    *y += wv * x;
+                }
+            }
+        }
+    }
+}
+
+/// Portable weight-gradient partial sums; `out` is [cout][kg].
+pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
+    for gi in 0..t.groups {
+        for oy in t.oy0..t.oy1 {
+            for co in 0..t.cout_g {
+                let c = gi * t.cout_g + co;
+                // SAFETY: dy rows are owr long and oh per channel; source rows are in bounds.
+                let drow =
+                    unsafe { std::slice::from_raw_parts(t.dy.add((c * t.oh + oy) * t.owr), t.ow) };
+                for (k, &off) in t.offs.iter().enumerate().take(t.kg) {
+                    let srow = unsafe {
+                        std::slice::from_raw_parts(
+                            t.src.add(gi * t.src_gstride + oy * t.row_step + off),
+                            t.ow,
+                        )
+                    };
+                    let mut s = T::ZERO;
+                    for (&d, &x) in drow.iter().zip(srow) {
+                        s += d * x;
+                    }
+                    out[c * t.kg + k] += s;
+                }
+            }
+        }
+    }
+}

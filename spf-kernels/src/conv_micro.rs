@@ -1,0 +1,233 @@
+//! f32 SIMD microkernels of the convolution engine: register tiles of 4 (or 1) output channels ×
+//! up to 4 vectors of output columns (forward), and 4 (or 1) output channels × a few taps with
+//! vector partial sums over columns (weight gradient).
+
+use crate::conv_engine::{FwdTask, WgradTask, fwd_task_portable, wgrad_task_portable};
+use crate::simd::Level;
+#[cfg(target_arch = "x86_64")]
+use crate::simd::{Avx2, Avx512, Simd};
+
+/// Forward rows of one task at `level`.
+pub(crate) fn fwd_task_f32(level: Level, t: &FwdTask<f32>) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the level was detected on this CPU (Level::detected / Level::available).
+        Level::Avx512 => unsafe { fwd_avx512(t) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { fwd_avx2(t) },
+        _ => fwd_task_portable(t),
+    }
+}
+
+/// Weight-gradient partial sums of one task at `level`.
+pub(crate) fn wgrad_task_f32(level: Level, t: &WgradTask<f32>, out: &mut [f32]) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { wgrad_avx512(t, out) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { wgrad_avx2(t, out) },
+        _ => wgrad_task_portable(t, out),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fwd_avx512(t: &FwdTask<f32>) {
+    unsafe { fwd_simd::<Avx512>(t) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fwd_avx2(t: &FwdTask<f32>) {
+    unsafe { fwd_simd::<Avx2>(t) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn wgrad_avx512(t: &WgradTask<f32>, out: &mut [f32]) {
+    unsafe { wgrad_simd::<Avx512>(t, out, 4) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn wgrad_avx2(t: &WgradTask<f32>, out: &mut [f32]) {
+    unsafe { wgrad_simd::<Avx2>(t, out, 2) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn fwd_simd<S: Simd>(t: &FwdTask<f32>) {
+    let l = S::LANES;
+    let nb = t.cout_g / 4;
+    let kg = t.kg;
+    let offs = t.offs.as_ptr();
+    for oy in t.oy0..t.oy1 {
+        // SAFETY (whole block): offsets + row_step·oy + column < source length + slack; output
+        // rows oy of the task's channels are its own.
+        unsafe {
+            let src = t.src.add(oy * t.row_step);
+            let y = t.y.add(oy * t.ow);
+            let mut ox0 = 0;
+            while ox0 < t.ow {
+                let nvalid = t.ow - ox0;
+                let nv = nvalid.div_ceil(l).min(S::NV_MAX);
+                let (s, yo) = (src.add(ox0), y.add(ox0));
+                for b in 0..nb {
+                    let w = t.wp.as_ptr().add(b * 4 * kg);
+                    let yb = yo.add(b * 4 * t.y_cstride);
+                    match nv {
+                        1 => tile::<S, 4, 1>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        2 => tile::<S, 4, 2>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        3 => tile::<S, 4, 3>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        _ => tile::<S, 4, 4>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                    }
+                }
+                for co in nb * 4..t.cout_g {
+                    let w = t.wp.as_ptr().add(nb * 4 * kg + (co - nb * 4) * kg);
+                    let yb = yo.add(co * t.y_cstride);
+                    match nv {
+                        1 => tile::<S, 1, 1>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        2 => tile::<S, 1, 2>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        3 => tile::<S, 1, 3>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        _ => tile::<S, 1, 4>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                    }
+                }
+                ox0 += nv * l;
+            }
+        }
+    }
+}
+
+/// `MR` output channels × `NV` vectors of columns: y[m][ox] = Σ_k w[k][m]·src[offs[k] + ox];
+/// stores the first `nvalid` columns.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn tile<S: Simd, const MR: usize, const NV: usize>(
+    kg: usize,
+    w: *const f32,
+    src: *const f32,
+    offs: *const usize,
+    y: *mut f32,
+    y_cstride: usize,
+    nvalid: usize,
+) {
+    let l = S::LANES;
+    unsafe {
+        let mut acc = [[S::zero(); NV]; MR];
+        for k in 0..kg {
+            let p = src.add(*offs.add(k));
+            let mut xv = [S::zero(); NV];
+            for (v, x) in xv.iter_mut().enumerate() {
+                *x = S::load(p.add(v * l));
+            }
+            for (m, am) in acc.iter_mut().enumerate() {
+                let wv = S::splat(*w.add(k * MR + m));
+                for v in 0..NV {
+                    am[v] = S::fmadd(wv, xv[v], am[v]);
+                }
+            }
+        }
+        for (m, am) in acc.iter().enumerate() {
+            let yr = y.add(m * y_cstride);
+            for (v, a) in am.iter().enumerate() {
+                let s = v * l;
+                if s + l <= nvalid {
+                    S::store(yr.add(s), *a);
+                } else if s < nvalid {
+                    let mut tmp = [0f32; 16];
+                    S::store(tmp.as_mut_ptr(), *a);
+                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), yr.add(s), nvalid - s);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn wgrad_simd<S: Simd>(t: &WgradTask<f32>, out: &mut [f32], nk_max: usize) {
+    let (kg, cout_g) = (t.kg, t.cout_g);
+    let nb = cout_g / 4;
+    let co_blocks = (0..nb)
+        .map(|b| (b * 4, 4))
+        .chain((nb * 4..cout_g).map(|c| (c, 1)));
+    let co_blocks: Vec<(usize, usize)> = co_blocks.collect();
+    let nkb = kg / nk_max;
+    let k_blocks: Vec<(usize, usize)> = (0..nkb)
+        .map(|b| (b * nk_max, nk_max))
+        .chain((nkb * nk_max..kg).map(|k| (k, 1)))
+        .collect();
+    for gi in 0..t.groups {
+        // SAFETY: pointers stay inside dy (cout·oh·owr) and the source (+ slack).
+        unsafe {
+            let src = t.src.add(gi * t.src_gstride);
+            let dy = t.dy.add(gi * cout_g * t.oh * t.owr);
+            let og = out.as_mut_ptr().add(gi * cout_g * kg);
+            for &(co, mr) in &co_blocks {
+                for &(k0, nk) in &k_blocks {
+                    let d = dy.add(co * t.oh * t.owr);
+                    let o = t.offs.as_ptr().add(k0);
+                    let dst = og.add(co * kg + k0);
+                    macro_rules! go {
+                        ($mr:literal, $nk:literal) => {
+                            wtile::<S, $mr, $nk>(d, t.oh * t.owr, src, o, t, dst, kg)
+                        };
+                    }
+                    match (mr, nk) {
+                        (4, 4) => go!(4, 4),
+                        (4, 2) => go!(4, 2),
+                        (4, _) => go!(4, 1),
+                        (_, 4) => go!(1, 4),
+                        (_, 2) => go!(1, 2),
+                        _ => go!(1, 1),
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// dW[m][j] += Σ_{oy, ox} dy[m][oy][ox] · src[offs[j] + oy·row_step + ox].
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn wtile<S: Simd, const MR: usize, const NK: usize>(
+    dy: *const f32,
+    dy_cstride: usize,
+    src: *const f32,
+    offs: *const usize,
+    t: &WgradTask<f32>,
+    out: *mut f32,
+    kg: usize,
+) {
+    let l = S::LANES;
+    unsafe {
+        let mut acc = [[S::zero(); NK]; MR];
+        let mut off = [0usize; NK];
+        for (j, o) in off.iter_mut().enumerate() {
+            *o = *offs.add(j);
+        }
+        for oy in t.oy0..t.oy1 {
+            let d = dy.add(oy * t.owr);
+            let s = src.add(oy * t.row_step);
+            let mut ox = 0;
+            while ox < t.owr {
+                let mut dv = [S::zero(); MR];
+                for (m, v) in dv.iter_mut().enumerate() {
+                    *v = S::load(d.add(m * dy_cstride + ox));
+                }
+                for j in 0..NK {
+                    let sv = S::load(s.add(off[j] + ox));
+                    for m in 0..MR {
+                        acc[m][j] = S::fmadd(dv[m], sv, acc[m][j]);
+                    }
+                }
+                ox += l;
+            }
+        }
+        for m in 0..MR {
+            for j in 0..NK {
+                *out.add(m * kg + j) += S::hsum(acc[m][j]);
+            }
+        }
+    }
+}

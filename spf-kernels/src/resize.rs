@@ -1,0 +1,237 @@
+//! Nearest and bilinear resampling of NCHW tensors to an arbitrary size, with PyTorch's
+//! `F.interpolate` index arithmetic (f32 source coordinates for f32 tensors), and their backward
+//! passes (scatter-add of the output gradient onto the source pixels).
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::error::{KernelError, Result};
+use crate::float::Float;
+use crate::util::{IntoStorage, data, dims4};
+
+/// Nearest-neighbour resize to `out_h`×`out_w` (PyTorch `mode="nearest"`:
+/// src = min(⌊dst·in/out⌋, in−1), with the scale in the tensor's float type).
+pub fn resize_nearest(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    let [_, _, h, w] = dims4("resize_nearest", "input", x)?;
+    check_size("resize_nearest", out_h, out_w)?;
+    Ok(x.contiguous()?.apply_op1(Resize {
+        mode: Mode::Nearest,
+        in_hw: [h, w],
+        out_hw: [out_h, out_w],
+    })?)
+}
+
+/// Bilinear resize to `out_h`×`out_w` (PyTorch `mode="bilinear"` with `align_corners` either way).
+pub fn resize_bilinear(
+    x: &Tensor,
+    out_h: usize,
+    out_w: usize,
+    align_corners: bool,
+) -> Result<Tensor> {
+    let [_, _, h, w] = dims4("resize_bilinear", "input", x)?;
+    check_size("resize_bilinear", out_h, out_w)?;
+    Ok(x.contiguous()?.apply_op1(Resize {
+        mode: Mode::Bilinear { align_corners },
+        in_hw: [h, w],
+        out_hw: [out_h, out_w],
+    })?)
+}
+
+fn check_size(op: &'static str, h: usize, w: usize) -> Result<()> {
+    if h == 0 || w == 0 {
+        return Err(KernelError::Param {
+            op,
+            param: "output size",
+            reason: format!("{h}×{w} is empty"),
+        });
+    }
+    Ok(())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Nearest,
+    Bilinear { align_corners: bool },
+}
+
+/// Per output index along one axis: two source indices and their weights.
+fn taps<T: Float>(mode: Mode, n_in: usize, n_out: usize) -> Vec<(usize, usize, T, T)> {
+    (0..n_out)
+        .map(|d| match mode {
+            Mode::Nearest => {
+                let i = if n_out == n_in {
+                    d
+                } else if n_out == 2 * n_in {
+                    d >> 1
+                } else {
+                    let scale = T::from_f64(n_in as f64) / T::from_f64(n_out as f64);
+                    ((T::from_f64(d as f64) * scale).floor().to_f64() as usize).min(n_in - 1)
+                };
+                (i, i, T::ONE, T::ZERO)
+            }
+            Mode::Bilinear { align_corners } => {
+                let df = T::from_f64(d as f64);
+                let src = if align_corners {
+                    let scale = if n_out > 1 {
+                        T::from_f64((n_in - 1) as f64) / T::from_f64((n_out - 1) as f64)
+                    } else {
+                        T::ZERO
+                    };
+                    scale * df
+                } else {
+                    let scale = T::from_f64(n_in as f64) / T::from_f64(n_out as f64);
+                    let s = scale * (df + T::from_f64(0.5)) - T::from_f64(0.5);
+                    if s < T::ZERO { T::ZERO } else { s }
+                };
+                let i0 = (src.to_f64() as usize).min(n_in - 1);
+                let i1 = if i0 < n_in - 1 { i0 + 1 } else { i0 };
+                let mut l1 = src - T::from_f64(i0 as f64);
+                if l1 < T::ZERO {
+                    l1 = T::ZERO;
+                }
+                if l1 > T::ONE {
+                    l1 = T::ONE;
+                }
+                (i0, i1, T::ONE - l1, l1)
+            }
+        })
+        .collect()
+}
+
+fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
+    let ([h, w], [oh, ow]) = (in_hw, out_hw);
+    let ty = taps::<T>(mode, h, oh);
+    let tx = taps::<T>(mode, w, ow);
+    let planes = x.len() / (h * w);
+    let mut y = vec![T::ZERO; planes * oh * ow];
+    y.par_chunks_mut(oh * ow)
+        .zip(x.par_chunks(h * w))
+        .for_each(|(yp, xp)| {
+            for (oy, &(y0, y1, a0, a1)) in ty.iter().enumerate() {
+                let (r0, r1) = (&xp[y0 * w..(y0 + 1) * w], &xp[y1 * w..(y1 + 1) * w]);
+                let yr = &mut yp[oy * ow..(oy + 1) * ow];
+                if mode == Mode::Nearest {
+                    for (v, &(x0, ..)) in yr.iter_mut().zip(&tx) {
+                        *v = r0[x0];
+                    }
+                } else {
+                    for (v, &(x0, x1, b0, b1)) in yr.iter_mut().zip(&tx) {
+                        *v = a0 * (b0 * r0[x0] + b1 * r0[x1]) + a1 * (b0 * r1[x0] + b1 * r1[x1]);
+                    }
+                }
+            }
+        });
+    y
+}
+
+fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
+    let ([h, w], [oh, ow]) = (in_hw, out_hw);
+    let ty = taps::<T>(mode, h, oh);
+    let tx = taps::<T>(mode, w, ow);
+    let planes = dy.len() / (oh * ow);
+    let mut dx = vec![T::ZERO; planes * h * w];
+    dx.par_chunks_mut(h * w)
+        .zip(dy.par_chunks(oh * ow))
+        .for_each(|(dp, gp)| {
+            for (oy, &(y0, y1, a0, a1)) in ty.iter().enumerate() {
+                let gr = &gp[oy * ow..(oy + 1) * ow];
+                for (&g, &(x0, x1, b0, b1)) in gr.iter().zip(&tx) {
+                    dp[y0 * w + x0] += a0 * b0 * g;
+                    dp[y0 * w + x1] += a0 * b1 * g;
+                    dp[y1 * w + x0] += a1 * b0 * g;
+                    dp[y1 * w + x1] += a1 * b1 * g;
+                }
+            }
+        });
+    dx
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Resize {
+    mode: Mode,
+    in_hw: [usize; 2],
+    out_hw: [usize; 2],
+}
+
+impl CustomOp1 for Resize {
+    fn name(&self) -> &'static str {
+        "spf-resize"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (n, c, h, w) = l.shape().dims4()?;
+        if [h, w] != self.in_hw {
+            return Err(shape_err("resize", l, self.in_hw).into());
+        }
+        let out = match s {
+            CpuStorage::F32(_) => forward(
+                self.mode,
+                data::<f32>("resize", s, l)?,
+                self.in_hw,
+                self.out_hw,
+            )
+            .into_storage(),
+            CpuStorage::F64(_) => forward(
+                self.mode,
+                data::<f64>("resize", s, l)?,
+                self.in_hw,
+                self.out_hw,
+            )
+            .into_storage(),
+            other => return Err(dtype_err("resize", other).into()),
+        };
+        Ok((out, Shape::from((n, c, self.out_hw[0], self.out_hw[1]))))
+    }
+
+    fn bwd(&self, _x: &Tensor, _y: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(
+            grad.contiguous()?.apply_op1_no_bwd(&ResizeGrad(*self))?,
+        ))
+    }
+}
+
+/// Output gradient → input gradient of a [`Resize`].
+#[derive(Debug, Clone, Copy)]
+struct ResizeGrad(Resize);
+
+impl CustomOp1 for ResizeGrad {
+    fn name(&self) -> &'static str {
+        "spf-resize-grad"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let r = self.0;
+        let (n, c, h, w) = l.shape().dims4()?;
+        if [h, w] != r.out_hw {
+            return Err(shape_err("resize gradient", l, r.out_hw).into());
+        }
+        let op = "resize gradient";
+        let out = match s {
+            CpuStorage::F32(_) => {
+                backward(r.mode, data::<f32>(op, s, l)?, r.in_hw, r.out_hw).into_storage()
+            }
+            CpuStorage::F64(_) => {
+                backward(r.mode, data::<f64>(op, s, l)?, r.in_hw, r.out_hw).into_storage()
+            }
+            other => return Err(dtype_err(op, other).into()),
+        };
+        Ok((out, Shape::from((n, c, r.in_hw[0], r.in_hw[1]))))
+    }
+}
+
+pub(crate) fn shape_err(op: &'static str, l: &Layout, hw: [usize; 2]) -> KernelError {
+    KernelError::Shape {
+        op,
+        what: "input",
+        got: l.dims().to_vec(),
+        expected: format!("[N, C, {}, {}]", hw[0], hw[1]),
+    }
+}
+
+pub(crate) fn dtype_err(op: &'static str, s: &CpuStorage) -> KernelError {
+    KernelError::DType {
+        op,
+        got: format!("{:?}", s.dtype()),
+    }
+}
