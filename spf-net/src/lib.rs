@@ -20,9 +20,34 @@
 //! # Ok::<(), spf_net::NetError>(())
 //! ```
 
+/// Model folders and safetensors checkpoints.
+pub mod checkpoint;
+/// Model and training configuration, presets `paper`, `cpu`, `quick`.
+pub mod config;
+/// Frames in memory, split, augmentation, batches.
+pub mod data;
+/// EfficientNet-B* and -Lite* encoders with pretrained-weight loading.
+pub mod efficientnet;
+/// The encoder interface (taps at strides 2…32) and the plain test encoder.
+pub mod encoder;
+/// Building blocks: convolution with TF "SAME" padding, batch norm, activations.
+pub mod layers;
+/// The loss of paper eq. 4–5.
+pub mod loss;
 /// Evaluation metrics of the paper (RMSE, REL, error vs distance, mIoU).
 pub mod metrics;
+/// The SPF U-Net.
+pub mod model;
+/// The single call site of convolutions and resampling (spf-kernels or candle built-ins).
+pub mod ops;
+/// AdamW, OneCycle, gradient clipping.
+pub mod optim;
+/// Seeded named parameters, safetensors names = VarBuilder names.
+pub mod params;
+/// The training loop, validation and single-frame prediction.
+pub mod train;
 
 mod error;
 
+pub use candle_core::Device;
 pub use error::{NetError, Result};

@@ -78,6 +78,42 @@ impl RangeErrors {
         Ok(())
     }
 
+    /// Add the pixels where `select` is true, whatever their values (the caller applied the
+    /// protocol's pixel mask): a non-finite or non-positive prediction counts as a prediction
+    /// of 0 m, so a model cannot drop its bad pixels.
+    pub fn add_selected(&mut self, label_m: &[f32], pred_m: &[f32], select: &[bool]) -> Result<()> {
+        check("pred_m", pred_m.len(), label_m.len())?;
+        check("select", select.len(), label_m.len())?;
+        for ((&y, &p), _) in label_m.iter().zip(pred_m).zip(select).filter(|(_, s)| **s) {
+            let (y, p) = (
+                y as f64,
+                if p.is_finite() && p > 0.0 {
+                    p as f64
+                } else {
+                    0.0
+                },
+            );
+            let e = p - y;
+            self.sum_sq += e * e;
+            self.sum_rel += e.abs() / y;
+            self.n += 1;
+            if y < 10.0 && y > 0.0 {
+                self.abs_by_distance[((y / 2.0) as usize).min(4)].push(e.abs() as f32);
+            }
+        }
+        Ok(())
+    }
+
+    /// Pool `other` into `self` (environments into "All").
+    pub fn merge(&mut self, other: &RangeErrors) {
+        self.sum_sq += other.sum_sq;
+        self.sum_rel += other.sum_rel;
+        self.n += other.n;
+        for (a, b) in self.abs_by_distance.iter_mut().zip(&other.abs_by_distance) {
+            a.extend_from_slice(b);
+        }
+    }
+
     /// Pixels counted.
     pub fn pixels(&self) -> u64 {
         self.n
@@ -137,6 +173,12 @@ impl MeanIou {
         Ok(())
     }
 
+    /// Pool `other`'s images into `self`.
+    pub fn merge(&mut self, other: &MeanIou) {
+        self.sum += other.sum;
+        self.images += other.images;
+    }
+
     /// Mean over images ×100 (the paper's convention), or `None` before any image.
     pub fn miou_percent(&self) -> Option<f64> {
         (self.images > 0).then(|| 100.0 * self.sum / self.images as f64)
@@ -171,6 +213,24 @@ mod tests {
             (1, 1)
         );
         assert!(e.add(&label, &pred[..2], &var, &wide).is_err());
+    }
+
+    #[test]
+    fn selected_pixels_count_even_with_bad_predictions() {
+        let mut e = RangeErrors::default();
+        // Pixel 0: label 2, pred 3 → e = 1; pixel 1: NaN prediction counts as 0 → e = −4;
+        // pixel 2 not selected. RMSE = √((1 + 16)/2), REL = (1/2 + 4/4)/2.
+        e.add_selected(
+            &[2.0, 4.0, 1.0],
+            &[3.0, f32::NAN, 9.0],
+            &[true, true, false],
+        )
+        .unwrap();
+        assert_eq!(e.pixels(), 2);
+        assert!((e.rmse_m().unwrap() - 8.5f64.sqrt()).abs() < 1e-12);
+        assert!((e.rel().unwrap() - 0.75).abs() < 1e-12);
+        assert_eq!(e.abs_by_distance[1], vec![1.0]);
+        assert_eq!(e.abs_by_distance[2], vec![4.0]);
     }
 
     #[test]

@@ -1,0 +1,404 @@
+//! Model and training configuration, with the presets `paper`, `cpu` and `quick`.
+//!
+//! `SpfConfig::default()` is the paper (Sec. IV-B; reference notes B, C): EfficientNet-B5,
+//! 540×720 frames cropped to 352×704 for training, batch 6, 9000 steps, AdamW with a OneCycle
+//! schedule (max lr 3.57e-4), w = 0.02 for the range loss.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{NetError, Result};
+
+/// Which encoder the U-Net uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum EncoderConfig {
+    /// [`crate::encoder::PlainEncoder`]: five stride-2 stages of conv3×3+BN+ReLU.
+    Plain {
+        /// Channels of the five stages.
+        widths: Vec<usize>,
+        /// Convolutions per stage.
+        depth: usize,
+    },
+    /// EfficientNet-B0…B7 (`b0`…`b7`) or EfficientNet-Lite0…Lite4 (`lite0`…`lite4`).
+    EfficientNet {
+        /// `b5`, `lite0`, ….
+        variant: String,
+        /// Start from the ImageNet weights (`cargo xtask weights`); only Lite0 ships them.
+        pretrained: bool,
+    },
+}
+
+/// The U-Net's architecture and input normalisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelConfig {
+    /// The encoder.
+    pub encoder: EncoderConfig,
+    /// Channels of the 1×1 convolution on the bottleneck (paper: 2048).
+    pub bottleneck_width: usize,
+    /// Output channels of the four up-sampling stages, coarsest first (paper: 1024, 512, 256, 128).
+    pub decoder_widths: Vec<usize>,
+    /// Channels of the conv3×3 before the 1×1 output head (paper: 64).
+    pub head_width: usize,
+    /// LeakyReLU slope of the decoder (paper: 0.01).
+    pub leaky_slope: f32,
+    /// Per-channel input mean: R, G, B in [0, 1], LiDAR range in m (reference notes B3, RGB order).
+    pub input_mean: [f32; 4],
+    /// Per-channel input standard deviation, same order.
+    pub input_std: [f32; 4],
+    /// Frame size the network sees, [rows, cols] px; recordings of another size are resampled.
+    pub image_size: [usize; 2],
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            encoder: EncoderConfig::EfficientNet {
+                variant: "b5".into(),
+                pretrained: false,
+            },
+            bottleneck_width: 2048,
+            decoder_widths: vec![1024, 512, 256, 128],
+            head_width: 64,
+            leaky_slope: 0.01,
+            input_mean: [0.404, 0.394, 0.387, 0.120],
+            input_std: [0.300, 0.320, 0.322, 1.17],
+            image_size: [540, 720],
+        }
+    }
+}
+
+/// Training ablations (paper IV-C).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ablation {
+    /// SPF as published.
+    #[default]
+    None,
+    /// The LiDAR channel zeroed (after normalisation) in training and inference.
+    OnlyRgb,
+    /// The RGB channels zeroed.
+    OnlyLidar,
+    /// No hand labels: the segmentation label of every sample is "support where a range
+    /// label exists, rigid elsewhere".
+    NoHandLabel,
+}
+
+impl Ablation {
+    /// Parse `none`, `only-rgb`, `only-lidar`, `no-hand-label`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "none" => Ablation::None,
+            "only-rgb" => Ablation::OnlyRgb,
+            "only-lidar" => Ablation::OnlyLidar,
+            "no-hand-label" => Ablation::NoHandLabel,
+            _ => {
+                return Err(NetError::BadConfig {
+                    field: "ablation".into(),
+                    reason: format!("`{s}` is not none|only-rgb|only-lidar|no-hand-label"),
+                });
+            }
+        })
+    }
+
+    /// The name `parse` accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Ablation::None => "none",
+            Ablation::OnlyRgb => "only-rgb",
+            Ablation::OnlyLidar => "only-lidar",
+            Ablation::NoHandLabel => "no-hand-label",
+        }
+    }
+}
+
+/// Optimiser, schedule, loss and augmentation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Training crop [rows, cols] px, taken from the `image_size` frame (paper: 352×704).
+    pub crop: [usize; 2],
+    /// Peak learning rate of the OneCycle schedule.
+    pub max_lr: f64,
+    /// Initial lr = max_lr / div_factor.
+    pub div_factor: f64,
+    /// Final lr = initial lr / final_div_factor.
+    pub final_div_factor: f64,
+    /// Fraction of the steps spent warming up.
+    pub pct_start: f64,
+    /// AdamW β1 cycles from `beta1_max` (start, end) to `beta1_min` (peak lr).
+    pub beta1_min: f64,
+    /// See `beta1_min`.
+    pub beta1_max: f64,
+    /// AdamW β2.
+    pub beta2: f64,
+    /// AdamW ε.
+    pub eps: f64,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Global gradient-norm clip (0 = off).
+    pub clip_grad_norm: f64,
+    /// w of L = L_seg + w·L_de (paper eq. 4: 0.02).
+    pub range_loss_weight: f64,
+    /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells).
+    pub variance_floor_m2: f64,
+    /// Label pixels with a variance above this are not used, m² (reference: 1.0).
+    pub max_label_variance_m2: f64,
+    /// Label pixels outside (min, max) range are not used, m (reference: 0.001, 10).
+    pub label_range_m: [f64; 2],
+    /// Horizontal flip probability.
+    pub flip_probability: f64,
+    /// Colour jitter (gamma, brightness, per-channel gain, each U(0.9, 1.1)) with p = 0.5.
+    pub colour_jitter: bool,
+    /// Validate (and keep the best checkpoint) every this many steps.
+    pub validate_every: usize,
+    /// Write the resumable checkpoint every this many steps.
+    pub checkpoint_every: usize,
+    /// Seed of initialisation, shuffling and augmentation.
+    pub seed: u64,
+    /// Ablation.
+    pub ablation: Ablation,
+    /// Fraction of each dataset's samples held out for validation (every k-th sample).
+    pub validation_fraction: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 9000,
+            batch_size: 6,
+            crop: [352, 704],
+            max_lr: 3.57e-4,
+            div_factor: 25.0,
+            final_div_factor: 100.0,
+            pct_start: 0.3,
+            beta1_min: 0.85,
+            beta1_max: 0.95,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.1,
+            clip_grad_norm: 0.1,
+            range_loss_weight: 0.02,
+            variance_floor_m2: 1e-3,
+            max_label_variance_m2: 1.0,
+            label_range_m: [0.001, 10.0],
+            flip_probability: 0.5,
+            colour_jitter: true,
+            validate_every: 100,
+            checkpoint_every: 100,
+            seed: 0,
+            ablation: Ablation::None,
+            validation_fraction: 0.1,
+        }
+    }
+}
+
+/// Model + training: what `spf train` writes into `MODEL_DIR/config.json`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SpfConfig {
+    /// Architecture.
+    pub model: ModelConfig,
+    /// Training.
+    pub train: TrainConfig,
+}
+
+/// Named configurations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// The paper: B5, 540×720 → 352×704 crops, batch 6, 9000 steps (a GPU job).
+    Paper,
+    /// The robot's CPU: pretrained Lite0 on 264×352 frames (see [`Preset::config`]).
+    Cpu,
+    /// Tiny: a plain encoder on 64×88 frames, 600 steps (≈ 50 s on 2 cores) — tests and CI.
+    Quick,
+}
+
+impl Preset {
+    /// Parse `paper`, `cpu`, `quick`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "paper" => Ok(Preset::Paper),
+            "cpu" => Ok(Preset::Cpu),
+            "quick" => Ok(Preset::Quick),
+            _ => Err(NetError::BadConfig {
+                field: "preset".into(),
+                reason: format!("`{s}` is not paper|cpu|quick"),
+            }),
+        }
+    }
+
+    /// The configuration.
+    ///
+    /// `cpu`: EfficientNet-Lite0 (ImageNet weights, ReLU6, no SE) at 264×352 — the 720×540
+    /// frame downscaled by 2.05, which keeps the aspect ratio and puts a 0.5 m grass tuft 3 m
+    /// ahead at ~15 px. Lite0 costs ≈ 0.39 GFLOP at 224×224, so ≈ 0.72 GFLOP at 264×352, and the
+    /// slimmed decoder (256/128/64/32, head 32) ≈ 0.5 GFLOP: ≈ 1.2 GFLOP per frame, which 2
+    /// cores at the 30–60 GFLOP/s of blocked f32 kernels run in 20–40 ms, inside the 100 ms of
+    /// 10 Hz with room for projection and fusion. Training crops 176×352 (the paper's
+    /// 352/540 of the rows, all columns), batch 4.
+    pub fn config(self) -> SpfConfig {
+        match self {
+            Preset::Paper => SpfConfig::default(),
+            Preset::Cpu => SpfConfig {
+                model: ModelConfig {
+                    encoder: EncoderConfig::EfficientNet {
+                        variant: "lite0".into(),
+                        pretrained: true,
+                    },
+                    bottleneck_width: 256,
+                    decoder_widths: vec![256, 128, 64, 32],
+                    head_width: 32,
+                    image_size: [264, 352],
+                    ..ModelConfig::default()
+                },
+                train: TrainConfig {
+                    steps: 1500,
+                    batch_size: 4,
+                    crop: [176, 352],
+                    validate_every: 100,
+                    checkpoint_every: 50,
+                    ..TrainConfig::default()
+                },
+            },
+            Preset::Quick => SpfConfig {
+                model: ModelConfig {
+                    encoder: EncoderConfig::Plain {
+                        widths: vec![8, 16, 24, 32, 48],
+                        depth: 1,
+                    },
+                    bottleneck_width: 48,
+                    decoder_widths: vec![32, 24, 16, 16],
+                    head_width: 16,
+                    image_size: [64, 88],
+                    ..ModelConfig::default()
+                },
+                train: TrainConfig {
+                    steps: 600,
+                    batch_size: 4,
+                    crop: [48, 88],
+                    // A short run needs a higher peak to get anywhere.
+                    max_lr: 3e-3,
+                    validate_every: 100,
+                    checkpoint_every: 100,
+                    ..TrainConfig::default()
+                },
+            },
+        }
+    }
+}
+
+impl SpfConfig {
+    /// Check sizes and ranges; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(NetError::BadConfig {
+                field: field.into(),
+                reason,
+            })
+        };
+        let m = &self.model;
+        let t = &self.train;
+        if m.decoder_widths.len() != 4 || m.decoder_widths.contains(&0) {
+            return bad(
+                "model.decoder_widths",
+                format!("needs 4 positive widths, got {:?}", m.decoder_widths),
+            );
+        }
+        if m.bottleneck_width == 0 || m.head_width == 0 {
+            return bad("model.head_width", "widths must be positive".into());
+        }
+        if m.image_size[0] < 32 || m.image_size[1] < 32 {
+            return bad(
+                "model.image_size",
+                format!("{:?} is below 32×32 (five stride-2 stages)", m.image_size),
+            );
+        }
+        if m.input_std.iter().any(|s| !(s.is_finite() && *s > 0.0))
+            || m.input_mean.iter().any(|x| !x.is_finite())
+        {
+            return bad(
+                "model.input_std",
+                "means must be finite and stds positive".into(),
+            );
+        }
+        if t.crop[0] < 32
+            || t.crop[1] < 32
+            || t.crop[0] > m.image_size[0]
+            || t.crop[1] > m.image_size[1]
+        {
+            return bad(
+                "train.crop",
+                format!(
+                    "{:?} must lie within 32×32 … image_size {:?}",
+                    t.crop, m.image_size
+                ),
+            );
+        }
+        if t.steps == 0 || t.batch_size == 0 {
+            return bad(
+                "train.steps",
+                "steps and batch_size must be positive".into(),
+            );
+        }
+        if !(t.max_lr > 0.0 && t.div_factor > 0.0 && t.final_div_factor > 0.0) {
+            return bad(
+                "train.max_lr",
+                "max_lr and the div factors must be positive".into(),
+            );
+        }
+        if !(0.0..1.0).contains(&t.pct_start) {
+            return bad(
+                "train.pct_start",
+                format!("{} is not in [0, 1)", t.pct_start),
+            );
+        }
+        if t.variance_floor_m2.is_nan() || t.variance_floor_m2 <= 0.0 {
+            return bad("train.variance_floor_m2", "must be positive".into());
+        }
+        if !(0.0..1.0).contains(&t.validation_fraction) {
+            return bad(
+                "train.validation_fraction",
+                format!("{} is not in [0, 1)", t.validation_fraction),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_round_trip_through_json() {
+        for p in [Preset::Paper, Preset::Cpu, Preset::Quick] {
+            let c = p.config();
+            c.validate().unwrap();
+            let back: SpfConfig =
+                serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+            assert_eq!(back, c);
+        }
+        // The paper's numbers (Sec. IV-B).
+        let d = SpfConfig::default();
+        assert_eq!(
+            (d.train.batch_size, d.train.steps, d.train.crop),
+            (6, 9000, [352, 704])
+        );
+        assert_eq!(d.train.range_loss_weight, 0.02);
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let mut c = Preset::Quick.config();
+        c.train.crop = [500, 88];
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("train.crop"), "{e}");
+        assert!(Ablation::parse("rgb").is_err());
+        assert_eq!(Ablation::parse("only-lidar").unwrap().name(), "only-lidar");
+    }
+}

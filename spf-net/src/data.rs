@@ -1,0 +1,364 @@
+//! Training data in memory: dataset samples resampled to the network's frame size, the
+//! train/validation split, augmentation (random crop, horizontal flip, colour jitter) and
+//! batches as tensors (reference notes C1–C2).
+//!
+//! Resampling to another frame size (the `cpu` preset runs at 264×352 on 720×540 recordings):
+//! RGB is box-averaged over each output pixel's source block; the sparse LiDAR range keeps the
+//! *nearest* return of the block (smallest positive range, as a z-buffer at the coarse
+//! resolution would); labels, variances, classes and ground truth take the block's centre pixel.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use spf_dataset::{Manifest, Sample, read_sample};
+use spf_types::rng::Rng;
+
+use crate::config::{Ablation, TrainConfig};
+use crate::error::{CandleContext, NetError, Result};
+
+/// One frame at the network's size, planar f32 (row-major).
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Rows, cols.
+    pub size: [usize; 2],
+    /// R, G, B planes in [0, 1] (3·H·W).
+    pub rgb: Vec<f32>,
+    /// Raw LiDAR range x_d, m (0 = no return).
+    pub lidar_range_m: Vec<f32>,
+    /// Range label y_de, m (0 = none).
+    pub label_range_m: Vec<f32>,
+    /// Label variance, m² (NaN = none).
+    pub label_variance_m2: Vec<f32>,
+    /// Segmentation label (0 rigid, 1 support, 255 unknown), when the sample has one.
+    pub seg_label: Option<Vec<u8>>,
+    /// True range, m (NaN = none).
+    pub gt_range_m: Option<Vec<f32>>,
+    /// True class (0 rigid, 1 support, 255 none).
+    pub gt_class: Option<Vec<u8>>,
+    /// Environment name.
+    pub environment: String,
+    /// Source sample file.
+    pub source: PathBuf,
+}
+
+fn block(o: usize, n_out: usize, n_in: usize) -> (usize, usize) {
+    let a = o * n_in / n_out;
+    let b = ((o + 1) * n_in / n_out).max(a + 1);
+    (a, b.min(n_in))
+}
+
+/// The network inputs of one frame resampled to `size` = [rows, cols] (see the module doc):
+/// `rgb` is H×W×3 u8 (row-major, channels last), `lidar_range_m` H×W (0 or non-finite = no
+/// return), `in_size` = [H, W]. Returns planar R, G, B in [0, 1], the LiDAR range (0 = none)
+/// and, per output pixel, the source index of its block's centre.
+pub fn resample_inputs(
+    rgb: &[u8],
+    lidar_range_m: &[f32],
+    in_size: [usize; 2],
+    size: [usize; 2],
+) -> Result<(Vec<f32>, Vec<f32>, Vec<usize>)> {
+    let [h_in, w_in] = in_size;
+    if rgb.len() != 3 * h_in * w_in || lidar_range_m.len() != h_in * w_in {
+        return Err(NetError::LengthMismatch {
+            name: "resample inputs",
+            got: rgb.len() + lidar_range_m.len(),
+            expected: 4 * h_in * w_in,
+        });
+    }
+    let [h, w] = size;
+    let n = h * w;
+    let same = (h_in, w_in) == (h, w);
+    let mut rgb_out = vec![0f32; 3 * n];
+    let mut lidar = vec![0f32; n];
+    let mut centre = vec![0usize; n];
+    for r in 0..h {
+        let (r0, r1) = if same { (r, r + 1) } else { block(r, h, h_in) };
+        for c in 0..w {
+            let (c0, c1) = if same { (c, c + 1) } else { block(c, w, w_in) };
+            let o = r * w + c;
+            let mut acc = [0f32; 3];
+            let mut best = f32::INFINITY;
+            for rr in r0..r1 {
+                for cc in c0..c1 {
+                    let i = rr * w_in + cc;
+                    for k in 0..3 {
+                        acc[k] += rgb[3 * i + k] as f32;
+                    }
+                    let x = lidar_range_m[i];
+                    if x.is_finite() && x > 0.0 && x < best {
+                        best = x;
+                    }
+                }
+            }
+            let cnt = ((r1 - r0) * (c1 - c0)) as f32 * 255.0;
+            for k in 0..3 {
+                rgb_out[k * n + o] = acc[k] / cnt;
+            }
+            lidar[o] = if best.is_finite() { best } else { 0.0 };
+            centre[o] = ((r0 + r1) / 2) * w_in + (c0 + c1) / 2;
+        }
+    }
+    Ok((rgb_out, lidar, centre))
+}
+
+/// Resample a dataset sample to `size` = [rows, cols] (see the module doc).
+pub fn frame_from_sample(s: &Sample, size: [usize; 2], source: &Path) -> Result<Frame> {
+    s.validate()?;
+    let in_size = [s.rgb.height as usize, s.rgb.width as usize];
+    let (rgb, lidar, centre) = resample_inputs(&s.rgb.data, &s.lidar_range_m.data, in_size, size)?;
+    let pick_f = |v: &[f32]| centre.iter().map(|&i| v[i]).collect::<Vec<f32>>();
+    let pick_u = |v: &[u8]| centre.iter().map(|&i| v[i]).collect::<Vec<u8>>();
+    let label: Vec<f32> = pick_f(&s.label_range_m.data)
+        .into_iter()
+        .map(|x| if x.is_finite() && x > 0.0 { x } else { 0.0 })
+        .collect();
+    Ok(Frame {
+        size,
+        rgb,
+        lidar_range_m: lidar,
+        label_range_m: label,
+        label_variance_m2: pick_f(&s.label_variance_m2.data),
+        seg_label: s.seg_label.as_ref().map(|m| pick_u(&m.data)),
+        gt_range_m: s.gt_range_m.as_ref().map(|g| pick_f(&g.data)),
+        gt_class: s.gt_class.as_ref().map(|g| pick_u(&g.data)),
+        environment: s.environment.clone(),
+        source: source.to_owned(),
+    })
+}
+
+/// Every sample of the datasets in `dirs`, resampled to `size`, in manifest order.
+pub fn load_frames(dirs: &[PathBuf], size: [usize; 2]) -> Result<Vec<Frame>> {
+    use rayon::prelude::*;
+    let mut files = Vec::new();
+    for d in dirs {
+        let m = Manifest::read(d)?;
+        if m.samples.is_empty() {
+            return Err(NetError::BadConfig {
+                field: "dataset".into(),
+                reason: format!("{} has no samples", d.display()),
+            });
+        }
+        files.extend(m.samples.iter().map(|e| d.join(&e.file)));
+    }
+    files
+        .par_iter()
+        .map(|p| frame_from_sample(&read_sample(p)?, size, p))
+        .collect()
+}
+
+/// Split frames into (train, validation) indices: every k-th frame, k = round(1/fraction),
+/// goes to validation (time-interleaved, so both halves see every environment).
+pub fn split(n: usize, validation_fraction: f64) -> (Vec<usize>, Vec<usize>) {
+    if validation_fraction <= 0.0 || n < 2 {
+        return ((0..n).collect(), Vec::new());
+    }
+    let k = (1.0 / validation_fraction).round().max(2.0) as usize;
+    (0..n).partition(|i| i % k != k / 2)
+}
+
+/// Per-pixel label validity of the range loss (reference notes C2): label in (min, max) and
+/// variance finite and ≤ max.
+pub fn label_valid(label: f32, var: f32, t: &TrainConfig) -> bool {
+    let [lo, hi] = t.label_range_m;
+    (label as f64) > lo
+        && (label as f64) < hi
+        && var.is_finite()
+        && (var as f64) <= t.max_label_variance_m2
+}
+
+/// A batch as tensors.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// [N, 4, h, w]: R, G, B, LiDAR range (un-normalised).
+    pub input: Tensor,
+    /// [N, 2, h, w] one-hot segmentation target (all zero where unknown).
+    pub seg_onehot: Tensor,
+    /// Pixels with a segmentation target.
+    pub seg_pixels: usize,
+    /// [N, 1, h, w] range label, m (0 where unused).
+    pub range_label_m: Tensor,
+    /// [N, 1, h, w] σ⁻² weight of the range loss (0 where unused).
+    pub range_weight: Tensor,
+    /// Pixels with a range target.
+    pub range_pixels: usize,
+}
+
+/// How a batch is cut from its frames.
+#[derive(Debug, Clone, Copy)]
+pub struct View {
+    /// First row and column of the crop.
+    pub origin: [usize; 2],
+    /// Mirror left–right.
+    pub flip: bool,
+    /// Colour jitter: gamma, brightness, per-channel gain (all 1 = none).
+    pub jitter: [f32; 5],
+}
+
+impl View {
+    /// The whole frame, unchanged.
+    pub const IDENTITY: View = View {
+        origin: [0, 0],
+        flip: false,
+        jitter: [1.0; 5],
+    };
+
+    /// A random view of a `size` frame cropped to `crop` (seeded by `rng`).
+    pub fn random(rng: &mut Rng, size: [usize; 2], crop: [usize; 2], t: &TrainConfig) -> View {
+        let origin = [
+            rng.below(size[0] - crop[0] + 1),
+            rng.below(size[1] - crop[1] + 1),
+        ];
+        let flip = rng.uniform() < t.flip_probability;
+        let mut jitter = [1.0f32; 5];
+        if t.colour_jitter && rng.uniform() < 0.5 {
+            for j in &mut jitter {
+                *j = rng.range(0.9, 1.1) as f32;
+            }
+        }
+        View {
+            origin,
+            flip,
+            jitter,
+        }
+    }
+}
+
+/// Cut a batch of `crop` size from `frames` with one view per frame.
+pub fn make_batch(
+    frames: &[&Frame],
+    views: &[View],
+    crop: [usize; 2],
+    t: &TrainConfig,
+    device: &Device,
+) -> Result<Batch> {
+    let [h, w] = crop;
+    let np = h * w;
+    let nb = frames.len();
+    let mut input = vec![0f32; nb * 4 * np];
+    let mut onehot = vec![0f32; nb * 2 * np];
+    let mut label = vec![0f32; nb * np];
+    let mut weight = vec![0f32; nb * np];
+    let (mut seg_pixels, mut range_pixels) = (0usize, 0usize);
+    for (b, (f, v)) in frames.iter().zip(views).enumerate() {
+        let [fh, fw] = f.size;
+        if v.origin[0] + h > fh || v.origin[1] + w > fw {
+            return Err(NetError::BadConfig {
+                field: "crop".into(),
+                reason: format!(
+                    "crop {crop:?} at {:?} exceeds the {fh}×{fw} frame",
+                    v.origin
+                ),
+            });
+        }
+        let fnp = fh * fw;
+        let [gamma, bright, g0, g1, g2] = v.jitter;
+        let gains = [g0, g1, g2];
+        for r in 0..h {
+            for c in 0..w {
+                let src_c = if v.flip { w - 1 - c } else { c };
+                let i = (v.origin[0] + r) * fw + v.origin[1] + src_c;
+                let o = r * w + c;
+                for k in 0..3 {
+                    let x = f.rgb[k * fnp + i];
+                    let x = if v.jitter == [1.0; 5] {
+                        x
+                    } else {
+                        (x.powf(gamma) * bright * gains[k]).clamp(0.0, 1.0)
+                    };
+                    input[(b * 4 + k) * np + o] = x;
+                }
+                input[(b * 4 + 3) * np + o] = f.lidar_range_m[i];
+                let (y, var) = (f.label_range_m[i], f.label_variance_m2[i]);
+                let valid = label_valid(y, var, t);
+                if valid {
+                    label[b * np + o] = y;
+                    weight[b * np + o] = (1.0 / (var as f64).max(t.variance_floor_m2)) as f32;
+                    range_pixels += 1;
+                }
+                let seg = match (t.ablation, &f.seg_label) {
+                    (Ablation::NoHandLabel, _) => Some(valid as u8),
+                    (_, Some(s)) => Some(s[i]).filter(|&s| s <= 1),
+                    (_, None) => None,
+                };
+                if let Some(s) = seg {
+                    onehot[(b * 2 + s as usize) * np + o] = 1.0;
+                    seg_pixels += 1;
+                }
+            }
+        }
+    }
+    let ctx = "batch tensors";
+    Ok(Batch {
+        input: Tensor::from_vec(input, (nb, 4, h, w), device).ctx(ctx)?,
+        seg_onehot: Tensor::from_vec(onehot, (nb, 2, h, w), device).ctx(ctx)?,
+        seg_pixels,
+        range_label_m: Tensor::from_vec(label, (nb, 1, h, w), device).ctx(ctx)?,
+        range_weight: Tensor::from_vec(weight, (nb, 1, h, w), device).ctx(ctx)?,
+        range_pixels,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resampling_keeps_the_nearest_lidar_return_and_averages_colour() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [3, 4], Path::new("x")).unwrap();
+        // Output pixel (0, 0) covers source rows 0..2, cols 0..2: source indices 0, 1, 8, 9.
+        // Example LiDAR: 0 where i % 3 == 0, else 0.5·i → returns 0.5 (i=1), 4.0 (i=8) → 0.5.
+        assert_eq!(f.lidar_range_m[0], 0.5);
+        // Example RGB channel 0 at pixel i is (3i·7) mod 256: i = 0, 1, 8, 9 → 0, 21, 168, 189.
+        let mean = (0.0 + 21.0 + 168.0 + 189.0) / 4.0 / 255.0;
+        assert!((f.rgb[0] - mean).abs() < 1e-6, "{}", f.rgb[0]);
+        // Same size: an exact copy.
+        let g = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        assert_eq!(g.lidar_range_m, s.lidar_range_m.data);
+    }
+
+    #[test]
+    fn batches_flip_and_mask_as_configured() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        let t = TrainConfig::default();
+        let v = View {
+            flip: true,
+            ..View::IDENTITY
+        };
+        let b = make_batch(&[&f], &[v], [6, 8], &t, &Device::Cpu).unwrap();
+        let x = b.input.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        // Flipped: output (0, 0) is source (0, 7); LiDAR channel at offset 3·48.
+        assert_eq!(x[3 * 48], s.lidar_range_m.data[7]);
+        // Example labels 0.25·i with variance 0.01 (NaN at i = 0) are valid for
+        // 0.001 < 0.25·i < 10, i.e. i = 1..=39: 39 pixels.
+        assert_eq!(b.range_pixels, 39);
+        // Example seg labels cycle 0, 1, 255: two thirds of 48 pixels are known.
+        assert_eq!(b.seg_pixels, 32);
+        let mut t2 = t.clone();
+        t2.ablation = Ablation::NoHandLabel;
+        let b2 = make_batch(&[&f], &[View::IDENTITY], [6, 8], &t2, &Device::Cpu).unwrap();
+        assert_eq!(b2.seg_pixels, 48);
+        assert!(
+            make_batch(
+                &[&f],
+                &[View {
+                    origin: [1, 0],
+                    ..View::IDENTITY
+                }],
+                [6, 8],
+                &t,
+                &Device::Cpu
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn split_is_interleaved() {
+        let (tr, va) = split(20, 0.1);
+        assert_eq!(va, vec![5, 15]);
+        assert_eq!(tr.len(), 18);
+        assert_eq!(split(5, 0.0).1.len(), 0);
+    }
+}

@@ -1,0 +1,74 @@
+//! The training loss of the paper (eq. 4–5): `L = L_seg + w·L_de` with
+//! `L_seg` = mean cross-entropy of the two mask logits over pixels with a segmentation label and
+//! `L_de = (1/N) Σ σ⁻² (ŷ_de − y_de)²` over the N pixels with a valid range label, σ² the
+//! label's GP variance with a floor ([`crate::config::TrainConfig::variance_floor_m2`]).
+
+use candle_core::Tensor;
+
+use crate::data::Batch;
+use crate::error::{CandleContext, Result};
+use crate::model::NetForward;
+
+/// The loss and its parts.
+#[derive(Debug, Clone)]
+pub struct Loss {
+    /// L = L_seg + w·L_de (differentiable scalar).
+    pub total: Tensor,
+    /// L_seg value.
+    pub seg: f64,
+    /// L_de value (before the weight w).
+    pub range: f64,
+}
+
+/// Compute the loss of `out` against `batch` with range weight `w`.
+pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
+    let ctx = "loss";
+    let lsm = candle_nn::ops::log_softmax(&out.logits, 1).ctx(ctx)?;
+    let seg = (lsm * &batch.seg_onehot)
+        .and_then(|x| x.sum_all())
+        .and_then(|x| x.affine(-1.0 / batch.seg_pixels.max(1) as f64, 0.0))
+        .ctx(ctx)?;
+    let err = (&out.range_m - &batch.range_label_m).ctx(ctx)?;
+    let range = (err.sqr().ctx(ctx)? * &batch.range_weight)
+        .and_then(|x| x.sum_all())
+        .and_then(|x| x.affine(1.0 / batch.range_pixels.max(1) as f64, 0.0))
+        .ctx(ctx)?;
+    let total = (&seg + range.affine(w, 0.0).ctx(ctx)?).ctx(ctx)?;
+    Ok(Loss {
+        seg: seg.to_scalar::<f32>().ctx(ctx)? as f64,
+        range: range.to_scalar::<f32>().ctx(ctx)? as f64,
+        total,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn loss_matches_the_formula_on_a_two_pixel_batch() {
+        let dev = Device::Cpu;
+        let t = |v: &[f32], c: usize| Tensor::from_slice(v, (1, c, 1, 2), &dev).unwrap();
+        // Pixel 0: logits (0, ln 3) → p(support) = 3/4, label support; pixel 1: unknown.
+        let out = NetForward {
+            logits: t(&[0.0, 0.0, 3f32.ln(), 0.0], 2),
+            range_m: t(&[2.0, 5.0], 1),
+        };
+        let batch = Batch {
+            input: t(&[0.0; 8], 4),
+            seg_onehot: t(&[0.0, 0.0, 1.0, 0.0], 2),
+            seg_pixels: 1,
+            // Pixel 0 label 2.5 m with σ² = 0.01 → weight 100; pixel 1 unused.
+            range_label_m: t(&[2.5, 0.0], 1),
+            range_weight: t(&[100.0, 0.0], 1),
+            range_pixels: 1,
+        };
+        let l = loss(&out, &batch, 0.02).unwrap();
+        // L_seg = −ln(3/4); L_de = 100·0.5² / 1 = 25; L = L_seg + 0.02·25.
+        assert!((l.seg - (-(0.75f64).ln())).abs() < 1e-6, "{}", l.seg);
+        assert!((l.range - 25.0).abs() < 1e-4, "{}", l.range);
+        let total = l.total.to_scalar::<f32>().unwrap() as f64;
+        assert!((total - (-(0.75f64).ln() + 0.5)).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,326 @@
+//! The SPF U-Net (paper III-C, Fig. 3; reference notes B2): an encoder tapped at strides 2…32,
+//! a decoder with a skip connection at every tap, and a head giving two mask logits (class 0
+//! rigid obstacle, class 1 support surface) and the support-surface range in metres.
+//!
+//! Decoder: x = conv1×1(bottleneck); four times `x = Up(x, skip)` with
+//! `Up(x, s) = LReLU(conv3×3(LReLU(conv3×3(concat[nearest(x → size of s), s]))))`;
+//! then `y = conv1×1(conv3×3(x))` with 3 channels, resized (nearest) to the input size.
+//! Differences from the reference code, on purpose: the bottleneck 1×1 conv has no padding
+//! (the reference pads a 1×1 conv by 1, resampling a bias-only ring into the next stage), and no
+//! affine is applied to logit 0 (the reference's "de-normalisation" quirk).
+
+use std::collections::HashMap;
+
+use candle_core::{D, Device, Tensor};
+use candle_nn::VarBuilder;
+
+use crate::config::{Ablation, EncoderConfig, ModelConfig};
+use crate::efficientnet::{EfficientNetConfig, EfficientNetEncoder, EfficientNetVariant};
+use crate::encoder::{Encoder, PlainEncoder};
+use crate::error::{CandleContext, NetError, Result};
+use crate::layers::{Activation, Conv2d, Padding};
+use crate::ops;
+use crate::params::ParamStore;
+
+/// What the network returns for a batch.
+#[derive(Debug, Clone)]
+pub struct NetForward {
+    /// Mask logits [N, 2, H, W]: channel 0 rigid obstacle, channel 1 support surface.
+    pub logits: Tensor,
+    /// Support-surface range [N, 1, H, W], m along the pixel ray (unbounded).
+    pub range_m: Tensor,
+}
+
+#[derive(Debug, Clone)]
+struct UpStage {
+    conv_a: Conv2d,
+    conv_b: Conv2d,
+}
+
+/// The decoder of [`SpfNet`].
+#[derive(Debug, Clone)]
+struct Decoder {
+    bottleneck: Conv2d,
+    stages: Vec<UpStage>,
+    head_conv: Conv2d,
+    head_out: Conv2d,
+    act: Activation,
+}
+
+impl Decoder {
+    fn new(vb: VarBuilder, tap_channels: &[usize], cfg: &ModelConfig) -> Result<Self> {
+        let conv = |vb: VarBuilder, c_in, c_out, k| {
+            let pad = if k == 3 { 1 } else { 0 };
+            Conv2d::new(vb, c_in, c_out, k, 1, Padding::Fixed(pad), 1, true)
+        };
+        let bottleneck = conv(
+            vb.pp("bottleneck"),
+            tap_channels[4],
+            cfg.bottleneck_width,
+            1,
+        )?;
+        let mut c = cfg.bottleneck_width;
+        let mut stages = Vec::with_capacity(4);
+        for (i, &w) in cfg.decoder_widths.iter().enumerate() {
+            let skip = tap_channels[3 - i];
+            let vb_s = vb.pp("up").pp(i);
+            stages.push(UpStage {
+                conv_a: conv(vb_s.pp("conv_a"), c + skip, w, 3)?,
+                conv_b: conv(vb_s.pp("conv_b"), w, w, 3)?,
+            });
+            c = w;
+        }
+        Ok(Decoder {
+            bottleneck,
+            stages,
+            head_conv: conv(vb.pp("head_conv"), c, cfg.head_width, 3)?,
+            head_out: conv(vb.pp("head_out"), cfg.head_width, 3, 1)?,
+            act: Activation::LeakyRelu(cfg.leaky_slope),
+        })
+    }
+
+    fn forward(&self, taps: &[Tensor]) -> Result<Tensor> {
+        let mut x = self.bottleneck.forward(&taps[4])?;
+        for (i, st) in self.stages.iter().enumerate() {
+            let skip = &taps[3 - i];
+            let (_, _, h, w) = skip.dims4().ctx("decoder skip")?;
+            let up = ops::resize_nearest(&x, h, w)?;
+            let cat = Tensor::cat(&[&up, skip], 1).ctx("decoder concat")?;
+            x = self.act.apply(&st.conv_a.forward(&cat)?)?;
+            x = self.act.apply(&st.conv_b.forward(&x)?)?;
+        }
+        self.head_out.forward(&self.head_conv.forward(&x)?)
+    }
+}
+
+/// The SPF U-Net. Input: [N, 4, H, W] *un-normalised* (R, G, B in [0, 1], LiDAR range in m,
+/// 0 = no return); the model applies its stored per-channel normalisation and its ablation.
+pub struct SpfNet {
+    config: ModelConfig,
+    ablation: Ablation,
+    encoder: Box<dyn Encoder>,
+    decoder: Decoder,
+    mean: Tensor,
+    inv_std: Tensor,
+    channel_keep: Option<Tensor>,
+}
+
+impl std::fmt::Debug for SpfNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SpfNet")
+            .field("config", &self.config)
+            .field("ablation", &self.ablation)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Build the encoder of `cfg` from `vb` (prefix `encoder`).
+fn build_encoder(vb: VarBuilder, cfg: &ModelConfig) -> Result<Box<dyn Encoder>> {
+    match &cfg.encoder {
+        EncoderConfig::Plain { widths, depth } => {
+            Ok(Box::new(PlainEncoder::new(vb, 4, widths, *depth)?))
+        }
+        EncoderConfig::EfficientNet { variant, .. } => {
+            let c = EfficientNetConfig::new(EfficientNetVariant::from_name(variant)?);
+            Ok(Box::new(EfficientNetEncoder::new(vb, &c, 4)?))
+        }
+    }
+}
+
+/// The initial tensors of a model whose encoder starts from ImageNet weights (names prefixed
+/// `encoder.`, the 4-channel stem built as paper IV-B says), or none when it starts from
+/// random weights. The weights come from `weights` or [`crate::efficientnet::default_weights_path`].
+pub fn pretrained_initial(
+    cfg: &ModelConfig,
+    seed: u64,
+    weights: Option<&std::path::Path>,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>> {
+    let EncoderConfig::EfficientNet {
+        variant,
+        pretrained: true,
+    } = &cfg.encoder
+    else {
+        return Ok(HashMap::new());
+    };
+    let v = EfficientNetVariant::from_name(variant)?;
+    let path = match weights {
+        Some(p) => p.to_owned(),
+        None => crate::efficientnet::default_weights_path()?,
+    };
+    if !path.exists() {
+        return Err(NetError::BadConfig {
+            field: "model.encoder.pretrained".into(),
+            reason: format!(
+                "{} is missing: run `cargo xtask weights` (or set pretrained = false)",
+                path.display()
+            ),
+        });
+    }
+    let (varmap, _) =
+        EfficientNetEncoder::from_pretrained(&path, &EfficientNetConfig::new(v), 4, seed, device)?;
+    let map = varmap.data().lock().expect("varmap lock");
+    Ok(map
+        .iter()
+        .map(|(k, var)| (format!("encoder.{k}"), var.as_tensor().clone()))
+        .collect())
+}
+
+impl SpfNet {
+    /// Build (or load) the network from `params`; new variables are seeded by the store.
+    pub fn new(
+        cfg: &ModelConfig,
+        ablation: Ablation,
+        params: &ParamStore,
+        device: &Device,
+    ) -> Result<Self> {
+        let vb = params.var_builder(device);
+        let encoder = build_encoder(vb.pp("encoder"), cfg)?;
+        let taps = encoder.tap_channels();
+        if taps.len() != 5 {
+            return Err(NetError::BadConfig {
+                field: "model.encoder".into(),
+                reason: format!("the encoder has {} taps, the decoder needs 5", taps.len()),
+            });
+        }
+        let decoder = Decoder::new(vb.pp("decoder"), &taps, cfg)?;
+        let ctx = "normalisation";
+        let mean = Tensor::from_slice(&cfg.input_mean, (1, 4, 1, 1), device).ctx(ctx)?;
+        let inv: Vec<f32> = cfg.input_std.iter().map(|s| 1.0 / s).collect();
+        let inv_std = Tensor::from_slice(&inv, (1, 4, 1, 1), device).ctx(ctx)?;
+        let keep = match ablation {
+            Ablation::OnlyRgb => Some([1f32, 1.0, 1.0, 0.0]),
+            Ablation::OnlyLidar => Some([0f32, 0.0, 0.0, 1.0]),
+            Ablation::None | Ablation::NoHandLabel => None,
+        };
+        let channel_keep = keep
+            .map(|k| Tensor::from_slice(&k, (1, 4, 1, 1), device))
+            .transpose()
+            .ctx(ctx)?;
+        Ok(SpfNet {
+            config: cfg.clone(),
+            ablation,
+            encoder,
+            decoder,
+            mean,
+            inv_std,
+            channel_keep,
+        })
+    }
+
+    /// The architecture.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The ablation the network was built with.
+    pub fn ablation(&self) -> Ablation {
+        self.ablation
+    }
+
+    /// Normalised (and ablated) input.
+    pub fn normalise(&self, x: &Tensor) -> Result<Tensor> {
+        let ctx = "normalise input";
+        let y = x
+            .broadcast_sub(&self.mean)
+            .and_then(|y| y.broadcast_mul(&self.inv_std))
+            .ctx(ctx)?;
+        match &self.channel_keep {
+            Some(k) => y.broadcast_mul(k).ctx(ctx),
+            None => Ok(y),
+        }
+    }
+
+    /// Run on `x` [N, 4, H, W] (H, W ≥ 32); `train` selects batch statistics in batch norms.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<NetForward> {
+        let (_, c, h, w) = x.dims4().ctx("network input")?;
+        if c != 4 || h < 32 || w < 32 {
+            return Err(NetError::BadConfig {
+                field: "input".into(),
+                reason: format!("input is {c}×{h}×{w}, the network needs 4 channels and ≥ 32×32"),
+            });
+        }
+        let feats = self.encoder.forward_t(&self.normalise(x)?, train)?;
+        let y = self.decoder.forward(&feats.taps)?;
+        let y = ops::resize_nearest(&y, h, w)?;
+        let ctx = "network head";
+        Ok(NetForward {
+            logits: y.narrow(1, 0, 2).ctx(ctx)?,
+            range_m: y.narrow(1, 2, 1).ctx(ctx)?,
+        })
+    }
+}
+
+impl NetForward {
+    /// P(support) [N, 1, H, W] = softmax(logits)₁.
+    pub fn support_probability(&self) -> Result<Tensor> {
+        candle_nn::ops::softmax(&self.logits, 1)
+            .and_then(|p| p.narrow(1, 1, 1))
+            .ctx("support probability")
+    }
+
+    /// Hard mask [N, 1, H, W]: 1 where logit₁ > logit₀ (support), else 0.
+    pub fn support_mask(&self) -> Result<Tensor> {
+        self.logits.argmax_keepdim(D::Minus(3)).ctx("support mask")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    #[test]
+    fn quick_model_maps_any_input_size_to_the_same_output_size() {
+        let cfg = Preset::Quick.config().model;
+        let dev = Device::Cpu;
+        let params = ParamStore::new(3);
+        let net = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
+        for (h, w) in [(64, 88), (45, 77)] {
+            let x = Tensor::ones((2, 4, h, w), candle_core::DType::F32, &dev).unwrap();
+            let out = net.forward_t(&x, false).unwrap();
+            assert_eq!(out.logits.dims(), &[2, 2, h, w]);
+            assert_eq!(out.range_m.dims(), &[2, 1, h, w]);
+            let p = out
+                .support_probability()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            assert!(p.iter().all(|p| (0.0..=1.0).contains(p)));
+        }
+        assert!(params.parameter_count() > 10_000);
+        let bad = Tensor::ones((1, 3, 64, 64), candle_core::DType::F32, &dev).unwrap();
+        assert!(net.forward_t(&bad, false).is_err());
+    }
+
+    #[test]
+    fn ablations_remove_their_channels() {
+        let cfg = Preset::Quick.config().model;
+        let dev = Device::Cpu;
+        let params = ParamStore::new(1);
+        let net = SpfNet::new(&cfg, Ablation::OnlyRgb, &params, &dev).unwrap();
+        // Two inputs that differ only in the LiDAR channel give the same output.
+        let a = Tensor::rand(0f32, 1.0, (1, 4, 64, 64), &dev).unwrap();
+        let lidar_other = Tensor::cat(
+            &[
+                a.narrow(1, 0, 3).unwrap(),
+                (a.narrow(1, 3, 1).unwrap() * 7.0).unwrap(),
+            ],
+            1,
+        )
+        .unwrap();
+        let ya = net.forward_t(&a, false).unwrap().range_m;
+        let yb = net.forward_t(&lidar_other, false).unwrap().range_m;
+        let d = (ya - yb)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(d, 0.0);
+    }
+}

@@ -1,0 +1,192 @@
+//! AdamW with decoupled weight decay, the OneCycle learning-rate schedule (cosine, with β1
+//! cycling) and global gradient-norm clipping (reference notes C3). Written here rather than
+//! taken from candle-nn because its optimiser state must go into resumable checkpoints.
+
+use candle_core::backprop::GradStore;
+use candle_core::{Tensor, Var};
+
+use crate::config::TrainConfig;
+use crate::error::{CandleContext, Result};
+
+/// OneCycle (PyTorch `OneCycleLR`, `anneal_strategy="cos"`, `three_phase=False`): lr rises from
+/// max/div to max over the first `pct_start` of the steps and falls to max/div/final_div; β1
+/// moves the opposite way between `beta1_max` and `beta1_min`. Returns (lr, β1) at `step`.
+pub fn one_cycle(t: &TrainConfig, step: usize) -> (f64, f64) {
+    let total = t.steps.max(1) as f64;
+    let initial = t.max_lr / t.div_factor;
+    let min = initial / t.final_div_factor;
+    // PyTorch's phase ends: pct_start·total − 1 and total − 1.
+    let up_end = (t.pct_start * total - 1.0).max(0.0);
+    let down_end = total - 1.0;
+    let cos =
+        |a: f64, b: f64, pct: f64| b + (a - b) / 2.0 * ((std::f64::consts::PI * pct).cos() + 1.0);
+    let s = step as f64;
+    if s <= up_end && up_end > 0.0 {
+        let p = s / up_end;
+        (cos(initial, t.max_lr, p), cos(t.beta1_max, t.beta1_min, p))
+    } else {
+        let p = ((s - up_end) / (down_end - up_end).max(1.0)).clamp(0.0, 1.0);
+        (cos(t.max_lr, min, p), cos(t.beta1_min, t.beta1_max, p))
+    }
+}
+
+/// AdamW state for a list of named variables.
+#[derive(Debug)]
+pub struct AdamW {
+    vars: Vec<(String, Var)>,
+    m: Vec<Var>,
+    v: Vec<Var>,
+    /// Steps taken.
+    pub step: usize,
+}
+
+/// What one optimiser step did.
+#[derive(Debug, Clone, Copy)]
+pub struct StepReport {
+    /// Learning rate used.
+    pub lr: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+impl AdamW {
+    /// Zero moments for `vars`.
+    pub fn new(vars: Vec<(String, Var)>) -> Result<Self> {
+        let ctx = "adamw init";
+        let zeros = |v: &Var| Var::zeros(v.shape(), v.dtype(), v.device()).ctx(ctx);
+        let m = vars.iter().map(|(_, v)| zeros(v)).collect::<Result<_>>()?;
+        let v = vars.iter().map(|(_, v)| zeros(v)).collect::<Result<_>>()?;
+        Ok(AdamW {
+            vars,
+            m,
+            v,
+            step: 0,
+        })
+    }
+
+    /// Moments by name (`NAME.adam_m`, `NAME.adam_v`) for checkpoints.
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::with_capacity(2 * self.vars.len());
+        for (i, (name, _)) in self.vars.iter().enumerate() {
+            out.push((format!("{name}.adam_m"), self.m[i].as_tensor().clone()));
+            out.push((format!("{name}.adam_v"), self.v[i].as_tensor().clone()));
+        }
+        out
+    }
+
+    /// Restore moments saved by [`AdamW::state`]; `get` looks a tensor up by name.
+    pub fn load_state(&mut self, step: usize, get: impl Fn(&str) -> Option<Tensor>) -> Result<()> {
+        for (i, (name, _)) in self.vars.iter().enumerate() {
+            for (suffix, slot) in [("adam_m", &self.m[i]), ("adam_v", &self.v[i])] {
+                let key = format!("{name}.{suffix}");
+                let t = get(&key).ok_or_else(|| crate::NetError::BadConfig {
+                    field: "checkpoint".into(),
+                    reason: format!("optimiser state `{key}` is missing"),
+                })?;
+                slot.set(&t).ctx("adamw state")?;
+            }
+        }
+        self.step = step;
+        Ok(())
+    }
+
+    /// Clip the global gradient norm to `t.clip_grad_norm` and take one step at the OneCycle
+    /// lr/β1 of the current step count.
+    pub fn step(&mut self, grads: &GradStore, t: &TrainConfig) -> Result<StepReport> {
+        let ctx = "adamw step";
+        let (lr, beta1) = one_cycle(t, self.step);
+        let mut sq = 0f64;
+        for (_, v) in &self.vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                sq += g
+                    .sqr()
+                    .and_then(|x| x.sum_all())
+                    .and_then(|x| x.to_scalar::<f32>())
+                    .ctx(ctx)? as f64;
+            }
+        }
+        let norm = sq.sqrt();
+        let scale = if t.clip_grad_norm > 0.0 && norm > t.clip_grad_norm {
+            t.clip_grad_norm / (norm + 1e-6)
+        } else {
+            1.0
+        };
+        self.step += 1;
+        let k = self.step as f64;
+        let (b1, b2) = (beta1, t.beta2);
+        // Bias correction uses the step's β1, as PyTorch does under momentum cycling.
+        let c1 = 1.0 - b1.powf(k);
+        let c2 = 1.0 - b2.powf(k);
+        for (i, (_, var)) in self.vars.iter().enumerate() {
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
+            let g = (g * scale).ctx(ctx)?;
+            let m =
+                ((self.m[i].as_tensor() * b1).ctx(ctx)? + (&g * (1.0 - b1)).ctx(ctx)?).ctx(ctx)?;
+            let v = ((self.v[i].as_tensor() * b2).ctx(ctx)?
+                + (g.sqr().ctx(ctx)? * (1.0 - b2)).ctx(ctx)?)
+            .ctx(ctx)?;
+            let denom = ((&v / c2).ctx(ctx)?.sqrt().ctx(ctx)? + t.eps).ctx(ctx)?;
+            let update = ((&m / c1).ctx(ctx)? / denom).ctx(ctx)?;
+            let decayed = (var.as_tensor() * (1.0 - lr * t.weight_decay)).ctx(ctx)?;
+            var.set(&(decayed - (update * lr).ctx(ctx)?).ctx(ctx)?)
+                .ctx(ctx)?;
+            self.m[i].set(&m).ctx(ctx)?;
+            self.v[i].set(&v).ctx(ctx)?;
+        }
+        Ok(StepReport {
+            lr,
+            grad_norm: norm,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn one_cycle_hits_its_corners() {
+        let t = TrainConfig {
+            steps: 1000,
+            ..TrainConfig::default()
+        };
+        // Start max/25, peak max at step 0.3·1000 − 1 = 299, end max/25/100 (PyTorch OneCycleLR).
+        let (lr0, b0) = one_cycle(&t, 0);
+        assert!((lr0 - 3.57e-4 / 25.0).abs() < 1e-12 && (b0 - 0.95).abs() < 1e-12);
+        let (lr1, b1) = one_cycle(&t, 299);
+        assert!((lr1 - 3.57e-4).abs() < 1e-12 && (b1 - 0.85).abs() < 1e-12);
+        let (lr2, b2) = one_cycle(&t, 999);
+        assert!((lr2 - 3.57e-4 / 2500.0).abs() < 1e-12 && (b2 - 0.95).abs() < 1e-12);
+        assert!(one_cycle(&t, 150).0 > lr0 && one_cycle(&t, 600).0 < lr1);
+    }
+
+    #[test]
+    fn adamw_first_step_moves_by_lr_against_the_gradient_sign() {
+        // Adam's first step is −lr·sign(g) (m̂ = g, v̂ = g²), plus the decay −lr·wd·x.
+        let dev = Device::Cpu;
+        let x = Var::from_slice(&[1f32, -2.0], 2, &dev).unwrap();
+        let loss = (x.as_tensor() * &Tensor::new(&[3f32, -0.5], &dev).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        let grads = loss.backward().unwrap();
+        let t = TrainConfig {
+            steps: 10,
+            clip_grad_norm: 0.0,
+            weight_decay: 0.1,
+            ..TrainConfig::default()
+        };
+        let mut opt = AdamW::new(vec![("x".into(), x.clone())]).unwrap();
+        let rep = opt.step(&grads, &t).unwrap();
+        let lr = rep.lr;
+        let got = x.as_tensor().to_vec1::<f32>().unwrap();
+        let want = [1.0 * (1.0 - lr * 0.1) - lr, -2.0 * (1.0 - lr * 0.1) + lr];
+        for (g, w) in got.iter().zip(want) {
+            assert!((*g as f64 - w).abs() < 1e-6, "{g} vs {w}");
+        }
+        assert!((rep.grad_norm - (9.25f64).sqrt()).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,467 @@
+//! The training loop (paper IV-B; reference notes C): seeded, resumable, validated.
+//!
+//! Step `s` trains on the samples at positions `s·B … s·B + B − 1` of an endless sequence of
+//! epochs, each a Fisher–Yates shuffle seeded by (seed, epoch); each sample's crop, flip and
+//! jitter are drawn from a stream seeded by (seed, step). Nothing random depends on what ran
+//! before, so `resume` continues a killed run exactly where the last checkpoint left it.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use serde::Serialize;
+use spf_types::rng::{Rng, mix64};
+
+use crate::checkpoint::{self, CHECKPOINT_FORMAT};
+use crate::config::SpfConfig;
+use crate::data::{self, Frame, View};
+use crate::error::{CandleContext, NetError, Result};
+use crate::loss::loss;
+use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
+use crate::model::{SpfNet, pretrained_initial};
+use crate::optim::AdamW;
+use crate::params::ParamStore;
+
+/// What to train and where.
+#[derive(Debug, Clone)]
+pub struct TrainRun {
+    /// Configuration (ignored on resume: the folder's `config.json` is used).
+    pub config: SpfConfig,
+    /// Dataset folders (`spf labels` output).
+    pub datasets: Vec<PathBuf>,
+    /// Model folder.
+    pub out_dir: PathBuf,
+    /// Continue from `out_dir/checkpoint.safetensors`.
+    pub resume: bool,
+    /// Pretrained encoder weights (default: `efficientnet::default_weights_path`).
+    pub weights: Option<PathBuf>,
+    /// Stop after this step even if the schedule is longer (tests of resume; `None` = all).
+    pub stop_after: Option<usize>,
+}
+
+/// Validation metrics of one step.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    /// Range-channel RMSE against the labels (paper protocol: label ≤ 5 m, variance ≤ 0.03), m.
+    pub rmse_m: Option<f64>,
+    /// Its REL.
+    pub rel: Option<f64>,
+    /// Pixels counted.
+    pub pixels: u64,
+    /// Mask mIoU against the segmentation labels, %.
+    pub miou: Option<f64>,
+}
+
+/// One line of the training log.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepLog {
+    /// Steps done (1-based).
+    pub step: usize,
+    /// Steps of the schedule.
+    pub steps: usize,
+    /// L.
+    pub loss: f64,
+    /// L_seg.
+    pub loss_seg: f64,
+    /// L_de.
+    pub loss_range: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Wall time since this process started training, s.
+    pub elapsed_s: f64,
+    /// Validation, on validation steps.
+    pub validation: Option<Validation>,
+}
+
+/// What a finished (or stopped) run reports; also `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainSummary {
+    /// Steps done.
+    pub steps: usize,
+    /// Trainable parameters.
+    pub parameters: usize,
+    /// Training / validation frames.
+    pub frames: [usize; 2],
+    /// Last training loss.
+    pub final_loss: f64,
+    /// Best validation RMSE, m, and its step.
+    pub best: Option<(f64, usize)>,
+    /// Wall time of this process's part of the run, s.
+    pub seconds: f64,
+    /// Mean time per step, s.
+    pub seconds_per_step: f64,
+}
+
+/// Evaluate `net` on `frames` (full frames, eval mode): the range channel against the labels
+/// and the mask against the segmentation labels.
+pub fn validate(
+    net: &SpfNet,
+    frames: &[&Frame],
+    cfg: &SpfConfig,
+    device: &Device,
+) -> Result<Validation> {
+    let filter = RangeFilter::default();
+    let mut errors = RangeErrors::default();
+    let mut miou = MeanIou::default();
+    for f in frames {
+        let b = data::make_batch(&[f], &[View::IDENTITY], f.size, &cfg.train, device)?;
+        let out = net.forward_t(&b.input, false)?;
+        let pred: Vec<f32> = out
+            .range_m
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .ctx("validate")?;
+        errors.add(&f.label_range_m, &pred, &f.label_variance_m2, &filter)?;
+        if let Some(seg) = &f.seg_label {
+            let mask: Vec<u8> = out
+                .support_mask()?
+                .flatten_all()
+                .and_then(|t| t.to_vec1::<u32>())
+                .ctx("validate")?
+                .into_iter()
+                .map(|c| c as u8)
+                .collect();
+            miou.add(&mask, seg)?;
+        }
+    }
+    Ok(Validation {
+        rmse_m: errors.rmse_m(),
+        rel: errors.rel(),
+        pixels: errors.pixels(),
+        miou: miou.miou_percent(),
+    })
+}
+
+/// Sample indices (into `train`) of step `step`.
+fn batch_indices(
+    seed: u64,
+    step: usize,
+    batch: usize,
+    n: usize,
+    perms: &mut HashMap<usize, Vec<usize>>,
+) -> Vec<usize> {
+    (0..batch)
+        .map(|k| {
+            let g = step * batch + k;
+            let (epoch, pos) = (g / n, g % n);
+            let perm = perms.entry(epoch).or_insert_with(|| {
+                let mut p: Vec<usize> = (0..n).collect();
+                let mut rng = Rng::new(mix64(seed ^ 0x005e_ed0f_e90c) ^ epoch as u64);
+                for i in (1..n).rev() {
+                    p.swap(i, rng.below(i + 1));
+                }
+                p
+            });
+            perm[pos]
+        })
+        .collect()
+}
+
+fn meta(cfg: &SpfConfig, step: usize) -> HashMap<String, String> {
+    HashMap::from([
+        ("format".to_owned(), CHECKPOINT_FORMAT.to_owned()),
+        ("step".to_owned(), step.to_string()),
+        ("seed".to_owned(), cfg.train.seed.to_string()),
+        (
+            "config".to_owned(),
+            serde_json::to_string(cfg).expect("config serialises"),
+        ),
+    ])
+}
+
+fn csv_header() -> &'static str {
+    "step,loss,loss_seg,loss_range,lr,grad_norm,elapsed_s,val_rmse_m,val_rel,val_miou"
+}
+
+fn csv_row(l: &StepLog) -> String {
+    let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.6}"));
+    let v = l.validation.as_ref();
+    format!(
+        "{},{:.6},{:.6},{:.6},{:.4e},{:.4},{:.2},{},{},{}",
+        l.step,
+        l.loss,
+        l.loss_seg,
+        l.loss_range,
+        l.lr,
+        l.grad_norm,
+        l.elapsed_s,
+        opt(v.and_then(|v| v.rmse_m)),
+        opt(v.and_then(|v| v.rel)),
+        opt(v.and_then(|v| v.miou)),
+    )
+}
+
+/// Keep the log's header and the rows of steps ≤ `step` (a resumed run rewrites the rest).
+fn truncate_log(path: &Path, step: usize) -> Result<()> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut out = String::from(csv_header());
+    out.push('\n');
+    for line in text.lines().skip(1) {
+        let s: Option<usize> = line.split(',').next().and_then(|s| s.parse().ok());
+        if s.is_some_and(|s| s <= step) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    std::fs::write(path, out).map_err(|source| NetError::File {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
+/// `stop_after`).
+pub fn train(
+    run: &TrainRun,
+    device: &Device,
+    on_step: &mut dyn FnMut(&StepLog),
+) -> Result<TrainSummary> {
+    let dir = &run.out_dir;
+    std::fs::create_dir_all(dir).map_err(|source| NetError::File {
+        path: dir.clone(),
+        source,
+    })?;
+    let ckpt_path = dir.join("checkpoint.safetensors");
+    let cfg = if run.resume {
+        checkpoint::read_config(dir)?
+    } else {
+        run.config.validate()?;
+        checkpoint::write_config(dir, &run.config)?;
+        run.config.clone()
+    };
+    let t = &cfg.train;
+    let frames = data::load_frames(&run.datasets, cfg.model.image_size)?;
+    let (train_idx, val_idx) = data::split(frames.len(), t.validation_fraction);
+    if train_idx.is_empty() {
+        return Err(NetError::BadConfig {
+            field: "datasets".into(),
+            reason: "no training samples".into(),
+        });
+    }
+    let val: Vec<&Frame> = val_idx.iter().map(|&i| &frames[i]).collect();
+
+    let initial = if run.resume {
+        HashMap::new()
+    } else {
+        pretrained_initial(&cfg.model, t.seed, run.weights.as_deref(), device)?
+    };
+    let params = ParamStore::with_initial(t.seed, initial);
+    let net = SpfNet::new(&cfg.model, t.ablation, &params, device)?;
+    let mut opt = AdamW::new(params.trainable())?;
+    let mut best: Option<(f64, usize)> = None;
+    let log_path = dir.join("train_log.csv");
+    if run.resume {
+        let (tensors, m) = checkpoint::load(&ckpt_path, device)?;
+        params.load_from(&tensors, &ckpt_path)?;
+        let step: usize =
+            m.get("step")
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| NetError::BadCheckpoint {
+                    path: ckpt_path.clone(),
+                    reason: "metadata `step` is missing".into(),
+                })?;
+        opt.load_state(step, |k| tensors.get(k).cloned())?;
+        if let Some(b) = m.get("best_rmse_m").and_then(|b| b.parse::<f64>().ok()) {
+            best = Some((
+                b,
+                m.get("best_step").and_then(|s| s.parse().ok()).unwrap_or(0),
+            ));
+        }
+        truncate_log(&log_path, step)?;
+    } else {
+        std::fs::write(&log_path, format!("{}\n", csv_header())).map_err(|source| {
+            NetError::File {
+                path: log_path.clone(),
+                source,
+            }
+        })?;
+    }
+    let mut log = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&log_path)
+        .map_err(|source| NetError::File {
+            path: log_path.clone(),
+            source,
+        })?;
+
+    let start = Instant::now();
+    let first_step = opt.step;
+    let last = run.stop_after.unwrap_or(t.steps).min(t.steps);
+    let mut perms = HashMap::new();
+    let mut final_loss = f64::NAN;
+    let size = cfg.model.image_size;
+    for step in first_step..last {
+        let idx = batch_indices(t.seed, step, t.batch_size, train_idx.len(), &mut perms);
+        let mut rng =
+            Rng::new(mix64(t.seed ^ 0xa09e_667f) ^ (step as u64).wrapping_mul(0x9e37_79b9));
+        let views: Vec<View> = idx
+            .iter()
+            .map(|_| View::random(&mut rng, size, t.crop, t))
+            .collect();
+        let batch_frames: Vec<&Frame> = idx.iter().map(|&i| &frames[train_idx[i]]).collect();
+        let batch = data::make_batch(&batch_frames, &views, t.crop, t, device)?;
+        let out = net.forward_t(&batch.input, true)?;
+        let l = loss(&out, &batch, t.range_loss_weight)?;
+        let grads = l.total.backward().ctx("backward")?;
+        let rep = opt.step(&grads, t)?;
+        let total = l.total.to_scalar::<f32>().ctx("loss")? as f64;
+        if !total.is_finite() {
+            return Err(NetError::BadConfig {
+                field: "train".into(),
+                reason: format!("the loss diverged to {total} at step {}", step + 1),
+            });
+        }
+        final_loss = total;
+        let done = step + 1;
+        let validation =
+            if !val.is_empty() && (done % t.validate_every.max(1) == 0 || done == t.steps) {
+                let v = validate(&net, &val, &cfg, device)?;
+                if let Some(r) = v.rmse_m
+                    && best.is_none_or(|(b, _)| r < b)
+                {
+                    best = Some((r, done));
+                    let mut m = meta(&cfg, done);
+                    m.insert("val_rmse_m".into(), r.to_string());
+                    checkpoint::save(&dir.join("best.safetensors"), &params.tensors(), m)?;
+                }
+                Some(v)
+            } else {
+                None
+            };
+        let entry = StepLog {
+            step: done,
+            steps: t.steps,
+            loss: total,
+            loss_seg: l.seg,
+            loss_range: l.range,
+            lr: rep.lr,
+            grad_norm: rep.grad_norm,
+            elapsed_s: start.elapsed().as_secs_f64(),
+            validation,
+        };
+        writeln!(log, "{}", csv_row(&entry)).map_err(|source| NetError::File {
+            path: log_path.clone(),
+            source,
+        })?;
+        on_step(&entry);
+        if done % t.checkpoint_every.max(1) == 0 || done == last {
+            let mut all = params.tensors();
+            all.extend(opt.state());
+            let mut m = meta(&cfg, done);
+            if let Some((b, s)) = best {
+                m.insert("best_rmse_m".into(), b.to_string());
+                m.insert("best_step".into(), s.to_string());
+            }
+            checkpoint::save(&ckpt_path, &all, m)?;
+        }
+    }
+    let done = opt.step;
+    if done == t.steps {
+        checkpoint::save(
+            &dir.join("model.safetensors"),
+            &params.tensors(),
+            meta(&cfg, done),
+        )?;
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = TrainSummary {
+        steps: done,
+        parameters: params.parameter_count(),
+        frames: [train_idx.len(), val.len()],
+        final_loss,
+        best,
+        seconds,
+        seconds_per_step: seconds / (done - first_step).max(1) as f64,
+    };
+    let path = dir.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).expect("summary serialises"),
+    )
+    .map_err(|source| NetError::File { path, source })?;
+    Ok(summary)
+}
+
+/// One frame's prediction at the frame's size.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    /// Support-surface range, m.
+    pub range_m: Vec<f32>,
+    /// P(support).
+    pub support_probability: Vec<f32>,
+}
+
+impl SpfNet {
+    /// Run on one frame: `rgb` planar R, G, B in [0, 1] (3·H·W) and `lidar_range_m` (H·W),
+    /// `size` = [H, W]; eval mode.
+    pub fn predict(
+        &self,
+        rgb: &[f32],
+        lidar_range_m: &[f32],
+        size: [usize; 2],
+        device: &Device,
+    ) -> Result<Prediction> {
+        let [h, w] = size;
+        let n = h * w;
+        if rgb.len() != 3 * n || lidar_range_m.len() != n {
+            return Err(NetError::LengthMismatch {
+                name: "predict input",
+                got: rgb.len() + lidar_range_m.len(),
+                expected: 4 * n,
+            });
+        }
+        let mut x = Vec::with_capacity(4 * n);
+        x.extend_from_slice(rgb);
+        x.extend(
+            lidar_range_m
+                .iter()
+                .map(|r| if r.is_finite() && *r > 0.0 { *r } else { 0.0 }),
+        );
+        let input = Tensor::from_vec(x, (1, 4, h, w), device).ctx("predict")?;
+        let out = self.forward_t(&input, false)?;
+        let ctx = "predict";
+        Ok(Prediction {
+            range_m: out
+                .range_m
+                .flatten_all()
+                .and_then(|t| t.to_vec1())
+                .ctx(ctx)?,
+            support_probability: out
+                .support_probability()?
+                .flatten_all()
+                .and_then(|t| t.to_vec1())
+                .ctx(ctx)?,
+        })
+    }
+}
+
+/// The compute device by name: `cpu`, or `cuda` / `cuda:N` in builds with the `cuda` feature.
+pub fn select_device(name: &str) -> Result<Device> {
+    match name {
+        "cpu" => Ok(Device::Cpu),
+        n if n == "cuda" || n.starts_with("cuda:") => {
+            let ordinal: usize = n
+                .strip_prefix("cuda:")
+                .map_or(Ok(0), |s| s.parse())
+                .map_err(|_| {
+                    NetError::Device(n.to_owned(), "the ordinal is not a number".into())
+                })?;
+            if cfg!(feature = "cuda") {
+                Device::new_cuda(ordinal).map_err(|e| NetError::Device(n.to_owned(), e.to_string()))
+            } else {
+                Err(NetError::Device(
+                    n.to_owned(),
+                    "this build has no CUDA support (rebuild with `--features cuda`)".into(),
+                ))
+            }
+        }
+        n => Err(NetError::Device(
+            n.to_owned(),
+            "expected `cpu`, `cuda` or `cuda:N`".into(),
+        )),
+    }
+}

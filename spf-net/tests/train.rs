@@ -1,0 +1,149 @@
+//! Training end to end on a tiny synthetic dataset: the loss falls, runs are reproducible, and
+//! a killed run resumed from its checkpoint ends bit-identical to an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use spf_dataset::{MANIFEST_FORMAT, Manifest, Sample, SampleEntry, write_sample};
+use spf_net::checkpoint::{self, Weights};
+use spf_net::config::{Preset, SpfConfig};
+use spf_net::train::{TrainRun, train};
+
+/// A 88×64 "meadow": the support surface lies at range 1.5 + row/20 m; grass (green pixels)
+/// returns LiDAR 0.3 m short of it, a grey rigid block (rows 10..30, cols 30..50) returns its
+/// own range; LiDAR covers every third pixel. Labels are the support range with σ² = 0.01.
+fn write_dataset(dir: &Path, n: usize) {
+    std::fs::create_dir_all(dir).unwrap();
+    let mut entries = Vec::new();
+    for k in 0..n {
+        let mut s = Sample::example(88, 64);
+        s.stamp = spf_types::Stamp(k as i64 + 1);
+        s.gt_class = None;
+        let shift = k % 5;
+        for r in 0..64usize {
+            for c in 0..88usize {
+                let i = r * 88 + c;
+                let rigid = (10..30).contains(&r) && (30 + shift..50 + shift).contains(&c);
+                let support = 1.5 + r as f32 / 20.0;
+                let (rgb, lidar) = if rigid {
+                    ([120u8, 120, 120], 1.2f32)
+                } else {
+                    ([40u8, 160, 50], support - 0.3)
+                };
+                s.rgb.data[3 * i..3 * i + 3].copy_from_slice(&rgb);
+                s.lidar_range_m.data[i] = if i % 3 == 0 { lidar } else { 0.0 };
+                s.label_range_m.data[i] = if rigid { 0.0 } else { support };
+                s.label_variance_m2.data[i] = if rigid { f32::NAN } else { 0.01 };
+                s.seg_label.as_mut().unwrap().data[i] = if rigid { 0 } else { 1 };
+                s.gt_range_m.as_mut().unwrap().data[i] = if rigid { 1.2 } else { support };
+            }
+        }
+        let file = format!("{k:04}.safetensors");
+        write_sample(&dir.join(&file), &s).unwrap();
+        entries.push(SampleEntry {
+            file,
+            stamp_ns: s.stamp.0,
+            has_seg_label: true,
+            has_ground_truth: true,
+            label_coverage: 0.9,
+        });
+    }
+    Manifest {
+        format: MANIFEST_FORMAT.into(),
+        recording: "synthetic".into(),
+        environment: "meadow".into(),
+        image_size: [88, 64],
+        samples: entries,
+        parameters: serde_json::Value::Null,
+    }
+    .write(dir)
+    .unwrap();
+}
+
+fn quick(steps: usize) -> SpfConfig {
+    let mut c = Preset::Quick.config();
+    c.train.steps = steps;
+    c.train.validate_every = 10;
+    c.train.checkpoint_every = 3;
+    c
+}
+
+fn run(
+    dir: &Path,
+    data: &Path,
+    cfg: &SpfConfig,
+    resume: bool,
+    stop_after: Option<usize>,
+) -> spf_net::train::TrainSummary {
+    let r = TrainRun {
+        config: cfg.clone(),
+        datasets: vec![data.to_owned()],
+        out_dir: dir.to_owned(),
+        resume,
+        weights: None,
+        stop_after,
+    };
+    train(&r, &Device::Cpu, &mut |_| {}).unwrap()
+}
+
+fn weights(dir: &Path) -> Vec<(String, Vec<f32>)> {
+    let (t, _) = checkpoint::load(&dir.join("model.safetensors"), &Device::Cpu).unwrap();
+    let mut v: Vec<(String, Vec<f32>)> = t
+        .into_iter()
+        .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1().unwrap()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+#[test]
+fn loss_falls_and_the_model_loads_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data: PathBuf = tmp.path().join("data");
+    write_dataset(&data, 10);
+    let cfg = quick(40);
+    let dir = tmp.path().join("m");
+    let mut losses = Vec::new();
+    let r = TrainRun {
+        config: cfg.clone(),
+        datasets: vec![data.clone()],
+        out_dir: dir.clone(),
+        resume: false,
+        weights: None,
+        stop_after: None,
+    };
+    let s = train(&r, &Device::Cpu, &mut |l| losses.push(l.loss)).unwrap();
+    assert_eq!(s.steps, 40);
+    let head: f64 = losses[..5].iter().sum::<f64>() / 5.0;
+    let tail: f64 = losses[35..].iter().sum::<f64>() / 5.0;
+    assert!(tail < 0.7 * head, "loss {head} → {tail}");
+    // 10 frames, validation fraction 0.1 → every 10th (index 5) held out.
+    assert_eq!(s.frames, [9, 1]);
+    let log = std::fs::read_to_string(dir.join("train_log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 41);
+    let m = checkpoint::load_model(&dir, Weights::Last, &Device::Cpu).unwrap();
+    assert_eq!(m.step, 40);
+    assert!(checkpoint::load_model(&dir, Weights::Best, &Device::Cpu).is_ok());
+}
+
+#[test]
+fn a_resumed_run_equals_an_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    write_dataset(&data, 6);
+    let cfg = quick(6);
+    let a = tmp.path().join("a");
+    run(&a, &data, &cfg, false, None);
+    let b = tmp.path().join("b");
+    // "Killed" after step 3 (the checkpoint interval), then resumed.
+    run(&b, &data, &cfg, false, Some(3));
+    assert!(!b.join("model.safetensors").exists());
+    run(&b, &data, &cfg, true, None);
+    assert_eq!(weights(&a), weights(&b));
+    // And a different seed trains different weights.
+    let mut other = cfg.clone();
+    other.train.seed = 1;
+    let c = tmp.path().join("c");
+    run(&c, &data, &other, false, None);
+    assert_ne!(weights(&a), weights(&c));
+}
