@@ -5,11 +5,19 @@
 //! Per pixel, ŷ = x_d where the mask says *rigid obstacle* and ŷ = ŷ_de where it says *support
 //! surface* ([`FuseMode::Hard`], the paper); [`FuseMode::Soft`] blends the two by the support
 //! probability. By default only LiDAR-covered pixels are kept ([`Coverage::Lidar`], the paper's
-//! deploy node: one output point per covered pixel), so rigid points keep their raw range and
-//! support points move along their *pixel* ray onto the predicted surface.
-//! [`filtered_cloud`] back-projects ŷ through the camera model (distortion included) into any
-//! frame and appends the raw points outside the camera's field of view unchanged, flagged, so
-//! the result replaces the raw cloud.
+//! deploy node), so rigid points keep their raw range and support points move along their
+//! *pixel* ray onto the predicted surface. [`filtered_cloud`] back-projects the support pixels
+//! of ŷ through the camera model (distortion included) into any frame, one point per pixel,
+//! replacing the raw points of those pixels; every other raw point is kept unchanged — rigid
+//! ones exactly as measured (not snapped to their pixel's ray), those outside the camera's
+//! field of view or without a fused value flagged — so the result replaces the raw cloud.
+//!
+//! Online use ([`OnlineFilter`]): one synchronised frame ([`SyncedFrame`]: image, camera info,
+//! LiDAR cloud, transforms) in, the filtered cloud, the mask, the fused range image and the
+//! per-stage latency ([`FilteredFrame`]) out. The network plugs in through [`SupportNet`]
+//! (this crate does not depend on the network crate); [`PassThrough`] (every pixel rigid, the
+//! output equals the raw cloud) and [`Oracle`] (the true range and class of a simulation: the
+//! perfect network) are built in.
 //!
 //! Frames and units: camera optical frame (x right, y down, z forward); ranges in metres along
 //! the pixel ray; range images use 0 for "no value"; class 0 = rigid, 1 = support, 255 = none.
@@ -26,12 +34,21 @@
 //! # Ok::<(), spf_fuse::FuseError>(())
 //! ```
 
+/// The filtered point cloud P̂: back-projection and pass-through of raw points.
 mod cloud;
+/// Crate error type.
 mod error;
+/// Paper eq. 3 on images.
 mod fuse;
+/// One synchronised frame in, the filtered cloud out; the [`SupportNet`] trait.
+pub mod online;
 
-pub use cloud::{CloudFrame, FilteredCloudReport, filtered_cloud};
+pub use cloud::{CHANNELS, CLASS_PASS_THROUGH, CloudFrame, FilteredCloudReport, filtered_cloud};
 pub use error::{FuseError, Result};
 pub use fuse::{
     Coverage, FuseConfig, FuseMode, FusedImage, NetOutput, fuse, support_probability_from_logits,
+};
+pub use online::{
+    FilteredFrame, NetInput, OnlineConfig, OnlineFilter, Oracle, OracleFeed, OracleTruth,
+    PassThrough, StageLatency, SupportNet, SyncedFrame,
 };

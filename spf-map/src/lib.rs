@@ -69,7 +69,7 @@ pub use fusion::{PoseNoise, UpdateReport};
 pub use map::ElevationMap;
 pub use metrics::{ErrorSummary, FovSector, MapErrorAccumulator};
 pub use plugins::{foothold_layer, min_filter_layer, smooth_layer};
-pub use render::{Colormap, RenderOptions, render_png};
+pub use render::{Colormap, RenderOptions, draw_text, render_png};
 pub use traversability::{
     GeometricTraversabilityConfig, LearnedTraversability, traversability_geometric,
 };

@@ -125,7 +125,9 @@ const MARGIN: u32 = 8;
 const BAR_WIDTH: u32 = 14;
 const LABEL_CHARS: u32 = 8;
 
-fn draw_text(img: &mut RgbImage, x0: u32, y0: u32, text: &str) {
+/// Draw `text` (digits, `.`, `-`, `+`, `e`) in the built-in 3×5 font at scale 2, black, with
+/// its top-left corner at (`x0`, `y0`); other characters are blank.
+pub fn draw_text(img: &mut RgbImage, x0: u32, y0: u32, text: &str) {
     for (i, ch) in text.chars().enumerate() {
         let g = glyph(ch);
         for (gy, bits) in g.iter().enumerate() {
