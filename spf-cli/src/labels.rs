@@ -299,7 +299,9 @@ struct Frame {
     seg: bool,
 }
 
-fn stamps_of(rec: &Recording, topic: &str) -> anyhow::Result<Vec<Stamp>> {
+/// Header stamps of every message of `topic`, in file order (log time where a message has no
+/// header).
+pub(crate) fn stamps_of(rec: &Recording, topic: &str) -> anyhow::Result<Vec<Stamp>> {
     let mut out = Vec::new();
     let path = rec.path().to_owned();
     rec.file().for_each_message(|m| {

@@ -27,6 +27,12 @@ enum Command {
     Sim(cmd::sim::Args),
     /// Elevation maps with the paper's baselines and their errors against ground truth.
     Map(cmd::map::Args),
+    /// The online filter over a recording: filtered cloud, mask and range per camera frame.
+    Filter(cmd::filter::Args),
+    /// Train the SPF U-Net on datasets from `spf labels`.
+    Train(cmd::train::Args),
+    /// Tables I and II of the paper for a trained model on datasets.
+    Eval(cmd::eval::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -37,5 +43,8 @@ fn main() -> anyhow::Result<()> {
         Command::Labels(a) => cmd::labels::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Map(a) => cmd::map::run(a),
+        Command::Filter(a) => cmd::filter::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
     }
 }

@@ -20,8 +20,9 @@ use spf_io::recording::RecordingOptions;
 use spf_io::topics::TopicConfig;
 use spf_io::{McapWriter, Recording, WriterOptions};
 use spf_map::{
-    ElevationMap, ElevationMapConfig, ErrorSummary, FovSector, MapErrorAccumulator, RenderOptions,
-    foothold_layer, render_png, smooth_layer,
+    ElevationMap, ElevationMapConfig, ErrorSummary, FovSector, GeometricTraversabilityConfig,
+    MapErrorAccumulator, RenderOptions, foothold_layer, render_png, smooth_layer,
+    traversability_geometric,
 };
 use spf_types::GridMap;
 
@@ -233,6 +234,25 @@ pub fn run_map(
         ("variance", "raw_variance.png", RenderOptions::default()),
     ] {
         render_png(&last, layer, out.join(file), &opts)?;
+    }
+    // Traversability of the mapped and the smoothed height at the last update (paper Fig. 8):
+    // the geometric estimator (slope, step, roughness over a robot-sized window).
+    let mut trav = last.clone();
+    for (layer, name) in [
+        ("elevation", "traversability"),
+        ("smooth", "smooth_traversability"),
+    ] {
+        if last.layer(layer).is_none() {
+            continue;
+        }
+        let t = traversability_geometric(&last, layer, &GeometricTraversabilityConfig::default())?;
+        trav.add_layer(name).copy_from_slice(&t.traversability);
+        render_png(
+            &trav,
+            name,
+            out.join(format!("{name}.png")),
+            &RenderOptions::traversability(),
+        )?;
     }
     let errors = truth.as_ref().map(|_| {
         acc.iter()

@@ -1,5 +1,9 @@
 //! Subcommands.
 
+/// `spf eval`.
+pub mod eval;
+/// `spf filter`.
+pub mod filter;
 /// `spf gp`.
 pub mod gp;
 /// `spf inspect`.
@@ -10,3 +14,5 @@ pub mod labels;
 pub mod map;
 /// `spf sim`.
 pub mod sim;
+/// `spf train`.
+pub mod train;

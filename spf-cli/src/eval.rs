@@ -1,0 +1,436 @@
+//! `spf eval`: the paper's Tables I and II (Sec. IV-C; reference notes C5) for trained models
+//! on datasets, against the self-supervised labels and, where the dataset has it, against
+//! ground truth; mean ± std over seeds; error-vs-distance box plots (Fig. 5).
+//!
+//! Pixel protocols (D = 5 m, V = 0.03 m² by default):
+//! - **label**: `0 < label ≤ D`, label variance ≤ V and a LiDAR return `0 < x_d ≤ D` (paper);
+//! - **gt**: the pixel's true class is *support surface*, `0 < true range ≤ D` and a LiDAR
+//!   return `0 < x_d ≤ D`: how far each output is from the true support surface where the
+//!   LiDAR saw something.
+//!
+//! Each protocol scores the raw LiDAR range x_d, the network's range channel, and the fused
+//! output ŷ of paper eq. 3 (`spf_fuse::fuse`, hard mask, LiDAR-covered pixels) on the same
+//! pixels. A prediction the model did not make (non-finite, ≤ 0) counts as 0 m, never dropped.
+//! mIoU: the hard mask against the segmentation labels (paper) and against the true classes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+use spf_fuse::{FuseConfig, NetOutput, fuse};
+use spf_net::Device;
+use spf_net::checkpoint::{Weights, load_model};
+use spf_net::data::{Frame, load_frames};
+use spf_net::metrics::{MeanIou, RangeErrors};
+use spf_types::{Image, ImageF32};
+
+/// Evaluation settings.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// Largest range counted, m (paper: 5).
+    pub max_range_m: f32,
+    /// Largest label variance counted, m² (paper: 0.03).
+    pub max_variance_m2: f32,
+    /// Fusion of the output (paper: hard mask, LiDAR pixels).
+    pub fuse: FuseConfig,
+    /// Which weights of each model folder.
+    pub weights: Weights,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            max_range_m: 5.0,
+            max_variance_m2: 0.03,
+            fuse: FuseConfig::default(),
+            weights: Weights::Best,
+        }
+    }
+}
+
+/// Raw / model / fused errors under one protocol.
+#[derive(Debug, Clone, Default)]
+pub struct Triple {
+    /// Raw LiDAR.
+    pub raw: RangeErrors,
+    /// Range channel.
+    pub model: RangeErrors,
+    /// Fused output (eq. 3).
+    pub fused: RangeErrors,
+}
+
+/// Accumulated errors of one model on one environment.
+#[derive(Debug, Clone, Default)]
+pub struct EnvErrors {
+    /// Against the labels.
+    pub label: Triple,
+    /// Against ground truth (pixels: 0 when the data has none).
+    pub gt: Triple,
+    /// Mask vs segmentation labels.
+    pub miou: MeanIou,
+    /// Mask vs true classes.
+    pub miou_gt: MeanIou,
+    /// Frames evaluated.
+    pub frames: usize,
+}
+
+fn image(f: &Frame, data: Vec<f32>) -> ImageF32 {
+    Image {
+        stamp: Default::default(),
+        frame_id: "camera_optical".into(),
+        width: f.size[1] as u32,
+        height: f.size[0] as u32,
+        channels: 1,
+        data,
+    }
+}
+
+/// Evaluate the model in `model_dir` on `datasets`, per environment.
+pub fn evaluate_model(
+    model_dir: &Path,
+    datasets: &[PathBuf],
+    cfg: &EvalConfig,
+    device: &Device,
+) -> anyhow::Result<BTreeMap<String, EnvErrors>> {
+    let m = load_model(model_dir, cfg.weights, device)
+        .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let frames = load_frames(datasets, m.config.model.image_size)?;
+    let mut out: BTreeMap<String, EnvErrors> = BTreeMap::new();
+    let d = cfg.max_range_m;
+    for f in &frames {
+        let p = m.net.predict(&f.rgb, &f.lidar_range_m, f.size, device)?;
+        let net_out = NetOutput {
+            range_m: image(f, p.range_m.clone()),
+            support_probability: image(f, p.support_probability.clone()),
+            range_std_m: None,
+        };
+        let fused = fuse(&image(f, f.lidar_range_m.clone()), &net_out, &cfg.fuse)?;
+        let e = out.entry(f.environment.clone()).or_default();
+        e.frames += 1;
+        let lidar_ok: Vec<bool> = f.lidar_range_m.iter().map(|&x| x > 0.0 && x <= d).collect();
+        let score = |t: &mut Triple, truth: &[f32], select: &[bool]| -> anyhow::Result<()> {
+            t.raw.add_selected(truth, &f.lidar_range_m, select)?;
+            t.model.add_selected(truth, &p.range_m, select)?;
+            t.fused.add_selected(truth, &fused.range_m.data, select)?;
+            Ok(())
+        };
+        let sel: Vec<bool> = (0..lidar_ok.len())
+            .map(|i| {
+                let (y, v) = (f.label_range_m[i], f.label_variance_m2[i]);
+                lidar_ok[i] && y > 0.0 && y <= d && v <= cfg.max_variance_m2
+            })
+            .collect();
+        score(&mut e.label, &f.label_range_m, &sel)?;
+        let mask: Vec<u8> = p
+            .support_probability
+            .iter()
+            .map(|&q| (q > 0.5) as u8)
+            .collect();
+        if let Some(seg) = &f.seg_label {
+            e.miou.add(&mask, seg)?;
+        }
+        if let (Some(gr), Some(gc)) = (&f.gt_range_m, &f.gt_class) {
+            let sel: Vec<bool> = (0..lidar_ok.len())
+                .map(|i| lidar_ok[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
+                .collect();
+            score(&mut e.gt, gr, &sel)?;
+            e.miou_gt.add(&mask, gc)?;
+        }
+    }
+    if out.is_empty() {
+        bail!("the datasets hold no frames");
+    }
+    // "All": pool the environments.
+    let mut all = EnvErrors::default();
+    for e in out.values() {
+        merge(&mut all, e);
+    }
+    out.insert("All".into(), all);
+    Ok(out)
+}
+
+fn merge(into: &mut EnvErrors, e: &EnvErrors) {
+    let m = |a: &mut Triple, b: &Triple| {
+        a.raw.merge(&b.raw);
+        a.model.merge(&b.model);
+        a.fused.merge(&b.fused);
+    };
+    m(&mut into.label, &e.label);
+    m(&mut into.gt, &e.gt);
+    into.miou.merge(&e.miou);
+    into.miou_gt.merge(&e.miou_gt);
+    into.frames += e.frames;
+}
+
+/// RMSE and REL (mean over seeds, and their std when there are several seeds).
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Metric {
+    /// RMSE, m.
+    pub rmse_m: Option<f64>,
+    /// REL.
+    pub rel: Option<f64>,
+    /// Std of the RMSE over seeds, m.
+    pub rmse_m_std: Option<f64>,
+    /// Std of the REL over seeds.
+    pub rel_std: Option<f64>,
+    /// Pixels (of the first seed; the same for every seed).
+    pub pixels: u64,
+}
+
+/// Raw / model / fused.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct TripleScores {
+    /// Raw LiDAR.
+    pub raw: Metric,
+    /// Range channel.
+    pub model: Metric,
+    /// Fused output.
+    pub fused: Metric,
+}
+
+/// One environment's table row.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Scores {
+    /// Against the labels.
+    pub label: TripleScores,
+    /// Against ground truth, when the data has it.
+    pub gt: Option<TripleScores>,
+    /// mIoU vs segmentation labels, % (mean over seeds).
+    pub miou: Option<f64>,
+    /// Its std over seeds.
+    pub miou_std: Option<f64>,
+    /// mIoU vs true classes, %.
+    pub miou_gt: Option<f64>,
+    /// Label-protocol pixels.
+    pub pixels: u64,
+    /// Frames.
+    pub frames: usize,
+}
+
+fn mean_std(v: &[f64]) -> (Option<f64>, Option<f64>) {
+    if v.is_empty() {
+        return (None, None);
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    let s = (v.len() > 1)
+        .then(|| (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64).sqrt());
+    (Some(m), s)
+}
+
+fn metric(seeds: &[&RangeErrors]) -> Metric {
+    let r: Vec<f64> = seeds.iter().filter_map(|e| e.rmse_m()).collect();
+    let l: Vec<f64> = seeds.iter().filter_map(|e| e.rel()).collect();
+    let (rmse_m, rmse_m_std) = mean_std(&r);
+    let (rel, rel_std) = mean_std(&l);
+    Metric {
+        rmse_m,
+        rel,
+        rmse_m_std,
+        rel_std,
+        pixels: seeds.first().map_or(0, |e| e.pixels()),
+    }
+}
+
+fn triple(seeds: &[&Triple]) -> TripleScores {
+    TripleScores {
+        raw: metric(&seeds.iter().map(|t| &t.raw).collect::<Vec<_>>()),
+        model: metric(&seeds.iter().map(|t| &t.model).collect::<Vec<_>>()),
+        fused: metric(&seeds.iter().map(|t| &t.fused).collect::<Vec<_>>()),
+    }
+}
+
+/// Scores per environment from the errors of each seed.
+pub fn scores(per_seed: &[BTreeMap<String, EnvErrors>]) -> BTreeMap<String, Scores> {
+    let mut out = BTreeMap::new();
+    let Some(first) = per_seed.first() else {
+        return out;
+    };
+    for env in first.keys() {
+        let es: Vec<&EnvErrors> = per_seed.iter().filter_map(|m| m.get(env)).collect();
+        let has_gt = es.iter().any(|e| e.gt.raw.pixels() > 0);
+        let (miou, miou_std) = mean_std(
+            &es.iter()
+                .filter_map(|e| e.miou.miou_percent())
+                .collect::<Vec<_>>(),
+        );
+        let (miou_gt, _) = mean_std(
+            &es.iter()
+                .filter_map(|e| e.miou_gt.miou_percent())
+                .collect::<Vec<_>>(),
+        );
+        out.insert(
+            env.clone(),
+            Scores {
+                label: triple(&es.iter().map(|e| &e.label).collect::<Vec<_>>()),
+                gt: has_gt.then(|| triple(&es.iter().map(|e| &e.gt).collect::<Vec<_>>())),
+                miou,
+                miou_std,
+                miou_gt,
+                pixels: es[0].label.raw.pixels(),
+                frames: es[0].frames,
+            },
+        );
+    }
+    out
+}
+
+/// The model folders of `dir`: its `seed_*` sub-folders, or `dir` itself.
+pub fn model_dirs(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    if dir.join("config.json").exists() {
+        return Ok(vec![dir.to_owned()]);
+    }
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("config.json").exists())
+        .collect();
+    v.sort();
+    if v.is_empty() {
+        bail!(
+            "{} holds no model (no config.json, no seed_* folders)",
+            dir.display()
+        );
+    }
+    Ok(v)
+}
+
+fn fmt(m: &Metric, f: impl Fn(&Metric) -> (Option<f64>, Option<f64>)) -> String {
+    match f(m) {
+        (Some(v), Some(s)) => format!("{v:.3} ± {s:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "–".into(),
+    }
+}
+
+/// Markdown tables like the paper's Tables I and II.
+pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
+    let mut s = String::new();
+    let table = |s: &mut String, title: &str, get: &dyn Fn(&Scores) -> Option<TripleScores>| {
+        s.push_str(&format!(
+            "\n### {title}\n\n| environment | pixels | raw RMSE (m) | raw REL | model RMSE (m) | model REL | fused RMSE (m) | fused REL |\n|---|---|---|---|---|---|---|---|\n"
+        ));
+        for (env, sc) in scores {
+            let Some(t) = get(sc) else { continue };
+            s.push_str(&format!(
+                "| {env} | {} | {} | {} | {} | {} | {} | {} |\n",
+                t.raw.pixels,
+                fmt(&t.raw, |m| (m.rmse_m, m.rmse_m_std)),
+                fmt(&t.raw, |m| (m.rel, m.rel_std)),
+                fmt(&t.model, |m| (m.rmse_m, m.rmse_m_std)),
+                fmt(&t.model, |m| (m.rel, m.rel_std)),
+                fmt(&t.fused, |m| (m.rmse_m, m.rmse_m_std)),
+                fmt(&t.fused, |m| (m.rel, m.rel_std)),
+            ));
+        }
+    };
+    s.push_str(&format!(
+        "Support-surface range errors (paper Table I protocol; {seeds} seed(s), mean ± std).\n"
+    ));
+    table(&mut s, "Against the self-supervised labels", &|sc| {
+        Some(sc.label.clone())
+    });
+    table(
+        &mut s,
+        "Against ground truth (true support surface)",
+        &|sc| sc.gt.clone(),
+    );
+    s.push_str("\n### Mask mIoU (paper Table II)\n\n| environment | frames | mIoU vs labels (%) | mIoU vs truth (%) |\n|---|---|---|---|\n");
+    for (env, sc) in scores {
+        let m = match (sc.miou, sc.miou_std) {
+            (Some(v), Some(s)) => format!("{v:.1} ± {s:.1}"),
+            (Some(v), None) => format!("{v:.1}"),
+            _ => "–".into(),
+        };
+        let g = sc.miou_gt.map_or("–".into(), |v| format!("{v:.1}"));
+        s.push_str(&format!("| {env} | {} | {m} | {g} |\n", sc.frames));
+    }
+    s
+}
+
+/// The JSON report: the `All` row at the top level (`label`, `gt`, `miou`, `pixels`), every
+/// environment under `environments`.
+pub fn json(scores: &BTreeMap<String, Scores>, models: &[PathBuf]) -> serde_json::Value {
+    let all = scores.get("All").cloned().unwrap_or_default();
+    let mut v = serde_json::to_value(&all).expect("scores serialise");
+    v["environments"] = serde_json::to_value(scores).expect("scores serialise");
+    v["models"] = serde_json::to_value(
+        models
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>(),
+    )
+    .expect("paths");
+    v
+}
+
+/// Box plots of |e| per 2 m label-range bin (paper Fig. 5): raw (grey), model (blue), fused
+/// (green) side by side per bin; whiskers at the 5th/95th percentile, box at the quartiles,
+/// black median; the y axis from 0 to the largest 95th percentile, its top value printed.
+pub fn box_plot(path: &Path, e: &Triple) -> anyhow::Result<()> {
+    use image::{Rgb, RgbImage};
+    let (w, h) = (520u32, 260u32);
+    let (x0, y0, y1) = (40u32, 20u32, 230u32);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let series = [
+        (&e.raw, [150u8, 150, 150]),
+        (&e.model, [60, 110, 200]),
+        (&e.fused, [60, 170, 80]),
+    ];
+    let q = |v: &[f32], p: f64| -> f32 {
+        let mut s = v.to_vec();
+        s.sort_by(|a, b| a.total_cmp(b));
+        s[((s.len() - 1) as f64 * p).round() as usize]
+    };
+    let top = series
+        .iter()
+        .flat_map(|(s, _)| {
+            s.abs_by_distance
+                .iter()
+                .filter(|b| !b.is_empty())
+                .map(|b| q(b, 0.95))
+        })
+        .fold(0.05f32, f32::max);
+    let ypix = |v: f32| y1 - (((v / top).clamp(0.0, 1.0)) * (y1 - y0) as f32) as u32;
+    // Axes.
+    for y in y0..=y1 {
+        img.put_pixel(x0 - 2, y, Rgb([0, 0, 0]));
+    }
+    for x in x0 - 2..w - 10 {
+        img.put_pixel(x, y1 + 1, Rgb([0, 0, 0]));
+    }
+    spf_map::draw_text(&mut img, 2, y0 - 2, &format!("{top:.2}"));
+    spf_map::draw_text(&mut img, 2, y1 - 8, "0");
+    let bin_w = (w - x0 - 10) / 5;
+    for bin in 0..5 {
+        let bx = x0 + bin * bin_w;
+        spf_map::draw_text(
+            &mut img,
+            bx + bin_w / 2 - 8,
+            y1 + 8,
+            &format!("{}-{}", 2 * bin, 2 * bin + 2),
+        );
+        for (k, (s, col)) in series.iter().enumerate() {
+            let v = &s.abs_by_distance[bin as usize];
+            if v.is_empty() {
+                continue;
+            }
+            let cx = bx + 12 + k as u32 * 28;
+            let (p5, p25, p50, p75, p95) =
+                (q(v, 0.05), q(v, 0.25), q(v, 0.5), q(v, 0.75), q(v, 0.95));
+            for y in ypix(p95)..=ypix(p5) {
+                img.put_pixel(cx + 10, y, Rgb(*col));
+            }
+            for y in ypix(p75)..=ypix(p25) {
+                for x in cx..cx + 21 {
+                    img.put_pixel(x, y, Rgb(*col));
+                }
+            }
+            for x in cx..cx + 21 {
+                img.put_pixel(x, ypix(p50), Rgb([0, 0, 0]));
+            }
+        }
+    }
+    img.save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
