@@ -1,0 +1,82 @@
+//! `cargo xtask bench kernels [--python PY]`: spf-kernels against candle's built-ins and PyTorch
+//! in one run. Runs `cargo bench -p spf-kernels --bench kernels` (candle and spf times, JSON lines)
+//! and `spf-kernels/scripts/bench_torch.py` (PyTorch, 2 threads) with `--python`, `$SPF_PYTHON`
+//! or `python3`, then prints one table with the ratios spf/torch and candle/spf.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+use anyhow::{Context, bail};
+use serde_json::Value;
+
+/// JSON objects of the lines of `out` that parse as objects.
+fn json_lines(out: &[u8]) -> Vec<Value> {
+    String::from_utf8_lossy(out)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l.trim()).ok())
+        .filter(Value::is_object)
+        .collect()
+}
+
+fn capture(cmd: &mut Command) -> anyhow::Result<Vec<u8>> {
+    eprintln!("$ {cmd:?}");
+    let out = cmd
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .with_context(|| format!("running {cmd:?}"))?;
+    if !out.status.success() {
+        bail!("{cmd:?} failed with {}", out.status);
+    }
+    Ok(out.stdout)
+}
+
+pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
+    let mut python = std::env::var("SPF_PYTHON").unwrap_or_else(|_| "python3".into());
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--python" => python = it.next().context("--python needs a path")?.clone(),
+            other => bail!("unknown argument {other:?} (expected --python PY)"),
+        }
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let rust = json_lines(&capture(Command::new(&cargo).current_dir(root).args([
+        "bench",
+        "-p",
+        "spf-kernels",
+        "--bench",
+        "kernels",
+    ]))?);
+    let torch = json_lines(&capture(
+        Command::new(&python).arg(root.join("spf-kernels/scripts/bench_torch.py")),
+    )?);
+    let torch: BTreeMap<String, f64> = torch
+        .iter()
+        .filter_map(|v| Some((v["name"].as_str()?.to_owned(), v["torch_ms"].as_f64()?)))
+        .collect();
+    println!(
+        "{:<38} {:>11} {:>11} {:>11} {:>10} {:>10}",
+        "op", "candle ms", "spf ms", "torch ms", "spf/torch", "candle/spf"
+    );
+    for r in &rust {
+        let name = r["name"].as_str().unwrap_or("?");
+        let c = r["candle_ms"].as_f64();
+        let s = r["spf_ms"].as_f64();
+        let t = torch.get(name).copied();
+        let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
+        let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(a), Some(b)) if b > 0.0 => format!("{:.2}x", a / b),
+            _ => "-".into(),
+        };
+        println!(
+            "{name:<38} {:>11} {:>11} {:>11} {:>10} {:>10}",
+            f(c),
+            f(s),
+            f(t),
+            ratio(s, t),
+            ratio(c, s)
+        );
+    }
+    Ok(())
+}
