@@ -28,8 +28,9 @@ pub enum Activation {
 }
 
 impl Activation {
+    /// The activation of `v`.
     #[inline]
-    fn apply<T: Float>(self, v: T) -> T {
+    pub(crate) fn apply<T: Float>(self, v: T) -> T {
         match self {
             Activation::None => v,
             Activation::Relu => {
@@ -57,6 +58,28 @@ impl Activation {
                 }
             }
             Activation::Silu => v / (T::ONE + (T::ZERO - v).exp()),
+        }
+    }
+
+    /// d act / d z at the pre-activation `z` (PyTorch's choice at the kinks: ReLU and
+    /// LeakyReLU take the negative side's slope at 0, ReLU6 is 0 at 0 and at 6).
+    #[inline]
+    pub(crate) fn derivative(self, z: f64) -> f64 {
+        match self {
+            Activation::None => 1.0,
+            Activation::Relu => f64::from(u8::from(z > 0.0)),
+            Activation::Relu6 => f64::from(u8::from(z > 0.0 && z < 6.0)),
+            Activation::LeakyRelu(s) => {
+                if z > 0.0 {
+                    1.0
+                } else {
+                    f64::from(s)
+                }
+            }
+            Activation::Silu => {
+                let sig = 1.0 / (1.0 + (-z).exp());
+                sig * (1.0 + z * (1.0 - sig))
+            }
         }
     }
 }

@@ -22,6 +22,8 @@
 
 /// Convolution as candle ops: [`conv2d`], [`conv2d_bias_act`] (dense, grouped, depthwise).
 pub mod conv;
+/// Batch normalisation (training) and per-channel affine maps fused with the activation.
+pub mod norm;
 /// Max, average and global-average pooling.
 pub mod pool;
 /// Nearest and bilinear resampling (PyTorch semantics).
@@ -38,6 +40,7 @@ mod util;
 pub use conv::{Conv2dSpec, conv2d, conv2d_bias_act};
 pub use conv_engine::Activation;
 pub use error::{KernelError, Result};
+pub use norm::{BatchStats, batch_norm_act, bias_act, channel_affine_act};
 pub use pool::{avg_pool2d, global_avg_pool2d, max_pool2d};
 pub use resize::{resize_bilinear, resize_nearest};
 pub use simd::Level;

@@ -150,3 +150,41 @@ fn pooling() {
         avg_pool2d(&t[0], [3, 3], [1, 1], [1, 1]).unwrap()
     });
 }
+
+const ACTIVATIONS: [spf_kernels::Activation; 5] = [
+    spf_kernels::Activation::None,
+    spf_kernels::Activation::Relu,
+    spf_kernels::Activation::Relu6,
+    spf_kernels::Activation::LeakyRelu(0.01),
+    spf_kernels::Activation::Silu,
+];
+
+#[test]
+fn batch_norm_act_gradients() {
+    // γ around 2 and β around 1 put some pre-activations above 6 (ReLU6's upper kink) and
+    // many below 0.
+    for act in ACTIVATIONS {
+        let gamma = (rand_t(&[3], 5) + 2.0).unwrap();
+        let beta = rand_t(&[3], 6);
+        check(
+            &format!("batch_norm_act {act:?}"),
+            &[rand_t(&[2, 3, 4, 5], 4), gamma, beta],
+            |t| {
+                spf_kernels::batch_norm_act(&t[0], &t[1], &t[2], 1e-3, act)
+                    .unwrap()
+                    .0
+            },
+        );
+    }
+}
+
+#[test]
+fn channel_affine_act_gradients() {
+    for act in ACTIVATIONS {
+        check(
+            &format!("channel_affine_act {act:?}"),
+            &[rand_t(&[2, 3, 3, 4], 7), rand_t(&[3], 8), rand_t(&[3], 9)],
+            |t| spf_kernels::channel_affine_act(&t[0], &t[1], &t[2], act).unwrap(),
+        );
+    }
+}

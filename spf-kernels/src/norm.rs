@@ -1,0 +1,534 @@
+//! Per-channel normalisation fused with the activation, forward and backward:
+//!
+//! - [`batch_norm_act`]: training-mode batch normalisation (statistics over N, H, W per channel,
+//!   biased variance in the normalisation, as PyTorch) followed by an activation, in one pass
+//!   after the statistics; its backward is one kernel for dx, dγ and dβ. candle's own batch norm
+//!   composes a transpose copy, eight broadcast ops and a transpose back (each with its own
+//!   backward), and the activation is one more op.
+//! - [`channel_affine_act`]: `act(scale[c]·x + shift[c])` (inference batch norm, a conv bias),
+//!   differentiable in x, scale and shift.
+//!
+//! The statistics are accumulated in f64 whatever the element type. Parallel over channels.
+
+use std::sync::{Arc, Mutex};
+
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::conv_engine::Activation;
+use crate::error::{KernelError, Result};
+use crate::float::{Float, SyncPtr};
+use crate::resize::dtype_err;
+use crate::util::{IntoStorage, data, dims4, same_dtype};
+
+/// The batch statistics of one [`batch_norm_act`] call, per channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchStats {
+    /// Mean over N·H·W.
+    pub mean: Vec<f64>,
+    /// Biased variance (÷ N·H·W), the one the normalisation uses.
+    pub var: Vec<f64>,
+    /// Elements per channel, N·H·W (the unbiased variance is `var · m / (m − 1)`).
+    pub count: usize,
+}
+
+/// Sum of `f(v)` over `xs` with eight independent accumulators (vectorises, and rounds less
+/// than one running sum).
+#[inline]
+fn lane_sum<T: Float>(xs: &[T], f: impl Fn(T) -> f64) -> f64 {
+    let mut acc = [0f64; 8];
+    let mut chunks = xs.chunks_exact(8);
+    for ch in &mut chunks {
+        for (a, v) in acc.iter_mut().zip(ch) {
+            *a += f(*v);
+        }
+    }
+    let tail: f64 = chunks.remainder().iter().map(|v| f(*v)).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+/// Element (n, c) plane of an NCHW buffer.
+#[inline]
+fn plane<T>(x: &[T], n: usize, ch: usize, c: usize, hw: usize) -> &[T] {
+    let o = (n * c + ch) * hw;
+    &x[o..o + hw]
+}
+
+/// Channel means and biased variances (two passes: mean, then centred squares).
+fn channel_stats<T: Float>(x: &[T], [n, c, hw]: [usize; 3]) -> (Vec<f64>, Vec<f64>) {
+    let m = (n * hw) as f64;
+    (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let mean = (0..n)
+                .map(|i| lane_sum(plane(x, i, ch, c, hw), |v| v.to_f64()))
+                .sum::<f64>()
+                / m;
+            let var = (0..n)
+                .map(|i| {
+                    lane_sum(plane(x, i, ch, c, hw), |v| {
+                        let d = v.to_f64() - mean;
+                        d * d
+                    })
+                })
+                .sum::<f64>()
+                / m;
+            (mean, var)
+        })
+        .unzip()
+}
+
+/// `y = act(a[c]·x + b[c])` into a new buffer.
+fn affine_act<T: Float>(
+    x: &[T],
+    a: &[f64],
+    b: &[f64],
+    act: Activation,
+    nchw: [usize; 3],
+) -> Vec<T> {
+    let [n, c, hw] = nchw;
+    let mut y = vec![T::ZERO; x.len()];
+    y.par_chunks_mut(hw).enumerate().for_each(|(p, yp)| {
+        let ch = p % c;
+        let (ac, bc) = (T::from_f64(a[ch]), T::from_f64(b[ch]));
+        for (o, v) in yp.iter_mut().zip(&x[p * hw..(p + 1) * hw]) {
+            *o = act.apply(ac * *v + bc);
+        }
+    });
+    debug_assert_eq!(y.len(), n * c * hw);
+    y
+}
+
+/// Gradient of `y = act(a[c]·x + b[c])`: returns the packed buffer
+/// [dx (N·C·H·W) | Σ g·u (C) | Σ g (C)] where g = dy·act'(a·x + b) and u = `u_of(c, x)`, and
+/// dx = `dx_of(c, g, x, sums)`. Two passes per channel: the sums, then dx.
+fn affine_act_grad<T: Float>(
+    x: &[T],
+    dy: &[T],
+    a: &[f64],
+    b: &[f64],
+    act: Activation,
+    [n, c, hw]: [usize; 3],
+    u_of: impl Fn(usize, f64) -> f64 + Sync,
+    dx_of: impl Fn(usize, f64, f64, [f64; 2]) -> f64 + Sync,
+) -> Vec<T> {
+    let total = n * c * hw;
+    let mut out = vec![T::ZERO; total + 2 * c];
+    let ptr = SyncPtr(out.as_mut_ptr());
+    let sums: Vec<[f64; 2]> = (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let (ac, bc) = (a[ch], b[ch]);
+            let mut s = [0f64; 2];
+            for i in 0..n {
+                let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                for (xv, gv) in xp.iter().zip(gp) {
+                    let xv = xv.to_f64();
+                    let g = gv.to_f64() * act.derivative(ac * xv + bc);
+                    s[0] += g * u_of(ch, xv);
+                    s[1] += g;
+                }
+            }
+            for i in 0..n {
+                let o = (i * c + ch) * hw;
+                // SAFETY: plane (i, ch) of dx is written by this channel's task only.
+                let dxp = unsafe { std::slice::from_raw_parts_mut(ptr.get().add(o), hw) };
+                let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                for ((d, xv), gv) in dxp.iter_mut().zip(xp).zip(gp) {
+                    let xv = xv.to_f64();
+                    let g = gv.to_f64() * act.derivative(ac * xv + bc);
+                    *d = T::from_f64(dx_of(ch, g, xv, s));
+                }
+            }
+            s
+        })
+        .collect();
+    for (ch, s) in sums.iter().enumerate() {
+        out[total + ch] = T::from_f64(s[0]);
+        out[total + c + ch] = T::from_f64(s[1]);
+    }
+    out
+}
+
+fn check_channel_vec(op: &'static str, what: &'static str, t: &Tensor, c: usize) -> Result<()> {
+    if t.dims() != [c] {
+        return Err(KernelError::Shape {
+            op,
+            what,
+            got: t.dims().to_vec(),
+            expected: format!("[{c}] (one value per channel)"),
+        });
+    }
+    Ok(())
+}
+
+fn to_f64_vec(t: &Tensor) -> candle_core::Result<Vec<f64>> {
+    t.to_dtype(DType::F64)?.to_vec1::<f64>()
+}
+
+/// Training-mode batch normalisation + activation: per channel c,
+/// `y = act(γ_c·(x − μ_c)/√(σ²_c + eps) + β_c)` with μ, σ² (biased) over N, H, W of this batch.
+/// Differentiable in `x`, `gamma` and `beta`. Returns the statistics too, for the caller's
+/// running averages.
+pub fn batch_norm_act(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    eps: f64,
+    act: Activation,
+) -> Result<(Tensor, BatchStats)> {
+    let op = "batch_norm_act";
+    let [n, c, h, w] = dims4(op, "input", x)?;
+    same_dtype(op, x, gamma)?;
+    same_dtype(op, x, beta)?;
+    check_channel_vec(op, "gamma", gamma, c)?;
+    check_channel_vec(op, "beta", beta, c)?;
+    if n * h * w < 2 || !(eps > 0.0) {
+        return Err(KernelError::Param {
+            op,
+            param: "input/eps",
+            reason: format!(
+                "needs ≥ 2 values per channel (got {}) and eps > 0 (got {eps})",
+                n * h * w
+            ),
+        });
+    }
+    let stats = Arc::new(Mutex::new(None));
+    let bn = BatchNormAct {
+        eps,
+        act,
+        stats: stats.clone(),
+    };
+    let y = x
+        .contiguous()?
+        .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, bn)?;
+    let s = stats
+        .lock()
+        .map_err(|_| KernelError::Param {
+            op,
+            param: "statistics",
+            reason: "a kernel thread panicked".into(),
+        })?
+        .clone()
+        .ok_or(KernelError::Param {
+            op,
+            param: "statistics",
+            reason: "the forward pass did not run".into(),
+        })?;
+    Ok((y, s))
+}
+
+/// `act(scale[c]·x + shift[c])`, differentiable in all three.
+pub fn channel_affine_act(
+    x: &Tensor,
+    scale: &Tensor,
+    shift: &Tensor,
+    act: Activation,
+) -> Result<Tensor> {
+    let op = "channel_affine_act";
+    let [_, c, _, _] = dims4(op, "input", x)?;
+    same_dtype(op, x, scale)?;
+    same_dtype(op, x, shift)?;
+    check_channel_vec(op, "scale", scale, c)?;
+    check_channel_vec(op, "shift", shift, c)?;
+    Ok(x.contiguous()?.apply_op3(
+        &scale.contiguous()?,
+        &shift.contiguous()?,
+        ChannelAffineAct { act },
+    )?)
+}
+
+/// `act(x + bias[c])`, differentiable in both (a conv's bias and activation in one pass).
+pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
+    let ones = Tensor::ones(bias.dims(), bias.dtype(), bias.device())?;
+    channel_affine_act(x, &ones, bias, act)
+}
+
+#[derive(Debug, Clone)]
+struct Saved {
+    mean: Vec<f64>,
+    rstd: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct BatchNormAct {
+    eps: f64,
+    act: Activation,
+    /// Written by the forward pass: read by the caller (running statistics) and the backward.
+    stats: Arc<Mutex<Option<BatchStats>>>,
+}
+
+fn nchw(l: &Layout) -> candle_core::Result<[usize; 3]> {
+    let (n, c, h, w) = l.shape().dims4()?;
+    Ok([n, c, h * w])
+}
+
+impl BatchNormAct {
+    fn saved(&self) -> candle_core::Result<Saved> {
+        let guard = self
+            .stats
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("batch_norm_act: poisoned statistics".into()))?;
+        let s = guard.as_ref().ok_or_else(|| {
+            candle_core::Error::Msg("batch_norm_act: backward before forward".into())
+        })?;
+        Ok(Saved {
+            mean: s.mean.clone(),
+            rstd: s.var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect(),
+        })
+    }
+
+    fn fwd<T: Float>(&self, x: &[T], gamma: &[T], beta: &[T], dims: [usize; 3]) -> Vec<T> {
+        let (mean, var) = channel_stats(x, dims);
+        let (a, b): (Vec<f64>, Vec<f64>) = (0..dims[1])
+            .map(|ch| {
+                let a = gamma[ch].to_f64() / (var[ch] + self.eps).sqrt();
+                (a, beta[ch].to_f64() - mean[ch] * a)
+            })
+            .unzip();
+        let y = affine_act(x, &a, &b, self.act, dims);
+        if let Ok(mut s) = self.stats.lock() {
+            *s = Some(BatchStats {
+                mean,
+                var,
+                count: dims[0] * dims[2],
+            });
+        }
+        y
+    }
+}
+
+impl CustomOp3 for BatchNormAct {
+    fn name(&self) -> &'static str {
+        "spf-batch-norm-act"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "batch_norm_act";
+        let dims = nchw(l1)?;
+        let out = match s1 {
+            CpuStorage::F32(_) => self
+                .fwd(
+                    data::<f32>(op, s1, l1)?,
+                    data::<f32>(op, s2, l2)?,
+                    data::<f32>(op, s3, l3)?,
+                    dims,
+                )
+                .into_storage(),
+            CpuStorage::F64(_) => self
+                .fwd(
+                    data::<f64>(op, s1, l1)?,
+                    data::<f64>(op, s2, l2)?,
+                    data::<f64>(op, s3, l3)?,
+                    dims,
+                )
+                .into_storage(),
+            other => return Err(dtype_err(op, other).into()),
+        };
+        Ok((out, l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        beta: &Tensor,
+        _y: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let s = self.saved()?;
+        let g = to_f64_vec(gamma)?;
+        let bt = to_f64_vec(beta)?;
+        let a: Vec<f64> = g.iter().zip(&s.rstd).map(|(g, r)| g * r).collect();
+        let b: Vec<f64> = (0..g.len()).map(|c| bt[c] - s.mean[c] * a[c]).collect();
+        let op = AffineGrad {
+            act: self.act,
+            a,
+            b,
+            kind: GradKind::BatchNorm {
+                mean: s.mean,
+                rstd: s.rstd,
+                gamma: g,
+            },
+        };
+        unpack(x, &grad.contiguous()?, op)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ChannelAffineAct {
+    act: Activation,
+}
+
+impl CustomOp3 for ChannelAffineAct {
+    fn name(&self) -> &'static str {
+        "spf-channel-affine-act"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "channel_affine_act";
+        let dims = nchw(l1)?;
+        fn go<T: Float>(act: Activation, dims: [usize; 3], x: &[T], a: &[T], b: &[T]) -> Vec<T> {
+            let a: Vec<f64> = a.iter().map(|v| v.to_f64()).collect();
+            let b: Vec<f64> = b.iter().map(|v| v.to_f64()).collect();
+            affine_act(x, &a, &b, act, dims)
+        }
+        let out = match s1 {
+            CpuStorage::F32(_) => go(
+                self.act,
+                dims,
+                data::<f32>(op, s1, l1)?,
+                data::<f32>(op, s2, l2)?,
+                data::<f32>(op, s3, l3)?,
+            )
+            .into_storage(),
+            CpuStorage::F64(_) => go(
+                self.act,
+                dims,
+                data::<f64>(op, s1, l1)?,
+                data::<f64>(op, s2, l2)?,
+                data::<f64>(op, s3, l3)?,
+            )
+            .into_storage(),
+            other => return Err(dtype_err(op, other).into()),
+        };
+        Ok((out, l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        scale: &Tensor,
+        shift: &Tensor,
+        _y: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let op = AffineGrad {
+            act: self.act,
+            a: to_f64_vec(scale)?,
+            b: to_f64_vec(shift)?,
+            kind: GradKind::Affine,
+        };
+        unpack(x, &grad.contiguous()?, op)
+    }
+}
+
+/// Run an [`AffineGrad`] on (x, dy) and split its packed output into (dx, d_first, d_second).
+fn unpack(
+    x: &Tensor,
+    grad: &Tensor,
+    op: AffineGrad,
+) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    let c = op.a.len();
+    let total = x.elem_count();
+    let packed = x.contiguous()?.apply_op2_no_bwd(grad, &op)?;
+    let dx = packed.narrow(0, 0, total)?.reshape(x.shape())?;
+    let d1 = packed.narrow(0, total, c)?;
+    let d2 = packed.narrow(0, total + c, c)?;
+    Ok((Some(dx), Some(d1), Some(d2)))
+}
+
+#[derive(Debug, Clone)]
+enum GradKind {
+    /// Gradients of (x, scale, shift).
+    Affine,
+    /// Gradients of (x, γ, β) through the batch statistics.
+    BatchNorm {
+        mean: Vec<f64>,
+        rstd: Vec<f64>,
+        gamma: Vec<f64>,
+    },
+}
+
+/// (x, dy) → packed [dx | d scale-or-γ | d shift-or-β] of `act(a[c]·x + b[c])`.
+#[derive(Debug, Clone)]
+struct AffineGrad {
+    act: Activation,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    kind: GradKind,
+}
+
+impl AffineGrad {
+    fn run<T: Float>(&self, x: &[T], dy: &[T], dims: [usize; 3]) -> Vec<T> {
+        let m = (dims[0] * dims[2]) as f64;
+        match &self.kind {
+            GradKind::Affine => affine_act_grad(
+                x,
+                dy,
+                &self.a,
+                &self.b,
+                self.act,
+                dims,
+                |_, xv| xv,
+                |ch, g, _, _| g * self.a[ch],
+            ),
+            GradKind::BatchNorm { mean, rstd, gamma } => affine_act_grad(
+                x,
+                dy,
+                &self.a,
+                &self.b,
+                self.act,
+                dims,
+                |ch, xv| (xv - mean[ch]) * rstd[ch],
+                // dx = γ·rstd·(g − Σg/m − x̂·Σg·x̂/m)
+                |ch, g, xv, [sgx, sg]| {
+                    let xh = (xv - mean[ch]) * rstd[ch];
+                    gamma[ch] * rstd[ch] * (g - sg / m - xh * sgx / m)
+                },
+            ),
+        }
+    }
+}
+
+impl CustomOp2 for AffineGrad {
+    fn name(&self) -> &'static str {
+        "spf-channel-affine-act-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "channel affine gradient";
+        let dims = nchw(l1)?;
+        if l2.shape() != l1.shape() {
+            return Err(KernelError::Shape {
+                op,
+                what: "output gradient",
+                got: l2.shape().dims().to_vec(),
+                expected: format!("{:?}", l1.shape().dims()),
+            }
+            .into());
+        }
+        let out = match (s1, s2) {
+            (CpuStorage::F32(_), CpuStorage::F32(_)) => self
+                .run(data::<f32>(op, s1, l1)?, data::<f32>(op, s2, l2)?, dims)
+                .into_storage(),
+            (CpuStorage::F64(_), CpuStorage::F64(_)) => self
+                .run(data::<f64>(op, s1, l1)?, data::<f64>(op, s2, l2)?, dims)
+                .into_storage(),
+            (other, _) => return Err(dtype_err(op, other).into()),
+        };
+        Ok((out, Shape::from(l1.shape().elem_count() + 2 * dims[1])))
+    }
+}
