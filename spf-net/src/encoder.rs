@@ -6,7 +6,7 @@ use candle_core::Tensor;
 use candle_nn::VarBuilder;
 
 use crate::error::{CandleContext, Result};
-use crate::layers::{Activation, BatchNorm, Conv2d, Padding};
+use crate::layers::{Activation, BatchNorm, Conv2d, Padding, conv_bn_act};
 
 /// Encoder features, finest first: `taps[i]` has stride 2^(i+1) relative to the input; the
 /// last one (stride 32) is the bottleneck.
@@ -51,8 +51,7 @@ impl ConvBnAct {
     }
 
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.conv.forward(x)?;
-        Activation::Relu.apply(&self.bn.forward_t(&y, train)?)
+        conv_bn_act(&self.conv, &self.bn, Activation::Relu, x, train)
     }
 }
 

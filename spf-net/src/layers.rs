@@ -1,7 +1,7 @@
 //! Building blocks shared by the encoders and the decoder: a convolution with its own padding
 //! rule, batch normalisation, activations.
 
-use candle_core::{ModuleT, Tensor};
+use candle_core::{DType, ModuleT, Tensor, Var};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
@@ -37,6 +37,17 @@ impl Activation {
                 x.maximum(&(x * slope as f64).ctx(ctx)?).ctx(ctx)
             }
             Activation::Silu => x.silu().ctx(ctx),
+        }
+    }
+
+    /// The same activation in spf-kernels' terms (the fused epilogues).
+    pub fn kernel(self) -> spf_kernels::Activation {
+        match self {
+            Activation::Identity => spf_kernels::Activation::None,
+            Activation::Relu => spf_kernels::Activation::Relu,
+            Activation::Relu6 => spf_kernels::Activation::Relu6,
+            Activation::LeakyRelu(s) => spf_kernels::Activation::LeakyRelu(s),
+            Activation::Silu => spf_kernels::Activation::Silu,
         }
     }
 }
@@ -136,31 +147,151 @@ impl Conv2d {
         let (_, _, h, w) = x.dims4().ctx("conv input")?;
         ops::conv2d(x, &self.weight, self.bias.as_ref(), &self.spec([h, w]))
     }
+
+    /// `act(conv(x) + bias)`: in training the bias and activation are one differentiable
+    /// kernel after the convolution; in inference all three are one kernel (no gradient).
+    pub fn forward_act(&self, x: &Tensor, act: Activation, train: bool) -> Result<Tensor> {
+        let (_, _, h, w) = x.dims4().ctx("conv input")?;
+        let spec = self.spec([h, w]);
+        if !train {
+            return ops::conv2d_bias_act(x, &self.weight, self.bias.as_ref(), act, &spec);
+        }
+        let y = ops::conv2d(x, &self.weight, None, &spec)?;
+        match &self.bias {
+            Some(b) => ops::bias_act(&y, b, act),
+            None => act.apply(&y),
+        }
+    }
 }
 
 /// Batch normalisation over channels (`weight`, `bias`, `running_mean`, `running_var`); batch
-/// statistics and running-average updates in training, running statistics in inference.
+/// statistics and running-average updates (PyTorch's: momentum 0.1, unbiased batch variance) in
+/// training, running statistics in inference.
 #[derive(Debug, Clone)]
-pub struct BatchNorm(candle_nn::BatchNorm);
+pub struct BatchNorm {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Var,
+    running_var: Var,
+    eps: f64,
+    momentum: f64,
+    /// candle's own, sharing the tensors above: the path off the CPU kernels.
+    builtin: candle_nn::BatchNorm,
+}
 
 impl BatchNorm {
     /// Create (or load) from `vb`, with `eps` (EfficientNet: 1e-3) and PyTorch's momentum 0.1.
     pub fn new(vb: VarBuilder, channels: usize, eps: f64) -> Result<Self> {
-        let cfg = candle_nn::BatchNormConfig {
+        let ctx = "batch norm";
+        let get = |name, init| vb.get_with_hints(channels, name, init).ctx(ctx);
+        let running_mean = get("running_mean", candle_nn::Init::Const(0.0))?;
+        let running_var = get("running_var", candle_nn::Init::Const(1.0))?;
+        let weight = get("weight", candle_nn::Init::Const(1.0))?;
+        let bias = get("bias", candle_nn::Init::Const(0.0))?;
+        let momentum = 0.1;
+        // `Var::from_tensor` shares the store's variables (they are variables already), so
+        // running-average updates land in the checkpoint.
+        let running_mean = Var::from_tensor(&running_mean).ctx(ctx)?;
+        let running_var = Var::from_tensor(&running_var).ctx(ctx)?;
+        let builtin = candle_nn::BatchNorm::new_with_momentum(
+            channels,
+            running_mean.as_tensor().clone(),
+            running_var.as_tensor().clone(),
+            weight.clone(),
+            bias.clone(),
             eps,
-            remove_mean: true,
-            affine: true,
-            momentum: 0.1,
-        };
-        candle_nn::batch_norm(channels, cfg, vb)
-            .map(BatchNorm)
-            .ctx("batch norm")
+            momentum,
+        )
+        .ctx(ctx)?;
+        Ok(BatchNorm {
+            weight,
+            bias,
+            running_mean,
+            running_var,
+            eps,
+            momentum,
+            builtin,
+        })
     }
 
     /// Apply; `train` selects batch statistics (and updates the running ones).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        self.0.forward_t(x, train).ctx("batch norm")
+        self.forward_act(x, Activation::Identity, train)
     }
+
+    /// `act(bn(x))`, one kernel each way on the CPU.
+    pub fn forward_act(&self, x: &Tensor, act: Activation, train: bool) -> Result<Tensor> {
+        let ctx = "batch norm";
+        if !train {
+            let (scale, shift) = self.inference_affine()?;
+            return ops::channel_affine_act(x, &scale, &shift, act);
+        }
+        match ops::batch_norm_act(x, &self.weight, &self.bias, self.eps, act)? {
+            Some((y, stats)) => {
+                let m = stats.count as f64;
+                let dev = x.device();
+                let blend = |var: &Var, batch: Vec<f64>| -> Result<()> {
+                    let batch = Tensor::from_vec(batch, var.dims(), dev)
+                        .and_then(|t| t.to_dtype(var.dtype()))
+                        .ctx(ctx)?;
+                    let new = ((var.as_tensor() * (1.0 - self.momentum)).ctx(ctx)?
+                        + (batch * self.momentum).ctx(ctx)?)
+                    .ctx(ctx)?;
+                    var.set(&new).ctx(ctx)
+                };
+                blend(&self.running_mean, stats.mean)?;
+                let unbiased = stats.var.iter().map(|v| v * m / (m - 1.0)).collect();
+                blend(&self.running_var, unbiased)?;
+                Ok(y)
+            }
+            None => act.apply(&self.builtin.forward_t(x, true).ctx(ctx)?),
+        }
+    }
+
+    /// The inference map as `x·scale + shift` per channel: scale = γ/√(σ²_run + eps),
+    /// shift = β − μ_run·scale (detached from the graph).
+    pub fn inference_affine(&self) -> Result<(Tensor, Tensor)> {
+        let ctx = "batch norm inference";
+        let var = self.running_var.as_detached_tensor();
+        let scale = (self.weight.detach()
+            / (var.to_dtype(DType::F64).ctx(ctx)? + self.eps)
+                .and_then(|v| v.sqrt())
+                .and_then(|v| v.to_dtype(self.weight.dtype()))
+                .ctx(ctx)?)
+        .ctx(ctx)?;
+        let shift = (self.bias.detach()
+            - (self.running_mean.as_detached_tensor() * &scale).ctx(ctx)?)
+        .ctx(ctx)?;
+        Ok((scale, shift))
+    }
+}
+
+/// `act(bn(conv(x)))`. In training: the convolution, then [`BatchNorm::forward_act`]. In
+/// inference the batch norm is folded into the filters (w·scale per output channel, bias
+/// shift + conv bias·scale) and the three run as one kernel.
+pub fn conv_bn_act(
+    conv: &Conv2d,
+    bn: &BatchNorm,
+    act: Activation,
+    x: &Tensor,
+    train: bool,
+) -> Result<Tensor> {
+    if train {
+        return bn.forward_act(&conv.forward(x)?, act, true);
+    }
+    let ctx = "conv + batch norm (folded)";
+    let (_, _, h, w) = x.dims4().ctx("conv input")?;
+    let (scale, shift) = bn.inference_affine()?;
+    let weight = conv
+        .weight
+        .detach()
+        .broadcast_mul(&scale.reshape(((), 1, 1, 1)).ctx(ctx)?)
+        .ctx(ctx)?;
+    let bias = match &conv.bias {
+        Some(b) => ((b.detach() * &scale).ctx(ctx)? + shift).ctx(ctx)?,
+        None => shift,
+    };
+    ops::conv2d_bias_act(x, &weight, Some(&bias), act, &conv.spec([h, w]))
 }
 
 /// Global average pooling to [N, C, 1, 1].

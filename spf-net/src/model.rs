@@ -79,17 +79,22 @@ impl Decoder {
         })
     }
 
-    fn forward(&self, taps: &[Tensor]) -> Result<Tensor> {
-        let mut x = self.bottleneck.forward(&taps[4])?;
+    fn forward(&self, taps: &[Tensor], train: bool) -> Result<Tensor> {
+        let mut x = self
+            .bottleneck
+            .forward_act(&taps[4], Activation::Identity, train)?;
         for (i, st) in self.stages.iter().enumerate() {
             let skip = &taps[3 - i];
             let (_, _, h, w) = skip.dims4().ctx("decoder skip")?;
             let up = ops::resize_nearest(&x, h, w)?;
             let cat = Tensor::cat(&[&up, skip], 1).ctx("decoder concat")?;
-            x = self.act.apply(&st.conv_a.forward(&cat)?)?;
-            x = self.act.apply(&st.conv_b.forward(&x)?)?;
+            x = st.conv_a.forward_act(&cat, self.act, train)?;
+            x = st.conv_b.forward_act(&x, self.act, train)?;
         }
-        self.head_out.forward(&self.head_conv.forward(&x)?)
+        let x = self
+            .head_conv
+            .forward_act(&x, Activation::Identity, train)?;
+        self.head_out.forward_act(&x, Activation::Identity, train)
     }
 }
 
@@ -241,7 +246,7 @@ impl SpfNet {
             });
         }
         let feats = self.encoder.forward_t(&self.normalise(x)?, train)?;
-        let y = self.decoder.forward(&feats.taps)?;
+        let y = self.decoder.forward(&feats.taps, train)?;
         let y = ops::resize_nearest(&y, h, w)?;
         let ctx = "network head";
         Ok(NetForward {

@@ -2,9 +2,9 @@
 //! issue 6 (`spf-kernels`) replace candle's built-ins for every model at once.
 
 use candle_core::{DType, Tensor};
-pub use spf_kernels::Activation;
 
 use crate::error::{CandleContext, Result};
+use crate::layers::Activation;
 
 /// Geometry of a 2-D convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -108,21 +108,64 @@ pub fn conv2d_bias_act(
     let ctx = "conv2d_bias_act";
     if on_kernels(x) {
         return kernel_ctx(
-            spf_kernels::conv2d_bias_act(x, weight, bias, act, &spec.kernels()),
+            spf_kernels::conv2d_bias_act(x, weight, bias, act.kernel(), &spec.kernels()),
             ctx,
         );
     }
-    let y = conv2d(x, weight, bias, spec)?;
-    match act {
-        Activation::None => Ok(y),
-        Activation::Relu => y.relu().ctx(ctx),
-        Activation::Relu6 => y.clamp(0f32, 6f32).ctx(ctx),
-        Activation::LeakyRelu(s) => {
-            let neg = y.minimum(0f32).ctx(ctx)?;
-            (y.maximum(0f32).ctx(ctx)? + (neg * s as f64).ctx(ctx)?).ctx(ctx)
-        }
-        Activation::Silu => y.silu().ctx(ctx),
+    act.apply(&conv2d(x, weight, bias, spec)?)
+}
+
+/// `act(x + bias[c])`, differentiable (one kernel each way on the CPU).
+pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
+    if on_kernels(x) {
+        return kernel_ctx(spf_kernels::bias_act(x, bias, act.kernel()), "bias_act");
     }
+    act.apply(
+        &x.broadcast_add(&bias.reshape((1, (), 1, 1)).ctx("bias_act")?)
+            .ctx("bias_act")?,
+    )
+}
+
+/// `act(scale[c]·x + shift[c])`, differentiable (one kernel each way on the CPU).
+pub fn channel_affine_act(
+    x: &Tensor,
+    scale: &Tensor,
+    shift: &Tensor,
+    act: Activation,
+) -> Result<Tensor> {
+    let ctx = "channel_affine_act";
+    if on_kernels(x) {
+        return kernel_ctx(
+            spf_kernels::channel_affine_act(x, scale, shift, act.kernel()),
+            ctx,
+        );
+    }
+    let r = |t: &Tensor| t.reshape((1, (), 1, 1)).ctx(ctx);
+    let (scale, shift) = (r(scale)?, r(shift)?);
+    act.apply(
+        &x.broadcast_mul(&scale)
+            .and_then(|y| y.broadcast_add(&shift))
+            .ctx(ctx)?,
+    )
+}
+
+/// Training-mode batch norm + activation with the batch statistics, on the CPU kernels
+/// (`None` elsewhere: the caller composes candle's).
+pub fn batch_norm_act(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    eps: f64,
+    act: Activation,
+) -> Result<Option<(Tensor, spf_kernels::BatchStats)>> {
+    if !on_kernels(x) {
+        return Ok(None);
+    }
+    kernel_ctx(
+        spf_kernels::batch_norm_act(x, gamma, beta, eps, act.kernel()),
+        "batch_norm_act",
+    )
+    .map(Some)
 }
 
 /// candle's own convolution (devices other than the CPU).

@@ -6,7 +6,7 @@ use candle_nn::VarBuilder;
 
 use super::config::{BlockConfig, EfficientNetConfig};
 use crate::error::{CandleContext, Result};
-use crate::layers::{Activation, BatchNorm, Conv2d, Padding, global_avg_pool};
+use crate::layers::{Activation, BatchNorm, Conv2d, Padding, conv_bn_act, global_avg_pool};
 
 /// The stem: `_conv_stem` (3×3, stride 2, TF "SAME", no bias) → `_bn0` → activation.
 #[derive(Debug, Clone)]
@@ -37,8 +37,7 @@ impl Stem {
 
     /// Apply to `x` [N, C_in, H, W] → [N, C_stem, ⌈H/2⌉, ⌈W/2⌉].
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.conv.forward(x)?;
-        self.activation.apply(&self.bn.forward_t(&y, train)?)
+        conv_bn_act(&self.conv, &self.bn, self.activation, x, train)
     }
 }
 
@@ -157,16 +156,16 @@ impl MbConv {
         let act = self.config.activation;
         let mut y = x.clone();
         if let Some((conv, bn)) = &self.expand {
-            y = act.apply(&bn.forward_t(&conv.forward(&y)?, train)?)?;
+            y = conv_bn_act(conv, bn, act, &y, train)?;
         }
-        y = act.apply(&self.bn1.forward_t(&self.depthwise.forward(&y)?, train)?)?;
+        y = conv_bn_act(&self.depthwise, &self.bn1, act, &y, train)?;
         if let Some(se) = &self.se {
             let s = global_avg_pool(&y)?;
             let s = act.apply(&se.reduce.forward(&s)?)?;
             let s = candle_nn::ops::sigmoid(&se.expand.forward(&s)?).ctx("squeeze-excite")?;
             y = y.broadcast_mul(&s).ctx("squeeze-excite")?;
         }
-        y = self.bn2.forward_t(&self.project.forward(&y)?, train)?;
+        y = conv_bn_act(&self.project, &self.bn2, Activation::Identity, &y, train)?;
         if self.config.has_skip() {
             y = (y + x).ctx("mbconv skip")?;
         }
