@@ -1,7 +1,10 @@
 //! `cargo xtask bench kernels [--python PY]`: spf-kernels against candle's built-ins and PyTorch
-//! in one run. Runs `cargo bench -p spf-kernels --bench kernels` (candle and spf times, JSON lines)
-//! and `spf-kernels/scripts/bench_torch.py` (PyTorch, 2 threads) with `--python`, `$SPF_PYTHON`
-//! or `python3`, then prints one table with the ratios spf/torch and candle/spf.
+//! in one run. Runs `cargo bench -p spf-kernels --bench kernels` (per op and the U-Net probe:
+//! candle and spf times, JSON lines) and `cargo bench -p spf-net --bench model` (the `cpu` SPF
+//! model: inference forward and training step), then their PyTorch peers
+//! `spf-kernels/scripts/bench_torch.py` and `spf-net/scripts/bench_model_torch.py` (2 threads)
+//! with `--python`, `$SPF_PYTHON` or `python3`, and prints one table with the ratios spf/torch
+//! and candle/spf.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -41,16 +44,23 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
         }
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let rust = json_lines(&capture(Command::new(&cargo).current_dir(root).args([
-        "bench",
-        "-p",
-        "spf-kernels",
-        "--bench",
-        "kernels",
-    ]))?);
-    let torch = json_lines(&capture(
-        Command::new(&python).arg(root.join("spf-kernels/scripts/bench_torch.py")),
-    )?);
+    let mut rust = Vec::new();
+    for (krate, bench) in [("spf-kernels", "kernels"), ("spf-net", "model")] {
+        rust.extend(json_lines(&capture(
+            Command::new(&cargo)
+                .current_dir(root)
+                .args(["bench", "-p", krate, "--bench", bench]),
+        )?));
+    }
+    let mut torch = Vec::new();
+    for script in [
+        "spf-kernels/scripts/bench_torch.py",
+        "spf-net/scripts/bench_model_torch.py",
+    ] {
+        torch.extend(json_lines(&capture(
+            Command::new(&python).arg(root.join(script)),
+        )?));
+    }
     let torch: BTreeMap<String, f64> = torch
         .iter()
         .filter_map(|v| Some((v["name"].as_str()?.to_owned(), v["torch_ms"].as_f64()?)))

@@ -33,6 +33,8 @@ struct Preset {
     model: &'static str,
     /// Training steps (None: the model preset's).
     steps: Option<usize>,
+    /// Training batch size (None: the model preset's).
+    batch_size: Option<usize>,
 }
 
 const PRESETS: [Preset; 3] = [
@@ -45,6 +47,7 @@ const PRESETS: [Preset; 3] = [
         // 150 steps left SPF behind the raw cloud against ground truth on meadow (0.86 vs
         // 0.73 m); 600 steps put it ahead (0.65 vs 0.73 m) at ≈ 50 s per training.
         steps: Some(600),
+        batch_size: None,
     },
     Preset {
         name: "standard",
@@ -53,6 +56,9 @@ const PRESETS: [Preset; 3] = [
         lidar_columns: 1800,
         model: "cpu",
         steps: Some(STANDARD_STEPS),
+        // 3.8 s per step at the cpu preset's batch 4 (176×352 crops, spf-net's model bench);
+        // batch 2 halves it so that the four trainings fit the 60-minute budget.
+        batch_size: Some(2),
     },
     Preset {
         name: "paper",
@@ -61,6 +67,7 @@ const PRESETS: [Preset; 3] = [
         lidar_columns: 1800,
         model: "paper",
         steps: None,
+        batch_size: None,
     },
 ];
 
@@ -348,6 +355,9 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &a.seeds.to_string(),
             "--quiet",
         ]));
+        if let Some(b) = p.batch_size {
+            targs.extend(strings(&["--batch-size", &b.to_string()]));
+        }
         if let Some(s) = p.steps {
             targs.extend(strings(&["--steps", &s.to_string()]));
         }
@@ -441,7 +451,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps },
+        "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,

@@ -34,6 +34,9 @@ pub struct Args {
     /// Override the preset's number of steps.
     #[arg(long)]
     pub steps: Option<usize>,
+    /// Override the preset's batch size.
+    #[arg(long)]
+    pub batch_size: Option<usize>,
     /// Continue the run(s) in `--out` from their last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -61,6 +64,9 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     cfg.train.seed = seed;
     if let Some(s) = args.steps {
         cfg.train.steps = s;
+    }
+    if let Some(b) = args.batch_size {
+        cfg.train.batch_size = b;
     }
     cfg.validate()?;
     Ok(cfg)
