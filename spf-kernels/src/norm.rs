@@ -183,7 +183,7 @@ pub fn batch_norm_act(
     same_dtype(op, x, beta)?;
     check_channel_vec(op, "gamma", gamma, c)?;
     check_channel_vec(op, "beta", beta, c)?;
-    if n * h * w < 2 || !(eps > 0.0) {
+    if n * h * w < 2 || eps.is_nan() || eps <= 0.0 {
         return Err(KernelError::Param {
             op,
             param: "input/eps",
