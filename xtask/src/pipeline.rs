@@ -71,7 +71,9 @@ const PRESETS: [Preset; 3] = [
     },
 ];
 
-/// Training steps of the `standard` preset's models (sized to its 60-minute budget on 2 cores).
+/// Training steps of the `standard` preset's models. Measured 2026-12-16 on 2 cores: 2.7 s per
+/// step at batch 2 (data, step and validation), 14 min per training; with the 7 sims, labels
+/// and maps (≈ 22 min) the whole run is ≈ 90 min, over the 60-minute goal (issue 8).
 const STANDARD_STEPS: usize = 300;
 
 /// The trainings of the paper's Table I: SPF and its ablations.
