@@ -312,28 +312,7 @@ impl CustomOp3 for BatchNormAct {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "batch_norm_act";
-        let dims = nchw(l1)?;
-        let out = match s1 {
-            CpuStorage::F32(_) => self
-                .fwd(
-                    data::<f32>(op, s1, l1)?,
-                    data::<f32>(op, s2, l2)?,
-                    data::<f32>(op, s3, l3)?,
-                    dims,
-                )
-                .into_storage(),
-            CpuStorage::F64(_) => self
-                .fwd(
-                    data::<f64>(op, s1, l1)?,
-                    data::<f64>(op, s2, l2)?,
-                    data::<f64>(op, s3, l3)?,
-                    dims,
-                )
-                .into_storage(),
-            other => return Err(dtype_err(op, other).into()),
-        };
-        Ok((out, l1.shape().clone()))
+        cpu_fwd3(self, "batch_norm_act", [(s1, l1), (s2, l2), (s3, l3)])
     }
 
     fn bwd(
@@ -363,6 +342,54 @@ impl CustomOp3 for BatchNormAct {
     }
 }
 
+/// A per-channel op on (x, per-channel a, per-channel b), for either float type.
+trait ChannelOp3 {
+    fn run<T: Float>(&self, x: &[T], a: &[T], b: &[T], dims: [usize; 3]) -> Vec<T>;
+}
+
+impl ChannelOp3 for BatchNormAct {
+    fn run<T: Float>(&self, x: &[T], gamma: &[T], beta: &[T], dims: [usize; 3]) -> Vec<T> {
+        self.fwd(x, gamma, beta, dims)
+    }
+}
+
+impl ChannelOp3 for ChannelAffineAct {
+    fn run<T: Float>(&self, x: &[T], scale: &[T], shift: &[T], dims: [usize; 3]) -> Vec<T> {
+        let a: Vec<f64> = scale.iter().map(|v| v.to_f64()).collect();
+        let b: Vec<f64> = shift.iter().map(|v| v.to_f64()).collect();
+        affine_act(x, &a, &b, self.act, dims)
+    }
+}
+
+/// The f32/f64 dispatch of a [`ChannelOp3`]'s forward; the output has x's shape.
+fn cpu_fwd3(
+    o: &impl ChannelOp3,
+    op: &'static str,
+    [(s1, l1), (s2, l2), (s3, l3)]: [(&CpuStorage, &Layout); 3],
+) -> candle_core::Result<(CpuStorage, Shape)> {
+    let dims = nchw(l1)?;
+    let out = match s1 {
+        CpuStorage::F32(_) => o
+            .run(
+                data::<f32>(op, s1, l1)?,
+                data::<f32>(op, s2, l2)?,
+                data::<f32>(op, s3, l3)?,
+                dims,
+            )
+            .into_storage(),
+        CpuStorage::F64(_) => o
+            .run(
+                data::<f64>(op, s1, l1)?,
+                data::<f64>(op, s2, l2)?,
+                data::<f64>(op, s3, l3)?,
+                dims,
+            )
+            .into_storage(),
+        other => return Err(dtype_err(op, other).into()),
+    };
+    Ok((out, l1.shape().clone()))
+}
+
 #[derive(Debug, Clone, Copy)]
 struct ChannelAffineAct {
     act: Activation,
@@ -382,33 +409,7 @@ impl CustomOp3 for ChannelAffineAct {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "channel_affine_act";
-        let dims = nchw(l1)?;
-        fn go<T: Float>(act: Activation, dims: [usize; 3], x: &[T], a: &[T], b: &[T]) -> Vec<T> {
-            let a: Vec<f64> = a.iter().map(|v| v.to_f64()).collect();
-            let b: Vec<f64> = b.iter().map(|v| v.to_f64()).collect();
-            affine_act(x, &a, &b, act, dims)
-        }
-        let out = match s1 {
-            CpuStorage::F32(_) => go(
-                self.act,
-                dims,
-                data::<f32>(op, s1, l1)?,
-                data::<f32>(op, s2, l2)?,
-                data::<f32>(op, s3, l3)?,
-            )
-            .into_storage(),
-            CpuStorage::F64(_) => go(
-                self.act,
-                dims,
-                data::<f64>(op, s1, l1)?,
-                data::<f64>(op, s2, l2)?,
-                data::<f64>(op, s3, l3)?,
-            )
-            .into_storage(),
-            other => return Err(dtype_err(op, other).into()),
-        };
-        Ok((out, l1.shape().clone()))
+        cpu_fwd3(self, "channel_affine_act", [(s1, l1), (s2, l2), (s3, l3)])
     }
 
     fn bwd(
