@@ -1,13 +1,13 @@
 //! 2-D convolution (dense, grouped, depthwise) as a candle `CustomOp2` with kernel backward
 //! passes, and the fused conv + bias + activation inference op.
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
 
 use crate::conv_engine::{self, Activation, ConvGeom};
 use crate::error::{KernelError, Result};
+use crate::float::Float;
 use crate::simd::Level;
-use crate::util::{IntoStorage, data, dims4, same_dtype};
+use crate::util::{PairKernel, dims4, run_pair, same_dtype};
 
 /// Geometry of a 2-D convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -202,27 +202,11 @@ impl CustomOp2 for Conv2dOp {
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = self.spec.geom("conv2d", dims_of(l1)?, dims_of(l2)?)?;
         let [oh, ow] = g.out_hw().unwrap_or([0, 0]);
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => conv_engine::forward(
-                self.level,
-                &g,
-                data::<f32>("conv2d", s1, l1)?,
-                data::<f32>("conv2d", s2, l2)?,
-                None,
-                Activation::None,
-            )
-            .into_storage(),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => conv_engine::forward(
-                self.level,
-                &g,
-                data::<f64>("conv2d", s1, l1)?,
-                data::<f64>("conv2d", s2, l2)?,
-                None,
-                Activation::None,
-            )
-            .into_storage(),
-            _ => return Err(dtype_err("conv2d", s1, s2)),
+        let pass = Pass::Forward {
+            bias: None,
+            act: Activation::None,
         };
+        let out = run_pair(&Engine(self.level, &g, pass), "conv2d", (s1, l1), (s2, l2))?;
         Ok((out, Shape::from((g.n, g.cout, oh, ow))))
     }
 
@@ -255,12 +239,36 @@ impl CustomOp2 for Conv2dOp {
     }
 }
 
-fn dtype_err(op: &'static str, a: &CpuStorage, b: &CpuStorage) -> candle_core::Error {
-    KernelError::DType {
-        op,
-        got: format!("{:?} and {:?}", a.dtype(), b.dtype()),
+/// Which convolution pass an [`Engine`] runs on its (a, b) operands.
+#[derive(Clone, Copy)]
+enum Pass<'a> {
+    /// (x, w) → act(x ⊛ w + bias); the bias is converted to the operands' type.
+    Forward {
+        bias: Option<&'a [f64]>,
+        act: Activation,
+    },
+    /// (dy, w) → dx.
+    InputGrad,
+    /// (x, dy) → dw.
+    WeightGrad,
+}
+
+/// One pass of the convolution engine at a SIMD level and geometry.
+struct Engine<'a>(Level, &'a ConvGeom, Pass<'a>);
+
+impl PairKernel for Engine<'_> {
+    fn run<T: Float>(&self, a: &[T], b: &[T]) -> Vec<T> {
+        let Engine(level, g, pass) = *self;
+        match pass {
+            Pass::Forward { bias, act } => {
+                let bias: Option<Vec<T>> =
+                    bias.map(|b| b.iter().map(|&v| T::from_f64(v)).collect());
+                conv_engine::forward(level, g, a, b, bias.as_deref(), act)
+            }
+            Pass::InputGrad => conv_engine::input_grad(level, g, a, b),
+            Pass::WeightGrad => conv_engine::weight_grad(level, g, a, b),
+        }
     }
-    .into()
 }
 
 /// Shape tuple → array.
@@ -293,23 +301,12 @@ impl CustomOp2 for ConvInputGrad {
         let op = "conv2d input gradient";
         let g = self.spec.geom(op, self.x_dims.0, dims_of(l2)?)?;
         check_output_grad(op, &g, l1)?;
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => conv_engine::input_grad(
-                self.level,
-                &g,
-                data::<f32>(op, s1, l1)?,
-                data::<f32>(op, s2, l2)?,
-            )
-            .into_storage(),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => conv_engine::input_grad(
-                self.level,
-                &g,
-                data::<f64>(op, s1, l1)?,
-                data::<f64>(op, s2, l2)?,
-            )
-            .into_storage(),
-            _ => return Err(dtype_err(op, s1, s2)),
-        };
+        let out = run_pair(
+            &Engine(self.level, &g, Pass::InputGrad),
+            op,
+            (s1, l1),
+            (s2, l2),
+        )?;
         Ok((out, Shape::from(self.x_dims.0.to_vec())))
     }
 }
@@ -336,23 +333,12 @@ impl CustomOp2 for ConvWeightGrad {
         let op = "conv2d weight gradient";
         let g = self.spec.geom(op, dims_of(l1)?, self.w_dims.0)?;
         check_output_grad(op, &g, l2)?;
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => conv_engine::weight_grad(
-                self.level,
-                &g,
-                data::<f32>(op, s1, l1)?,
-                data::<f32>(op, s2, l2)?,
-            )
-            .into_storage(),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => conv_engine::weight_grad(
-                self.level,
-                &g,
-                data::<f64>(op, s1, l1)?,
-                data::<f64>(op, s2, l2)?,
-            )
-            .into_storage(),
-            _ => return Err(dtype_err(op, s1, s2)),
-        };
+        let out = run_pair(
+            &Engine(self.level, &g, Pass::WeightGrad),
+            op,
+            (s1, l1),
+            (s2, l2),
+        )?;
         Ok((out, Shape::from(self.w_dims.0.to_vec())))
     }
 }
@@ -380,33 +366,11 @@ impl CustomOp2 for Conv2dFused {
         let op = "conv2d_bias_act";
         let g = self.spec.geom(op, dims_of(l1)?, dims_of(l2)?)?;
         let [oh, ow] = g.out_hw().unwrap_or([0, 0]);
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => {
-                let b: Option<Vec<f32>> = self
-                    .bias
-                    .as_ref()
-                    .map(|b| b.iter().map(|&v| v as f32).collect());
-                conv_engine::forward(
-                    self.level,
-                    &g,
-                    data::<f32>(op, s1, l1)?,
-                    data::<f32>(op, s2, l2)?,
-                    b.as_deref(),
-                    self.act,
-                )
-                .into_storage()
-            }
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => conv_engine::forward(
-                self.level,
-                &g,
-                data::<f64>(op, s1, l1)?,
-                data::<f64>(op, s2, l2)?,
-                self.bias.as_deref(),
-                self.act,
-            )
-            .into_storage(),
-            _ => return Err(dtype_err(op, s1, s2)),
+        let pass = Pass::Forward {
+            bias: self.bias.as_deref(),
+            act: self.act,
         };
+        let out = run_pair(&Engine(self.level, &g, pass), op, (s1, l1), (s2, l2))?;
         Ok((out, Shape::from((g.n, g.cout, oh, ow))))
     }
 }

@@ -19,7 +19,7 @@ use crate::conv_engine::Activation;
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr};
 use crate::resize::dtype_err;
-use crate::util::{IntoStorage, data, dims4, same_dtype};
+use crate::util::{IntoStorage, PairKernel, data, dims4, run_pair, same_dtype};
 
 /// The batch statistics of one [`batch_norm_act`] call, per channel.
 #[derive(Debug, Clone, PartialEq)]
@@ -498,6 +498,12 @@ impl AffineGrad {
     }
 }
 
+impl PairKernel for (&AffineGrad, [usize; 3]) {
+    fn run<T: Float>(&self, x: &[T], dy: &[T]) -> Vec<T> {
+        self.0.run(x, dy, self.1)
+    }
+}
+
 impl CustomOp2 for AffineGrad {
     fn name(&self) -> &'static str {
         "spf-channel-affine-act-grad"
@@ -521,15 +527,7 @@ impl CustomOp2 for AffineGrad {
             }
             .into());
         }
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => self
-                .run(data::<f32>(op, s1, l1)?, data::<f32>(op, s2, l2)?, dims)
-                .into_storage(),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => self
-                .run(data::<f64>(op, s1, l1)?, data::<f64>(op, s2, l2)?, dims)
-                .into_storage(),
-            (other, _) => return Err(dtype_err(op, other).into()),
-        };
+        let out = run_pair(&(self, dims), op, (s1, l1), (s2, l2))?;
         Ok((out, Shape::from(l1.shape().elem_count() + 2 * dims[1])))
     }
 }

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use crate::error::{KernelError, Result};
 use crate::float::Float;
 use crate::resize::dtype_err;
-use crate::util::{IntoStorage, data, dims4};
+use crate::util::{IntoStorage, PairKernel, data, dims4, run_pair};
 
 /// Window geometry of a pooling op.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -237,6 +237,12 @@ impl CustomOp1 for Pool {
 #[derive(Debug, Clone, Copy)]
 struct PoolGrad(Pool);
 
+impl PairKernel for PoolGrad {
+    fn run<T: Float>(&self, x: &[T], dy: &[T]) -> Vec<T> {
+        backward(&self.0.win, self.0.max, Some(x), dy)
+    }
+}
+
 impl CustomOp2 for PoolGrad {
     fn name(&self) -> &'static str {
         "spf-pool2d-grad"
@@ -255,23 +261,7 @@ impl CustomOp2 for PoolGrad {
         if p.check(op, l2, p.win.out_hw)? != (n, c) {
             return Err(crate::resize::shape_err(op, l2, p.win.out_hw).into());
         }
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => backward(
-                &p.win,
-                p.max,
-                Some(data::<f32>(op, s1, l1)?),
-                data::<f32>(op, s2, l2)?,
-            )
-            .into_storage(),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => backward(
-                &p.win,
-                p.max,
-                Some(data::<f64>(op, s1, l1)?),
-                data::<f64>(op, s2, l2)?,
-            )
-            .into_storage(),
-            (other, _) => return Err(dtype_err(op, other).into()),
-        };
+        let out = run_pair(self, op, (s1, l1), (s2, l2))?;
         Ok((out, Shape::from((n, c, p.win.in_hw[0], p.win.in_hw[1]))))
     }
 }

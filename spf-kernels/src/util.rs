@@ -3,6 +3,7 @@
 use candle_core::{CpuStorage, Layout, Tensor, WithDType};
 
 use crate::error::{KernelError, Result};
+use crate::float::Float;
 
 /// The contiguous data of `s` under layout `l` (the public wrappers make operands contiguous).
 pub(crate) fn data<'a, T: WithDType>(
@@ -71,4 +72,34 @@ impl IntoStorage for Vec<f64> {
     fn into_storage(self) -> CpuStorage {
         CpuStorage::F64(self)
     }
+}
+
+/// A kernel over two operands of one float type: the ops' f32/f64 dispatch is [`run_pair`].
+pub(crate) trait PairKernel {
+    fn run<T: Float>(&self, a: &[T], b: &[T]) -> Vec<T>;
+}
+
+/// Run `k` on two CPU operands that are both f32 or both f64.
+pub(crate) fn run_pair(
+    k: &impl PairKernel,
+    op: &'static str,
+    (s1, l1): (&CpuStorage, &Layout),
+    (s2, l2): (&CpuStorage, &Layout),
+) -> candle_core::Result<CpuStorage> {
+    Ok(match (s1, s2) {
+        (CpuStorage::F32(_), CpuStorage::F32(_)) => k
+            .run(data::<f32>(op, s1, l1)?, data::<f32>(op, s2, l2)?)
+            .into_storage(),
+        (CpuStorage::F64(_), CpuStorage::F64(_)) => k
+            .run(data::<f64>(op, s1, l1)?, data::<f64>(op, s2, l2)?)
+            .into_storage(),
+        _ => {
+            use candle_core::backend::BackendStorage;
+            return Err(KernelError::DType {
+                op,
+                got: format!("{:?} and {:?}", s1.dtype(), s2.dtype()),
+            }
+            .into());
+        }
+    })
 }
