@@ -112,6 +112,51 @@ impl Ablation {
     }
 }
 
+/// Class weights of the segmentation cross-entropy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClassWeights {
+    /// Every labelled pixel counts once (the paper).
+    #[default]
+    Uniform,
+    /// scikit-learn's "balanced" weights from the training frames' labelled pixels,
+    /// `w_c = n / (2 · n_c)`: a rare class (rigid obstacles are 0.2 % of a meadow frame) is
+    /// not learned away as "always support".
+    Balanced,
+}
+
+impl ClassWeights {
+    /// Parse `uniform`, `balanced`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "uniform" => Ok(ClassWeights::Uniform),
+            "balanced" => Ok(ClassWeights::Balanced),
+            _ => Err(NetError::BadConfig {
+                field: "train.seg_class_weights".into(),
+                reason: format!("`{s}` is not uniform|balanced"),
+            }),
+        }
+    }
+
+    /// The weights of classes 0 (rigid) and 1 (support) given their pixel counts; a class with
+    /// no pixels gets weight 1 (it never enters the loss).
+    pub fn weights(self, counts: [u64; 2]) -> [f32; 2] {
+        match self {
+            ClassWeights::Uniform => [1.0; 2],
+            ClassWeights::Balanced => {
+                let n = (counts[0] + counts[1]) as f64;
+                counts.map(|c| {
+                    if c == 0 {
+                        1.0
+                    } else {
+                        (n / (2.0 * c as f64)) as f32
+                    }
+                })
+            }
+        }
+    }
+}
+
 /// Optimiser, schedule, loss and augmentation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -150,6 +195,12 @@ pub struct TrainConfig {
     pub max_label_variance_m2: f64,
     /// Label pixels outside (min, max) range are not used, m (reference: 0.001, 10).
     pub label_range_m: [f64; 2],
+    /// Class weights of L_seg (the paper: uniform).
+    pub seg_class_weights: ClassWeights,
+    /// At least this many frames of every batch carry a segmentation label, drawn from their
+    /// own shuffled stream (0 = one shuffle of all frames, the paper). With one hand-labelled
+    /// frame in seven, a plain shuffle at batch 2 leaves 3 steps in 4 without any L_seg.
+    pub seg_frames_per_batch: usize,
     /// Horizontal flip probability.
     pub flip_probability: f64,
     /// Colour jitter (gamma, brightness, per-channel gain, each U(0.9, 1.1)) with p = 0.5.
@@ -186,6 +237,8 @@ impl Default for TrainConfig {
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
             label_range_m: [0.001, 10.0],
+            seg_class_weights: ClassWeights::Uniform,
+            seg_frames_per_batch: 0,
             flip_probability: 0.5,
             colour_jitter: true,
             validate_every: 100,
@@ -262,6 +315,8 @@ impl Preset {
                     crop: [176, 352],
                     validate_every: 100,
                     checkpoint_every: 50,
+                    seg_class_weights: ClassWeights::Balanced,
+                    seg_frames_per_batch: 1,
                     ..TrainConfig::default()
                 },
             },
@@ -285,6 +340,8 @@ impl Preset {
                     max_lr: 3e-3,
                     validate_every: 100,
                     checkpoint_every: 100,
+                    seg_class_weights: ClassWeights::Balanced,
+                    seg_frames_per_batch: 1,
                     ..TrainConfig::default()
                 },
             },
@@ -355,6 +412,15 @@ impl SpfConfig {
             return bad(
                 "train.pct_start",
                 format!("{} is not in [0, 1)", t.pct_start),
+            );
+        }
+        if t.seg_frames_per_batch > t.batch_size {
+            return bad(
+                "train.seg_frames_per_batch",
+                format!(
+                    "{} exceeds the batch size {}",
+                    t.seg_frames_per_batch, t.batch_size
+                ),
             );
         }
         if t.variance_floor_m2.is_nan() || t.variance_floor_m2 <= 0.0 {

@@ -166,15 +166,50 @@ pub fn label_valid(label: f32, var: f32, t: &TrainConfig) -> bool {
         && (var as f64) <= t.max_label_variance_m2
 }
 
+/// The segmentation target of pixel `i` of `f` (0 rigid, 1 support), given whether its range
+/// label is valid: the sample's label, or under the no-hand-label ablation the valid-label
+/// region as support and everything else as rigid (paper IV-C).
+fn seg_target(f: &Frame, i: usize, range_valid: bool, t: &TrainConfig) -> Option<u8> {
+    match (t.ablation, &f.seg_label) {
+        (Ablation::NoHandLabel, _) => Some(range_valid as u8),
+        (_, Some(s)) => Some(s[i]).filter(|&s| s <= 1),
+        (_, None) => None,
+    }
+}
+
+/// Whether `f` gives any pixel a segmentation target under `t`'s ablation.
+pub fn has_seg_target(f: &Frame, t: &TrainConfig) -> bool {
+    t.ablation == Ablation::NoHandLabel || f.seg_label.is_some()
+}
+
+/// Pixels per segmentation class (rigid, support) over whole `frames`: what
+/// [`crate::config::ClassWeights::weights`] balances.
+pub fn seg_class_counts(frames: &[&Frame], t: &TrainConfig) -> [u64; 2] {
+    let mut counts = [0u64; 2];
+    for f in frames.iter().filter(|f| has_seg_target(f, t)) {
+        for i in 0..f.size[0] * f.size[1] {
+            let valid = label_valid(f.label_range_m[i], f.label_variance_m2[i], t);
+            if let Some(s) = seg_target(f, i, valid, t) {
+                counts[s as usize] += 1;
+            }
+        }
+    }
+    counts
+}
+
 /// A batch as tensors.
 #[derive(Debug, Clone)]
 pub struct Batch {
     /// [N, 4, h, w]: R, G, B, LiDAR range (un-normalised).
     pub input: Tensor,
-    /// [N, 2, h, w] one-hot segmentation target (all zero where unknown).
+    /// [N, 2, h, w] one-hot segmentation target scaled by its class weight (all zero where
+    /// unknown).
     pub seg_onehot: Tensor,
     /// Pixels with a segmentation target.
     pub seg_pixels: usize,
+    /// Σ of the class weights of those pixels (the cross-entropy's normaliser, as PyTorch's
+    /// `CrossEntropyLoss(weight=…)`).
+    pub seg_weight_sum: f64,
     /// [N, 1, h, w] range label, m (0 where unused).
     pub range_label_m: Tensor,
     /// [N, 1, h, w] σ⁻² weight of the range loss (0 where unused).
@@ -223,12 +258,14 @@ impl View {
     }
 }
 
-/// Cut a batch of `crop` size from `frames` with one view per frame.
+/// Cut a batch of `crop` size from `frames` with one view per frame; `seg_weights` weighs the
+/// segmentation classes (rigid, support).
 pub fn make_batch(
     frames: &[&Frame],
     views: &[View],
     crop: [usize; 2],
     t: &TrainConfig,
+    seg_weights: [f32; 2],
     device: &Device,
 ) -> Result<Batch> {
     let [h, w] = crop;
@@ -239,6 +276,7 @@ pub fn make_batch(
     let mut label = vec![0f32; nb * np];
     let mut weight = vec![0f32; nb * np];
     let (mut seg_pixels, mut range_pixels) = (0usize, 0usize);
+    let mut seg_weight_sum = 0f64;
     for (b, (f, v)) in frames.iter().zip(views).enumerate() {
         let [fh, fw] = f.size;
         if v.origin[0] + h > fh || v.origin[1] + w > fw {
@@ -275,14 +313,11 @@ pub fn make_batch(
                     weight[b * np + o] = (1.0 / (var as f64).max(t.variance_floor_m2)) as f32;
                     range_pixels += 1;
                 }
-                let seg = match (t.ablation, &f.seg_label) {
-                    (Ablation::NoHandLabel, _) => Some(valid as u8),
-                    (_, Some(s)) => Some(s[i]).filter(|&s| s <= 1),
-                    (_, None) => None,
-                };
-                if let Some(s) = seg {
-                    onehot[(b * 2 + s as usize) * np + o] = 1.0;
+                if let Some(s) = seg_target(f, i, valid, t) {
+                    let w = seg_weights[s as usize];
+                    onehot[(b * 2 + s as usize) * np + o] = w;
                     seg_pixels += 1;
+                    seg_weight_sum += w as f64;
                 }
             }
         }
@@ -292,6 +327,7 @@ pub fn make_batch(
         input: Tensor::from_vec(input, (nb, 4, h, w), device).ctx(ctx)?,
         seg_onehot: Tensor::from_vec(onehot, (nb, 2, h, w), device).ctx(ctx)?,
         seg_pixels,
+        seg_weight_sum,
         range_label_m: Tensor::from_vec(label, (nb, 1, h, w), device).ctx(ctx)?,
         range_weight: Tensor::from_vec(weight, (nb, 1, h, w), device).ctx(ctx)?,
         range_pixels,
@@ -301,6 +337,7 @@ pub fn make_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ClassWeights;
 
     #[test]
     fn resampling_keeps_the_nearest_lidar_return_and_averages_colour() {
@@ -326,7 +363,7 @@ mod tests {
             flip: true,
             ..View::IDENTITY
         };
-        let b = make_batch(&[&f], &[v], [6, 8], &t, &Device::Cpu).unwrap();
+        let b = make_batch(&[&f], &[v], [6, 8], &t, [1.0; 2], &Device::Cpu).unwrap();
         let x = b.input.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         // Flipped: output (0, 0) is source (0, 7); LiDAR channel at offset 3·48.
         assert_eq!(x[3 * 48], s.lidar_range_m.data[7]);
@@ -337,7 +374,15 @@ mod tests {
         assert_eq!(b.seg_pixels, 32);
         let mut t2 = t.clone();
         t2.ablation = Ablation::NoHandLabel;
-        let b2 = make_batch(&[&f], &[View::IDENTITY], [6, 8], &t2, &Device::Cpu).unwrap();
+        let b2 = make_batch(
+            &[&f],
+            &[View::IDENTITY],
+            [6, 8],
+            &t2,
+            [1.0; 2],
+            &Device::Cpu,
+        )
+        .unwrap();
         assert_eq!(b2.seg_pixels, 48);
         assert!(
             make_batch(
@@ -348,10 +393,50 @@ mod tests {
                 }],
                 [6, 8],
                 &t,
+                [1.0; 2],
                 &Device::Cpu
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn balanced_class_weights_equalise_the_classes() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        let t = TrainConfig {
+            ablation: Ablation::NoHandLabel,
+            ..TrainConfig::default()
+        };
+        // No hand labels: the 39 valid-label pixels (see above) are support, the other 9 rigid.
+        let counts = seg_class_counts(&[&f], &t);
+        assert_eq!(counts, [9, 39]);
+        // scikit-learn's "balanced": n / (2·n_c) = 48/18 and 48/78.
+        let w = ClassWeights::Balanced.weights(counts);
+        assert!((w[0] - 48.0 / 18.0).abs() < 1e-6 && (w[1] - 48.0 / 78.0).abs() < 1e-6);
+        let b = make_batch(&[&f], &[View::IDENTITY], [6, 8], &t, w, &Device::Cpu).unwrap();
+        // Each class then weighs n/2 in total: Σ w = 9·48/18 + 39·48/78 = 48.
+        assert!(
+            (b.seg_weight_sum - 48.0).abs() < 1e-4,
+            "{}",
+            b.seg_weight_sum
+        );
+        let onehot = b
+            .seg_onehot
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        // Pixel 0 (NaN variance) is rigid: channel 0 holds its weight.
+        assert!((onehot[0] - w[0]).abs() < 1e-6 && onehot[48] == 0.0);
+        assert_eq!(ClassWeights::Uniform.weights(counts), [1.0; 2]);
+        // An absent class gets 1 (unused); the present one n / (2·n) = 0.5, which the Σ w
+        // normaliser cancels.
+        assert_eq!(ClassWeights::Balanced.weights([0, 5]), [1.0, 0.5]);
+        // Without hand labels in `f`, only the ablation gives it a target.
+        let mut g = f.clone();
+        g.seg_label = None;
+        assert!(!has_seg_target(&g, &TrainConfig::default()) && has_seg_target(&g, &t));
     }
 
     #[test]

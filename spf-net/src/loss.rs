@@ -1,5 +1,6 @@
 //! The training loss of the paper (eq. 4–5): `L = L_seg + w·L_de` with
-//! `L_seg` = mean cross-entropy of the two mask logits over pixels with a segmentation label and
+//! `L_seg` = mean cross-entropy of the two mask logits over pixels with a segmentation label
+//! (weighted by class when [`crate::config::ClassWeights::Balanced`]: Σ w_c·CE / Σ w_c) and
 //! `L_de = (1/N) Σ σ⁻² (ŷ_de − y_de)²` over the N pixels with a valid range label, σ² the
 //! label's GP variance with a floor ([`crate::config::TrainConfig::variance_floor_m2`]).
 
@@ -26,7 +27,7 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
     let lsm = candle_nn::ops::log_softmax(&out.logits, 1).ctx(ctx)?;
     let seg = (lsm * &batch.seg_onehot)
         .and_then(|x| x.sum_all())
-        .and_then(|x| x.affine(-1.0 / batch.seg_pixels.max(1) as f64, 0.0))
+        .and_then(|x| x.affine(-1.0 / batch.seg_weight_sum.max(1e-12), 0.0))
         .ctx(ctx)?;
     let err = (&out.range_m - &batch.range_label_m).ctx(ctx)?;
     let range = (err.sqr().ctx(ctx)? * &batch.range_weight)
@@ -59,6 +60,7 @@ mod tests {
             input: t(&[0.0; 8], 4),
             seg_onehot: t(&[0.0, 0.0, 1.0, 0.0], 2),
             seg_pixels: 1,
+            seg_weight_sum: 1.0,
             // Pixel 0 label 2.5 m with σ² = 0.01 → weight 100; pixel 1 unused.
             range_label_m: t(&[2.5, 0.0], 1),
             range_weight: t(&[100.0, 0.0], 1),

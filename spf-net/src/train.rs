@@ -108,7 +108,14 @@ pub fn validate(
     let mut errors = RangeErrors::default();
     let mut miou = MeanIou::default();
     for f in frames {
-        let b = data::make_batch(&[f], &[View::IDENTITY], f.size, &cfg.train, device)?;
+        let b = data::make_batch(
+            &[f],
+            &[View::IDENTITY],
+            f.size,
+            &cfg.train,
+            [1.0; 2],
+            device,
+        )?;
         let out = net.forward_t(&b.input, false)?;
         let pred: Vec<f32> = out
             .range_m
@@ -136,29 +143,81 @@ pub fn validate(
     })
 }
 
-/// Sample indices (into `train`) of step `step`.
-fn batch_indices(
+/// Position `g` of an endless sequence of epochs over `0..n`, each a Fisher–Yates shuffle
+/// seeded by (seed, stream, epoch).
+fn stream_pick(
     seed: u64,
-    step: usize,
-    batch: usize,
+    stream: u64,
+    g: usize,
     n: usize,
-    perms: &mut HashMap<usize, Vec<usize>>,
-) -> Vec<usize> {
-    (0..batch)
-        .map(|k| {
-            let g = step * batch + k;
-            let (epoch, pos) = (g / n, g % n);
-            let perm = perms.entry(epoch).or_insert_with(|| {
-                let mut p: Vec<usize> = (0..n).collect();
-                let mut rng = Rng::new(mix64(seed ^ 0x005e_ed0f_e90c) ^ epoch as u64);
-                for i in (1..n).rev() {
-                    p.swap(i, rng.below(i + 1));
+    perms: &mut HashMap<(u64, usize), Vec<usize>>,
+) -> usize {
+    let (epoch, pos) = (g / n, g % n);
+    let perm = perms.entry((stream, epoch)).or_insert_with(|| {
+        let mut p: Vec<usize> = (0..n).collect();
+        let mut rng = Rng::new(mix64(seed ^ 0x005e_ed0f_e90c ^ stream) ^ epoch as u64);
+        for i in (1..n).rev() {
+            p.swap(i, rng.below(i + 1));
+        }
+        p
+    });
+    perm[pos]
+}
+
+/// Which training frames each step trains on: one shuffled stream of all frames, or, with
+/// `seg_frames_per_batch = m > 0`, `m` frames from a stream of the frames with a segmentation
+/// target and the rest from a stream of the others. A function of (seed, step) only.
+struct Sampler {
+    seed: u64,
+    batch: usize,
+    /// Frames with a segmentation target, and the others (indices into the training frames);
+    /// empty when there is one stream.
+    labelled: Vec<usize>,
+    others: Vec<usize>,
+    n: usize,
+    per_batch: usize,
+    perms: HashMap<(u64, usize), Vec<usize>>,
+}
+
+impl Sampler {
+    fn new(frames: &[&Frame], t: &crate::config::TrainConfig) -> Sampler {
+        let (labelled, others): (Vec<usize>, Vec<usize>) =
+            (0..frames.len()).partition(|&i| data::has_seg_target(frames[i], t));
+        let two_streams = t.seg_frames_per_batch > 0 && !labelled.is_empty() && !others.is_empty();
+        Sampler {
+            seed: t.seed,
+            batch: t.batch_size,
+            n: frames.len(),
+            per_batch: if two_streams {
+                t.seg_frames_per_batch
+            } else {
+                0
+            },
+            labelled: if two_streams { labelled } else { Vec::new() },
+            others: if two_streams { others } else { Vec::new() },
+            perms: HashMap::new(),
+        }
+    }
+
+    /// Indices into the training frames of step `step`.
+    fn batch(&mut self, step: usize) -> Vec<usize> {
+        let (b, m) = (self.batch, self.per_batch);
+        (0..b)
+            .map(|k| {
+                if m == 0 {
+                    stream_pick(self.seed, 0, step * b + k, self.n, &mut self.perms)
+                } else if k < m {
+                    let g = step * m + k;
+                    let n = self.labelled.len();
+                    self.labelled[stream_pick(self.seed, 1, g, n, &mut self.perms)]
+                } else {
+                    let g = step * (b - m) + (k - m);
+                    let n = self.others.len();
+                    self.others[stream_pick(self.seed, 2, g, n, &mut self.perms)]
                 }
-                p
-            });
-            perm[pos]
-        })
-        .collect()
+            })
+            .collect()
+    }
 }
 
 fn meta(cfg: &SpfConfig, step: usize) -> HashMap<String, String> {
@@ -291,19 +350,23 @@ pub fn train(
     let start = Instant::now();
     let first_step = opt.step;
     let last = run.stop_after.unwrap_or(t.steps).min(t.steps);
-    let mut perms = HashMap::new();
+    let train_frames: Vec<&Frame> = train_idx.iter().map(|&i| &frames[i]).collect();
+    let mut sampler = Sampler::new(&train_frames, t);
+    let seg_weights = t
+        .seg_class_weights
+        .weights(data::seg_class_counts(&train_frames, t));
     let mut final_loss = f64::NAN;
     let size = cfg.model.image_size;
     for step in first_step..last {
-        let idx = batch_indices(t.seed, step, t.batch_size, train_idx.len(), &mut perms);
+        let idx = sampler.batch(step);
         let mut rng =
             Rng::new(mix64(t.seed ^ 0xa09e_667f) ^ (step as u64).wrapping_mul(0x9e37_79b9));
         let views: Vec<View> = idx
             .iter()
             .map(|_| View::random(&mut rng, size, t.crop, t))
             .collect();
-        let batch_frames: Vec<&Frame> = idx.iter().map(|&i| &frames[train_idx[i]]).collect();
-        let batch = data::make_batch(&batch_frames, &views, t.crop, t, device)?;
+        let batch_frames: Vec<&Frame> = idx.iter().map(|&i| train_frames[i]).collect();
+        let batch = data::make_batch(&batch_frames, &views, t.crop, t, seg_weights, device)?;
         let out = net.forward_t(&batch.input, true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
         let grads = l.total.backward().ctx("backward")?;
@@ -463,5 +526,63 @@ pub fn select_device(name: &str) -> Result<Device> {
             n.to_owned(),
             "expected `cpu`, `cuda` or `cuda:N`".into(),
         )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TrainConfig;
+    use spf_dataset::Sample;
+
+    /// 14 frames, frames 0 and 7 with hand labels (one in seven, as `spf labels` by default).
+    fn frames() -> Vec<Frame> {
+        let f = data::frame_from_sample(&Sample::example(8, 6), [6, 8], Path::new("x")).unwrap();
+        (0..14)
+            .map(|i| Frame {
+                seg_label: f.seg_label.clone().filter(|_| i % 7 == 0),
+                ..f.clone()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_sampler_puts_a_labelled_frame_in_every_batch_when_asked() {
+        let owned = frames();
+        let fr: Vec<&Frame> = owned.iter().collect();
+        let t = TrainConfig {
+            batch_size: 3,
+            seg_frames_per_batch: 1,
+            ..TrainConfig::default()
+        };
+        let mut s = Sampler::new(&fr, &t);
+        let mut seen = [0usize; 14];
+        for step in 0..24 {
+            let b = s.batch(step);
+            assert_eq!(b.len(), 3);
+            assert!(b[0] % 7 == 0, "step {step}: {b:?}");
+            assert!(b[1..].iter().all(|&i| i % 7 != 0), "step {step}: {b:?}");
+            for i in b {
+                seen[i] += 1;
+            }
+        }
+        // Each stream is a sequence of shuffles: 24 labelled draws over 2 frames = 12 each;
+        // 48 others over 12 frames = 4 each.
+        assert!(
+            seen.iter()
+                .enumerate()
+                .all(|(i, &n)| n == if i % 7 == 0 { 12 } else { 4 })
+        );
+        // A function of (seed, step) only: a fresh sampler gives step 17's batch directly.
+        assert_eq!(Sampler::new(&fr, &t).batch(17), s.batch(17));
+        // The plain shuffle (the paper) mixes everything and covers each frame once per epoch.
+        let plain = TrainConfig {
+            batch_size: 7,
+            ..TrainConfig::default()
+        };
+        let mut p = Sampler::new(&fr, &plain);
+        let mut epoch: Vec<usize> = [p.batch(0), p.batch(1)].concat();
+        epoch.sort_unstable();
+        assert_eq!(epoch, (0..14).collect::<Vec<_>>());
     }
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use spf_net::config::{Ablation, Preset, SpfConfig};
+use spf_net::config::{Ablation, ClassWeights, Preset, SpfConfig};
 use spf_net::train::{TrainRun, select_device, train};
 
 /// Arguments of `spf train`.
@@ -37,6 +37,16 @@ pub struct Args {
     /// Override the preset's batch size.
     #[arg(long)]
     pub batch_size: Option<usize>,
+    /// Override the preset's training crop, ROWSxCOLS px (within the model's frame size).
+    #[arg(long)]
+    pub crop: Option<String>,
+    /// Override the preset's L_seg class weights: uniform (the paper) | balanced.
+    #[arg(long)]
+    pub class_weights: Option<String>,
+    /// Override the preset's minimum number of hand-labelled frames per batch (0 = plain
+    /// shuffle, the paper).
+    #[arg(long)]
+    pub seg_per_batch: Option<usize>,
     /// Continue the run(s) in `--out` from their last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -68,8 +78,28 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     if let Some(b) = args.batch_size {
         cfg.train.batch_size = b;
     }
+    if let Some(c) = &args.crop {
+        cfg.train.crop = parse_crop(c)?;
+    }
+    if let Some(w) = &args.class_weights {
+        cfg.train.seg_class_weights = ClassWeights::parse(w)?;
+    }
+    if let Some(m) = args.seg_per_batch {
+        cfg.train.seg_frames_per_batch = m;
+    }
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// `ROWSxCOLS` → [rows, cols].
+fn parse_crop(s: &str) -> anyhow::Result<[usize; 2]> {
+    let (r, c) = s
+        .split_once('x')
+        .with_context(|| format!("--crop `{s}` is not ROWSxCOLS"))?;
+    Ok([
+        r.parse().with_context(|| format!("--crop rows `{r}`"))?,
+        c.parse().with_context(|| format!("--crop cols `{c}`"))?,
+    ])
 }
 
 /// Run `spf train`.
