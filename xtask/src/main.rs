@@ -17,6 +17,7 @@ use anyhow::{Context, bail};
 
 mod bench_kernels;
 mod pipeline;
+mod stage;
 mod weights;
 
 const HELP: &str = "\

@@ -1,27 +1,24 @@
-//! `cargo xtask pipeline`: the chain on the built-in synthetic worlds, as far as it is built.
+//! `cargo xtask pipeline`: the paper, end to end, on the built-in synthetic worlds.
 //!
-//! Stages (each cached by a hash of its inputs: the `spf` binary, the command line and the
-//! input files; a re-run redoes only what changed):
+//! Stages (each cached by a key of its command line, its input files and the source of the
+//! code it runs — see [`crate::stage`]; a re-run redoes only what changed):
 //! 1. `spf sim`: a training and a test recording for `meadow`, `hillside`, `forest`, and an
 //!    `urban` test recording (domain shift), seeded;
 //! 2. `spf labels` on each, measured against the simulator's ground truth;
 //! 3. `spf map` on the test recordings: elevation maps Raw, Smooth and Foothold at the 10 Hz
 //!    cloud rate, errors against the true support surface accumulated in the robot frame;
-//! 4. `report.md` + `report.json`: label quality and the raw LiDAR error per environment (the
-//!    error SPF must beat), foothold precision/recall, elevation-map errors, run times,
-//!    parameters, machine.
-//!
-//! Training, evaluation, filtering and mapping (issues 5, 7 and 8) join the chain when they are
-//! built; the report lists them as not run.
+//! 4. `spf train` SPF and the ablations `only-rgb`, `only-lidar`, `no-hand-label` over the
+//!    seeds, and `spf eval` each on the test datasets (against the labels and the truth);
+//! 5. `spf filter` the test recordings with SPF and `spf map` the filtered clouds;
+//! 6. `report.md` + `report.json`: every table, the run times, parameters and machine.
 
-use std::collections::hash_map::DefaultHasher;
-use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde_json::{Value, json};
+
+use crate::stage::{self, Stages};
 
 /// Sizes of one preset.
 struct Preset {
@@ -35,6 +32,8 @@ struct Preset {
     steps: Option<usize>,
     /// Training batch size (None: the model preset's).
     batch_size: Option<usize>,
+    /// Training crop `ROWSxCOLS` (None: the model preset's).
+    crop: Option<&'static str>,
 }
 
 const PRESETS: [Preset; 3] = [
@@ -48,17 +47,20 @@ const PRESETS: [Preset; 3] = [
         // 0.73 m); 600 steps put it ahead (0.65 vs 0.73 m) at ≈ 50 s per training.
         steps: Some(600),
         batch_size: None,
+        crop: None,
     },
     Preset {
         name: "standard",
-        seconds: 40.0,
+        seconds: 30.0,
         image_size: "360x270",
         lidar_columns: 1800,
         model: "cpu",
         steps: Some(STANDARD_STEPS),
-        // 3.8 s per step at the cpu preset's batch 4 (176×352 crops, spf-net's model bench);
-        // batch 2 halves it so that the four trainings fit the 60-minute budget.
+        // 3.8 s per step at the cpu preset's batch 4 of 176×352 crops (spf-net's model
+        // bench); batch 2 of 128×256 crops (0.27× the pixels) is what fits four trainings
+        // into the 60-minute budget.
         batch_size: Some(2),
+        crop: Some("128x256"),
     },
     Preset {
         name: "paper",
@@ -68,12 +70,14 @@ const PRESETS: [Preset; 3] = [
         model: "paper",
         steps: None,
         batch_size: None,
+        crop: None,
     },
 ];
 
-/// Training steps of the `standard` preset's models. Measured 2026-12-16 on 2 cores: 2.7 s per
-/// step at batch 2 (data, step and validation), 14 min per training; with the 7 sims, labels
-/// and maps (≈ 22 min) the whole run is ≈ 90 min, over the 60-minute goal (issue 8).
+/// Training steps of the `standard` preset's models. Measured 2026-12-16 on 2 cores with 40 s
+/// recordings and batch 2 of 176×352 crops: 2.7 s per step (data, step and validation),
+/// 14 min per training, ≈ 90 min for the whole run — over the 60-minute goal (issue 8), hence
+/// 30 s recordings and 128×256 crops.
 const STANDARD_STEPS: usize = 300;
 
 /// The trainings of the paper's Table I: SPF and its ablations.
@@ -120,65 +124,6 @@ fn parse(args: &[String]) -> anyhow::Result<Args> {
         seeds,
         check,
     })
-}
-
-fn file_hash(h: &mut DefaultHasher, p: &Path) -> anyhow::Result<()> {
-    let bytes = std::fs::read(p).with_context(|| format!("hashing {}", p.display()))?;
-    bytes.hash(h);
-    Ok(())
-}
-
-/// Run `spf args…` unless `marker` holds the same input hash; returns (seconds, cached).
-fn stage(
-    spf: &Path,
-    args: &[String],
-    inputs: &[&Path],
-    marker: &Path,
-    label: &str,
-) -> anyhow::Result<(f64, bool)> {
-    stage_to(spf, args, inputs, marker, label, None)
-}
-
-/// [`stage`], with the command's standard output written to `stdout_to`.
-fn stage_to(
-    spf: &Path,
-    args: &[String],
-    inputs: &[&Path],
-    marker: &Path,
-    label: &str,
-    stdout_to: Option<&Path>,
-) -> anyhow::Result<(f64, bool)> {
-    let mut h = DefaultHasher::new();
-    file_hash(&mut h, spf)?;
-    args.hash(&mut h);
-    for i in inputs {
-        file_hash(&mut h, i)?;
-    }
-    let key = format!("{:016x}", h.finish());
-    if std::fs::read_to_string(marker).is_ok_and(|k| k.trim() == key) {
-        eprintln!("[cached] {label}");
-        return Ok((0.0, true));
-    }
-    eprintln!("[run]    {label}");
-    let start = Instant::now();
-    let mut cmd = Command::new(spf);
-    cmd.args(args);
-    if let Some(p) = stdout_to {
-        let f = std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
-        cmd.stdout(f);
-    }
-    let status = cmd
-        .status()
-        .with_context(|| format!("running {}", spf.display()))?;
-    if !status.success() {
-        bail!(
-            "{label} failed ({status}): {} {}",
-            spf.display(),
-            args.join(" ")
-        );
-    }
-    std::fs::write(marker, key).with_context(|| format!("writing {}", marker.display()))?;
-    Ok((start.elapsed().as_secs_f64(), false))
 }
 
 fn machine() -> Value {
@@ -228,6 +173,7 @@ fn last_json(p: &Path) -> anyhow::Result<Value> {
 /// Run the pipeline; `root` is the workspace root, `spf` the built binary.
 pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     let a = parse(args)?;
+    let stages = Stages::new(root, spf)?;
     let out = if a.out.is_absolute() {
         a.out.clone()
     } else {
@@ -276,12 +222,13 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             "--out",
             &rec_s,
         ]);
-        let (t_sim, _) = stage(
-            spf,
+        let (t_sim, _) = stages.run(
             &sim_args,
             &[],
+            stage::SIM,
             &rec.with_extension("mcap.key"),
             &format!("sim {name}"),
+            None,
         )?;
         let preview = ds.join("preview").to_string_lossy().to_string();
         let label_args = strings(&[
@@ -294,24 +241,26 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             "--preview",
             &preview,
         ]);
-        let (t_labels, _) = stage(
-            spf,
+        let (t_labels, _) = stages.run(
             &label_args,
             &[&rec],
+            stage::LABELS,
             &ds.with_extension("key"),
             &format!("labels {name}"),
+            None,
         )?;
         let report = read_json(&ds.join("report.json"))?;
         let (maps, t_map) = if split == "test" {
             let dir = out.join("maps").join(&name);
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             let map_args = strings(&["map", &rec_s, "--out", &dir.to_string_lossy()]);
-            let (t, _) = stage(
-                spf,
+            let (t, _) = stages.run(
                 &map_args,
                 &[&rec],
+                stage::MAP,
                 &dir.join("stage.key"),
                 &format!("map {name}"),
+                None,
             )?;
             (read_json(&dir.join("report.json"))?, t)
         } else {
@@ -360,18 +309,22 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         if let Some(b) = p.batch_size {
             targs.extend(strings(&["--batch-size", &b.to_string()]));
         }
+        if let Some(c) = p.crop {
+            targs.extend(strings(&["--crop", c]));
+        }
         if let Some(s) = p.steps {
             targs.extend(strings(&["--steps", &s.to_string()]));
         }
         let train_keys: Vec<PathBuf> = train_sets.iter().map(|(_, d, _)| key(d)).collect();
         let inputs: Vec<&Path> = train_keys.iter().map(|p| p.as_path()).collect();
         std::fs::create_dir_all(&dir)?;
-        let (t, _) = stage(
-            spf,
+        let (t, _) = stages.run(
             &targs,
             &inputs,
+            stage::TRAIN,
             &dir.join("stage.key"),
             &format!("train {abl} ({} seed(s))", a.seeds),
+            None,
         )?;
         t_train.insert(abl.into(), json!(t));
         let edir = out.join("eval").join(abl);
@@ -389,12 +342,13 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             .chain([dir.join("stage.key")])
             .collect();
         let inputs: Vec<&Path> = test_keys.iter().map(|p| p.as_path()).collect();
-        stage(
-            spf,
+        stages.run(
             &eargs,
             &inputs,
+            stage::EVAL,
             &edir.join("stage.key"),
             &format!("eval {abl}"),
+            None,
         )?;
         evals.insert(abl.into(), read_json(&edir.join("eval.json"))?);
     }
@@ -419,10 +373,10 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &fout.to_string_lossy(),
         ]);
         let mkey = out.join("models/none/stage.key");
-        let (t_f, _) = stage_to(
-            spf,
+        let (t_f, _) = stages.run(
             &fargs,
             &[rec.as_path(), mkey.as_path()],
+            stage::FILTER,
             &fout.with_extension("mcap.key"),
             &format!("filter {name}"),
             Some(&freport),
@@ -438,12 +392,13 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             "--out",
             &mdir.to_string_lossy(),
         ]);
-        let (t_m, _) = stage(
-            spf,
+        let (t_m, _) = stages.run(
             &margs,
             &[fout.as_path()],
+            stage::MAP,
             &mdir.join("stage.key"),
             &format!("map SPF {name}"),
+            None,
         )?;
         filters.insert(name.clone(), json!({ "report": fr, "seconds": t_f }));
         spf_maps.insert(
@@ -453,7 +408,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size },
+        "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
