@@ -75,6 +75,7 @@ fn main() -> R<()> {
             input,
             seg_onehot,
             seg_pixels: n * ch * cw,
+            seg_weight_sum: (n * ch * cw) as f64,
             range_label_m: randu(&[n, 1, ch, cw], 1.0, 10.0)?,
             range_weight: Tensor::ones((n, 1, ch, cw), DType::F32, &dev)?,
             range_pixels: n * ch * cw,

@@ -538,9 +538,9 @@ mod tests {
     /// 14 frames, frames 0 and 7 with hand labels (one in seven, as `spf labels` by default).
     fn frames() -> Vec<Frame> {
         let f = data::frame_from_sample(&Sample::example(8, 6), [6, 8], Path::new("x")).unwrap();
-        (0..14)
+        (0..14usize)
             .map(|i| Frame {
-                seg_label: f.seg_label.clone().filter(|_| i % 7 == 0),
+                seg_label: f.seg_label.clone().filter(|_| i.is_multiple_of(7)),
                 ..f.clone()
             })
             .collect()
@@ -560,8 +560,11 @@ mod tests {
         for step in 0..24 {
             let b = s.batch(step);
             assert_eq!(b.len(), 3);
-            assert!(b[0] % 7 == 0, "step {step}: {b:?}");
-            assert!(b[1..].iter().all(|&i| i % 7 != 0), "step {step}: {b:?}");
+            assert!(b[0].is_multiple_of(7), "step {step}: {b:?}");
+            assert!(
+                b[1..].iter().all(|&i| !i.is_multiple_of(7)),
+                "step {step}: {b:?}"
+            );
             for i in b {
                 seen[i] += 1;
             }
@@ -571,7 +574,7 @@ mod tests {
         assert!(
             seen.iter()
                 .enumerate()
-                .all(|(i, &n)| n == if i % 7 == 0 { 12 } else { 4 })
+                .all(|(i, &n)| n == if i.is_multiple_of(7) { 12 } else { 4 })
         );
         // A function of (seed, step) only: a fresh sampler gives step 17's batch directly.
         assert_eq!(Sampler::new(&fr, &t).batch(17), s.batch(17));

@@ -57,10 +57,12 @@ const PRESETS: [Preset; 3] = [
         model: "cpu",
         steps: Some(STANDARD_STEPS),
         // 3.8 s per step at the cpu preset's batch 4 of 176×352 crops (spf-net's model
-        // bench); batch 2 of 128×256 crops (0.27× the pixels) is what fits four trainings
-        // into the 60-minute budget.
+        // bench); batch 2 of 264×128 crops (0.24× the pixels) is what fits four trainings
+        // into the 60-minute budget. The crops keep every row: the support range depends
+        // mostly on the image row, and 128×256 crops (random rows) left the range channel at
+        // 0.80 m RMSE against the truth on meadow (raw 0.75 m), against 0.34 m for 176×352.
         batch_size: Some(2),
-        crop: Some("128x256"),
+        crop: Some("264x128"),
     },
     Preset {
         name: "paper",
@@ -77,7 +79,7 @@ const PRESETS: [Preset; 3] = [
 /// Training steps of the `standard` preset's models. Measured 2026-12-16 on 2 cores with 40 s
 /// recordings and batch 2 of 176×352 crops: 2.7 s per step (data, step and validation),
 /// 14 min per training, ≈ 90 min for the whole run — over the 60-minute goal (issue 8), hence
-/// 30 s recordings and 128×256 crops.
+/// 30 s recordings and 264×128 crops.
 const STANDARD_STEPS: usize = 300;
 
 /// The trainings of the paper's Table I: SPF and its ablations.

@@ -37,6 +37,9 @@ pub struct Args {
     /// Override the preset's batch size.
     #[arg(long)]
     pub batch_size: Option<usize>,
+    /// Override the preset's peak learning rate (OneCycle `max_lr`).
+    #[arg(long)]
+    pub max_lr: Option<f64>,
     /// Override the preset's training crop, ROWSxCOLS px (within the model's frame size).
     #[arg(long)]
     pub crop: Option<String>,
@@ -77,6 +80,9 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     }
     if let Some(b) = args.batch_size {
         cfg.train.batch_size = b;
+    }
+    if let Some(lr) = args.max_lr {
+        cfg.train.max_lr = lr;
     }
     if let Some(c) = &args.crop {
         cfg.train.crop = parse_crop(c)?;
