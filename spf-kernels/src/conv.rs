@@ -456,4 +456,111 @@ mod tests {
         }
         Ok(())
     }
+
+    /// Naive direct convolution (f64), the definition: y[n][co][oy][ox] = Σ w·x over the taps
+    /// that land on input pixels.
+    fn direct(g: &conv_engine::ConvGeom, x: &[f64], w: &[f64]) -> Vec<f64> {
+        let [oh, ow] = g.out_hw().unwrap();
+        let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
+        let mut y = vec![0.0; g.n * g.cout * oh * ow];
+        for n in 0..g.n {
+            for co in 0..g.cout {
+                let gi = co / cout_g;
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut acc = 0.0;
+                        for ci in 0..cin_g {
+                            for ky in 0..g.kh {
+                                for kx in 0..g.kw {
+                                    let iy =
+                                        (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.pad[0];
+                                    let ix =
+                                        (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.pad[2];
+                                    if iy < 0 || ix < 0 || iy >= g.h as isize || ix >= g.w as isize
+                                    {
+                                        continue;
+                                    }
+                                    let c = gi * cin_g + ci;
+                                    acc += w[((co * cin_g + ci) * g.kh + ky) * g.kw + kx]
+                                        * x[((n * g.cin + c) * g.h + iy as usize) * g.w
+                                            + ix as usize];
+                                }
+                            }
+                        }
+                        y[((n * g.cout + co) * oh + oy) * ow + ox] = acc;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    /// The flattened-row paths (narrow outputs: 1×1, 3×3, 5×5 at widths 1–9, groups, channel
+    /// chunks) equal the
+    /// row-by-row paths and the definition, forward and both gradients, at every level.
+    #[test]
+    fn flattened_rows_equal_row_by_row_and_the_definition() -> Result<()> {
+        let dev = Device::Cpu;
+        for (k, pad, cin, cout, groups, h, w) in [
+            (1, 0, 24, 40, 1, 9, 4),
+            // Enough work to split the output channels into chunks (12, 12, 12, 6).
+            (1, 0, 256, 42, 1, 9, 4),
+            (3, 1, 12, 9, 1, 17, 8),
+            (3, 1, 8, 6, 2, 5, 1),
+            (5, 2, 6, 13, 1, 11, 6),
+            (3, 0, 5, 7, 1, 8, 9),
+        ] {
+            let spec = Conv2dSpec {
+                padding: [pad; 4],
+                groups,
+                ..Default::default()
+            };
+            let x = Tensor::randn(0f64, 1.0, (2, cin, h, w), &dev)?;
+            let wt = Tensor::randn(0f64, 1.0, (cout, cin / groups, k, k), &dev)?;
+            let g = check("test", &x, &wt, &spec)?;
+            let [oh, ow] = g.out_hw().unwrap();
+            assert!(conv_engine::flat_rows(&g, ow, oh), "{k} {w}: not flat");
+            let xs = x.flatten_all()?.to_vec1::<f64>()?;
+            let ws = wt.flatten_all()?.to_vec1::<f64>()?;
+            let dy: Vec<f64> = (0..2 * cout * oh * ow)
+                .map(|i| ((i * 37 % 101) as f64 - 50.0) / 25.0)
+                .collect();
+            let yd = direct(&g, &xs, &ws);
+            let lv = Level::Portable;
+            let act = Activation::None;
+            let yf = conv_engine::forward_flat(lv, &g, &xs, &ws, None, act, oh.min(3));
+            let yr = conv_engine::forward_rows(lv, &g, &xs, &ws, None, act);
+            let dwf = conv_engine::weight_grad_flat(lv, &g, &xs, &dy);
+            let dwr = conv_engine::weight_grad_rows(lv, &g, &xs, &dy);
+            for (name, a, b) in [
+                ("y flat", &yf, &yd),
+                ("y rows", &yr, &yd),
+                ("dw", &dwf, &dwr),
+            ] {
+                let err = a.iter().zip(b).fold(0f64, |m, (p, q)| m.max((p - q).abs()));
+                // f64 sums of ≤ 2·17·8·150 terms of size ~1, reordered.
+                assert!(err < 1e-10, "{name} k{k} w{w}: {err}");
+            }
+            // f32 SIMD levels against the f64 rows path.
+            let x32: Vec<f32> = xs.iter().map(|&v| v as f32).collect();
+            let w32: Vec<f32> = ws.iter().map(|&v| v as f32).collect();
+            let dy32: Vec<f32> = dy.iter().map(|&v| v as f32).collect();
+            for level in Level::available() {
+                let y = conv_engine::forward(level, &g, &x32, &w32, None, act);
+                let dw = conv_engine::weight_grad(level, &g, &x32, &dy32);
+                let dx = conv_engine::input_grad(level, &g, &dy32, &w32);
+                let dx0 = conv_engine::input_grad(Level::Portable, &g, &dy, &ws);
+                for (name, a, b) in [("y", &y, &yd), ("dw", &dw, &dwr), ("dx", &dx, &dx0)] {
+                    let scale = b.iter().fold(1f64, |m, v| m.max(v.abs()));
+                    let err = a
+                        .iter()
+                        .zip(b)
+                        .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                    // f32 rounding of sums of ≤ 2·17·8·150 products: 1e-5 of the largest value.
+                    assert!(err <= 1e-5 * scale, "{level:?} {name} k{k} w{w}: {err}");
+                }
+            }
+        }
+        Ok(())
+    }
 }

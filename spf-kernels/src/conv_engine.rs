@@ -318,9 +318,10 @@ pub(crate) struct WgradTask<'a, T> {
     pub row_step: usize,
     /// Output gradient of the image, rows padded with zeros to `owr` (a multiple of 16).
     pub dy: *const T,
+    /// Elements between output-gradient channels.
+    pub dy_cstride: usize,
     pub owr: usize,
     pub ow: usize,
-    pub oh: usize,
     pub oy0: usize,
     pub oy1: usize,
 }
@@ -343,9 +344,70 @@ fn rows_per_task(work_per_row: usize, rows: usize, other_tasks: usize) -> usize 
     by_work.min(by_count).clamp(1, rows.max(1))
 }
 
+/// Vector lanes that the row-length heuristics count in (the widest SIMD level's).
+const LANES: usize = 16;
+
+/// Whether output rows `rows` at a time are better computed as one flattened run over the
+/// padded source than row by row.
+///
+/// With unit stride, output pixel (oy, ox) of every tap reads source element `oy·P + ox` past
+/// the tap's offset, where `P` is the padded row length: a run of consecutive rows is one
+/// contiguous stretch of `(rows − 1)·P + ow` elements whose `P − ow` columns between rows are
+/// computed and dropped. For narrow outputs (the deep stages of an encoder, 4–16 px wide) that
+/// fills the vector lanes that row-by-row evaluation leaves idle: at `ow = 4` a row uses 4 of
+/// 16 lanes, a 3×3 convolution's flat run 4 of every 6.
+pub(crate) fn flat_rows(g: &ConvGeom, ow: usize, rows: usize) -> bool {
+    let s = g.src();
+    if g.stride[0] != 1 || s.sw != 1 || rows < 2 {
+        return false;
+    }
+    let row_vectors = rows * ow.div_ceil(LANES);
+    let flat_vectors = ((rows - 1) * s.rowlen() + ow).div_ceil(LANES);
+    10 * flat_vectors < 9 * row_vectors
+}
+
+/// Split `cout_g` output channels into chunks (multiples of 4 but the last) so that with
+/// `other_tasks` tasks besides there are about `want` tasks, none below `min_work` multiply-adds
+/// (`work_per_channel` each). Returns the chunk length.
+fn channel_chunk(cout_g: usize, work_per_channel: usize, other_tasks: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    let want = (4 * threads).div_ceil(other_tasks.max(1));
+    let by_work = (cout_g * work_per_channel) / (1usize << 16);
+    let chunks = want.min(by_work).min(cout_g / 4).max(1);
+    cout_g.div_ceil(chunks).next_multiple_of(4).min(cout_g)
+}
+
 /// Convolution forward: `x` [n][cin][h][w], `w` [cout][cin/groups][kh][kw] → [n][cout][oh][ow],
 /// each output value passed through `act(v + bias[co])`.
 pub(crate) fn forward<T: Float>(
+    level: Level,
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    // Flattened runs of whole rows, up to ~2048 source elements each.
+    let flat_rows_n = (2048 / s.rowlen().max(1)).clamp(1, oh);
+    if flat_rows(g, ow, flat_rows_n) {
+        forward_flat(level, g, x, w, bias, act, flat_rows_n)
+    } else {
+        forward_rows(level, g, x, w, bias, act)
+    }
+}
+
+/// Apply `act(v + b)` to a run of outputs.
+#[inline]
+fn epilogue<T: Float>(dst: &mut [T], src: &[T], b: T, act: Activation) {
+    for (d, &v) in dst.iter_mut().zip(src) {
+        *d = act.apply(v + b);
+    }
+}
+
+/// Forward row by row: tasks are (group, chunk of output rows).
+pub(crate) fn forward_rows<T: Float>(
     level: Level,
     g: &ConvGeom,
     x: &[T],
@@ -406,8 +468,93 @@ pub(crate) fn forward<T: Float>(
     y
 }
 
+/// Forward over flattened runs of `rows` output rows (see [`flat_rows`]): tasks are (group,
+/// chunk of output channels, run of rows); each computes its run into a scratch buffer and
+/// copies the valid columns out through the epilogue.
+pub(crate) fn forward_flat<T: Float>(
+    level: Level,
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+    rows: usize,
+) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    let pitch = s.rowlen();
+    let offs = g.offsets(&s);
+    let (kg, cout_g) = (g.kg(), g.cout_g());
+    let wp = pack_weights(w, g.groups, cout_g, kg);
+    let mut y = vec![T::ZERO; g.n * g.cout * oh * ow];
+    let runs = oh.div_ceil(rows);
+    let cchunk = channel_chunk(cout_g, kg * rows * pitch, g.groups * runs);
+    let cchunks = cout_g.div_ceil(cchunk);
+    for n in 0..g.n {
+        let src = s.build(
+            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
+            slack(ow),
+        );
+        let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr());
+        let srcp = SyncPtr(src.as_ptr() as *mut T);
+        (0..g.groups * cchunks * runs)
+            .into_par_iter()
+            .for_each(|t| {
+                let (gi, rest) = (t / (cchunks * runs), t % (cchunks * runs));
+                let (cc, r) = (rest / runs, rest % runs);
+                let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(cout_g));
+                let (oy0, oy1) = (r * rows, ((r + 1) * rows).min(oh));
+                let len = (oy1 - oy0 - 1) * pitch + ow;
+                let mut tmp = vec![T::ZERO; (c1 - c0) * len];
+                let task = FwdTask {
+                    kg,
+                    cout_g: c1 - c0,
+                    // Chunks start at multiples of 4: their packing is the group's, shifted.
+                    wp: &wp[(gi * cout_g + c0) * kg..(gi * cout_g + c1) * kg],
+                    // SAFETY: the run starts inside the group's source planes; it reads at most
+                    // as far as the last row's vectors in row-by-row order.
+                    src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane() + oy0 * pitch) },
+                    offs: &offs,
+                    row_step: 0,
+                    ow: len,
+                    y: tmp.as_mut_ptr(),
+                    y_cstride: len,
+                    oy0: 0,
+                    oy1: 1,
+                };
+                T::fwd_task(level, &task);
+                for co in c0..c1 {
+                    let b = bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
+                    let run = &tmp[(co - c0) * len..(co - c0 + 1) * len];
+                    for oy in oy0..oy1 {
+                        // SAFETY: rows oy0..oy1 of channel co belong to this task alone.
+                        let dst = unsafe {
+                            std::slice::from_raw_parts_mut(
+                                yimg.get().add((gi * cout_g + co) * oh * ow + oy * ow),
+                                ow,
+                            )
+                        };
+                        epilogue(dst, &run[(oy - oy0) * pitch..], b, act);
+                    }
+                }
+            });
+    }
+    y
+}
+
 /// Weight gradient: Σ over images and output pixels of dy·x → [cout][cin/groups][kh][kw].
 pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    if flat_rows(g, ow, oh) {
+        weight_grad_flat(level, g, x, dy)
+    } else {
+        weight_grad_rows(level, g, x, dy)
+    }
+}
+
+/// Weight gradient row by row: tasks are chunks of output rows, each summing every (output
+/// channel, tap) into its own accumulator, reduced at the end.
+pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     let s = g.src();
     let offs = g.offsets(&s);
@@ -441,9 +588,9 @@ pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T
                         offs: &offs,
                         row_step: g.stride[0] * s.rowlen(),
                         dy: dyp_p.get(),
+                        dy_cstride: oh * owr,
                         owr,
                         ow,
-                        oh,
                         oy0: c * rows,
                         oy1: ((c + 1) * rows).min(oh),
                     };
@@ -463,6 +610,68 @@ pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T
         for (t, p) in total.iter_mut().zip(part) {
             *t += p;
         }
+    }
+    total
+}
+
+/// Weight gradient over each image as one flattened run (see [`flat_rows`]): the output
+/// gradient is laid out with the source's row pitch (zeros in the dropped columns, so they add
+/// nothing), and tasks are (group, chunk of output channels), each owning its rows of the result.
+pub(crate) fn weight_grad_flat<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    let pitch = s.rowlen();
+    let offs = g.offsets(&s);
+    let (kg, cout_g) = (g.kg(), g.cout_g());
+    let run = (oh * pitch).next_multiple_of(LANES);
+    // Zeros after each channel's run cover the last vector's overhang.
+    let cstride = oh * pitch + LANES;
+    let mut total = vec![T::ZERO; g.cout * kg];
+    let cchunk = channel_chunk(cout_g, kg * run, g.groups);
+    let cchunks = cout_g.div_ceil(cchunk);
+    let totalp = SyncPtr(total.as_mut_ptr());
+    for n in 0..g.n {
+        // The run reads up to `pitch` elements past the last row's columns.
+        let src = s.build(
+            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
+            slack(ow) + pitch,
+        );
+        let mut dyf = vec![T::ZERO; g.cout * cstride];
+        dyf.par_chunks_mut(cstride)
+            .zip(dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow].par_chunks(oh * ow))
+            .for_each(|(d, s)| {
+                for (drow, srow) in d.chunks_mut(pitch).zip(s.chunks(ow)) {
+                    drow[..ow].copy_from_slice(srow);
+                }
+            });
+        let srcp = SyncPtr(src.as_ptr() as *mut T);
+        let dyp = SyncPtr(dyf.as_ptr() as *mut T);
+        (0..g.groups * cchunks).into_par_iter().for_each(|t| {
+            let (gi, cc) = (t / cchunks, t % cchunks);
+            let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(cout_g));
+            let co = gi * cout_g + c0;
+            let task = WgradTask {
+                groups: 1,
+                kg,
+                cout_g: c1 - c0,
+                // SAFETY: group and channel offsets stay inside the buffers.
+                src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) },
+                src_gstride: 0,
+                offs: &offs,
+                row_step: 0,
+                dy: unsafe { dyp.get().add(co * cstride) },
+                dy_cstride: cstride,
+                owr: run,
+                ow: run,
+                oy0: 0,
+                oy1: 1,
+            };
+            // SAFETY: channels c0..c1 of group gi are this task's rows of the result alone.
+            let out = unsafe {
+                std::slice::from_raw_parts_mut(totalp.get().add(co * kg), (c1 - c0) * kg)
+            };
+            T::wgrad_task(level, &task, out);
+        });
     }
     total
 }
@@ -543,8 +752,9 @@ pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
             for co in 0..t.cout_g {
                 let c = gi * t.cout_g + co;
                 // SAFETY: dy rows are owr long and oh per channel; source rows are in bounds.
-                let drow =
-                    unsafe { std::slice::from_raw_parts(t.dy.add((c * t.oh + oy) * t.owr), t.ow) };
+                let drow = unsafe {
+                    std::slice::from_raw_parts(t.dy.add(c * t.dy_cstride + oy * t.owr), t.ow)
+                };
                 for (k, &off) in t.offs.iter().enumerate().take(t.kg) {
                     let srow = unsafe {
                         std::slice::from_raw_parts(

@@ -158,19 +158,19 @@ unsafe fn wgrad_simd<S: Simd>(t: &WgradTask<f32>, out: &mut [f32], nk_max: usize
         .chain((nkb * nk_max..kg).map(|k| (k, 1)))
         .collect();
     for gi in 0..t.groups {
-        // SAFETY: pointers stay inside dy (cout·oh·owr) and the source (+ slack).
+        // SAFETY: pointers stay inside dy (cout·dy_cstride) and the source (+ slack).
         unsafe {
             let src = t.src.add(gi * t.src_gstride);
-            let dy = t.dy.add(gi * cout_g * t.oh * t.owr);
+            let dy = t.dy.add(gi * cout_g * t.dy_cstride);
             let og = out.as_mut_ptr().add(gi * cout_g * kg);
             for &(co, mr) in &co_blocks {
                 for &(k0, nk) in &k_blocks {
-                    let d = dy.add(co * t.oh * t.owr);
+                    let d = dy.add(co * t.dy_cstride);
                     let o = t.offs.as_ptr().add(k0);
                     let dst = og.add(co * kg + k0);
                     macro_rules! go {
                         ($mr:literal, $nk:literal) => {
-                            wtile::<S, $mr, $nk>(d, t.oh * t.owr, src, o, t, dst, kg)
+                            wtile::<S, $mr, $nk>(d, t.dy_cstride, src, o, t, dst, kg)
                         };
                     }
                     match (mr, nk) {

@@ -1,9 +1,10 @@
 //! Timings of the `cpu` SPF model (EfficientNet-Lite0 encoder, decoder 256/128/64/32; random
 //! weights: timing does not depend on them) on the spf kernels: inference forward at the
 //! filter's 1×4×264×352 and one training step (forward, loss of paper eq. 4–5, backward) at the
-//! preset's batch 4 × 176×352 crops. Prints one JSON object per line, as the spf-kernels bench
-//! (`{"name", "candle_ms", "spf_ms"}`, medians), for `cargo xtask bench kernels`; candle's
-//! built-in convolutions are not run here (the U-Net probe of spf-kernels' bench compares them).
+//! preset's batch 4 × 176×352 crops and at the standard pipeline's 2 × 264×128 full-row crops.
+//! Prints one JSON object per line, as the spf-kernels bench (`{"name", "candle_ms", "spf_ms"}`,
+//! medians), for `cargo xtask bench kernels`; candle's built-in convolutions are not run here
+//! (the U-Net probe of spf-kernels' bench compares them).
 //!
 //! `cargo bench -p spf-net --bench model [-- FILTER]`
 
@@ -63,36 +64,48 @@ fn main() -> R<()> {
         );
     }
     let [ch, cw] = cfg.train.crop;
-    let n = cfg.train.batch_size;
-    let name = format!("SPF cpu model train step {n}x4x{ch}x{cw}");
-    if wanted(&name) {
-        let input = randu(&[n, 4, ch, cw], 0.0, 1.0)?;
-        let support = randu(&[n, 1, ch, cw], 0.0, 1.0)?
-            .ge(0.5)?
-            .to_dtype(DType::F32)?;
-        let seg_onehot = Tensor::cat(&[&(1.0 - &support)?, &support], 1)?;
-        let batch = Batch {
-            input,
-            seg_onehot,
-            seg_pixels: n * ch * cw,
-            seg_weight_sum: (n * ch * cw) as f64,
-            range_label_m: randu(&[n, 1, ch, cw], 1.0, 10.0)?,
-            range_weight: Tensor::ones((n, 1, ch, cw), DType::F32, &dev)?,
-            range_pixels: n * ch * cw,
-        };
-        let vars: Vec<_> = params.trainable().into_iter().map(|(_, v)| v).collect();
-        report(
-            &name,
-            median_ms(3, || {
-                let out = net.forward_t(&batch.input, true)?;
-                let loss = spf_net::loss::loss(&out, &batch, cfg.train.range_loss_weight)?;
-                let grads = loss.total.backward()?;
-                for v in &vars {
-                    grads.get(v.as_tensor()).ok_or("a gradient is missing")?;
-                }
-                Ok(())
-            })?,
-        );
+    // The preset's own crops, and the standard pipeline's full-row crops (xtask pipeline.rs).
+    for (n, ch, cw) in [(cfg.train.batch_size, ch, cw), (2, 264, 128)] {
+        let name = format!("SPF cpu model train step {n}x4x{ch}x{cw}");
+        if wanted(&name) {
+            report(&name, train_step_ms(&net, &params, &cfg, n, ch, cw)?);
+        }
     }
     Ok(())
+}
+
+/// Median time of one training step (forward, loss, backward) on random `n`×4×`ch`×`cw` inputs.
+fn train_step_ms(
+    net: &SpfNet,
+    params: &ParamStore,
+    cfg: &spf_net::config::SpfConfig,
+    n: usize,
+    ch: usize,
+    cw: usize,
+) -> R<f64> {
+    let dev = Device::Cpu;
+    let input = randu(&[n, 4, ch, cw], 0.0, 1.0)?;
+    let support = randu(&[n, 1, ch, cw], 0.0, 1.0)?
+        .ge(0.5)?
+        .to_dtype(DType::F32)?;
+    let seg_onehot = Tensor::cat(&[&(1.0 - &support)?, &support], 1)?;
+    let batch = Batch {
+        input,
+        seg_onehot,
+        seg_pixels: n * ch * cw,
+        seg_weight_sum: (n * ch * cw) as f64,
+        range_label_m: randu(&[n, 1, ch, cw], 1.0, 10.0)?,
+        range_weight: Tensor::ones((n, 1, ch, cw), DType::F32, &dev)?,
+        range_pixels: n * ch * cw,
+    };
+    let vars: Vec<_> = params.trainable().into_iter().map(|(_, v)| v).collect();
+    median_ms(3, || {
+        let out = net.forward_t(&batch.input, true)?;
+        let loss = spf_net::loss::loss(&out, &batch, cfg.train.range_loss_weight)?;
+        let grads = loss.total.backward()?;
+        for v in &vars {
+            grads.get(v.as_tensor()).ok_or("a gradient is missing")?;
+        }
+        Ok(())
+    })
 }
