@@ -10,7 +10,8 @@
 //!
 //! Each protocol scores the raw LiDAR range x_d, the network's range channel, and the fused
 //! output ŷ of paper eq. 3 (`spf_fuse::fuse`, hard mask, LiDAR-covered pixels) on the same
-//! pixels. A prediction the model did not make (non-finite, ≤ 0) counts as 0 m, never dropped.
+//! pixels, and ŷ with the free-space clamp (`FuseConfig::clamp_to_lidar`: a support pixel's range
+//! is raised to the LiDAR return where it falls short of it; not in the paper). A prediction the model did not make (non-finite, ≤ 0) counts as 0 m, never dropped.
 //! mIoU: the hard mask against the segmentation labels (paper) and against the true classes.
 
 use std::collections::BTreeMap;
@@ -58,6 +59,8 @@ pub struct Triple {
     pub model: RangeErrors,
     /// Fused output (eq. 3).
     pub fused: RangeErrors,
+    /// Fused output with the free-space clamp (`FuseConfig::clamp_to_lidar`; not in the paper).
+    pub fused_clamped: RangeErrors,
 }
 
 /// Accumulated errors of one model on one environment.
@@ -105,7 +108,13 @@ pub fn evaluate_model(
             support_probability: image(f, p.support_probability.clone()),
             range_std_m: None,
         };
-        let fused = fuse(&image(f, f.lidar_range_m.clone()), &net_out, &cfg.fuse)?;
+        let x_d = image(f, f.lidar_range_m.clone());
+        let fused = fuse(&x_d, &net_out, &cfg.fuse)?;
+        let clamped = FuseConfig {
+            clamp_to_lidar: true,
+            ..cfg.fuse.clone()
+        };
+        let fused_clamped = fuse(&x_d, &net_out, &clamped)?;
         let e = out.entry(f.environment.clone()).or_default();
         e.frames += 1;
         let lidar_ok: Vec<bool> = f.lidar_range_m.iter().map(|&x| x > 0.0 && x <= d).collect();
@@ -113,6 +122,8 @@ pub fn evaluate_model(
             t.raw.add_selected(truth, &f.lidar_range_m, select)?;
             t.model.add_selected(truth, &p.range_m, select)?;
             t.fused.add_selected(truth, &fused.range_m.data, select)?;
+            t.fused_clamped
+                .add_selected(truth, &fused_clamped.range_m.data, select)?;
             Ok(())
         };
         let sel: Vec<bool> = (0..lidar_ok.len())
@@ -155,6 +166,7 @@ fn merge(into: &mut EnvErrors, e: &EnvErrors) {
         a.raw.merge(&b.raw);
         a.model.merge(&b.model);
         a.fused.merge(&b.fused);
+        a.fused_clamped.merge(&b.fused_clamped);
     };
     m(&mut into.label, &e.label);
     m(&mut into.gt, &e.gt);
@@ -187,6 +199,8 @@ pub struct TripleScores {
     pub model: Metric,
     /// Fused output.
     pub fused: Metric,
+    /// Fused output with the free-space clamp.
+    pub fused_clamped: Metric,
 }
 
 /// One environment's table row.
@@ -237,6 +251,7 @@ fn triple(seeds: &[&Triple]) -> TripleScores {
         raw: metric(&seeds.iter().map(|t| &t.raw).collect::<Vec<_>>()),
         model: metric(&seeds.iter().map(|t| &t.model).collect::<Vec<_>>()),
         fused: metric(&seeds.iter().map(|t| &t.fused).collect::<Vec<_>>()),
+        fused_clamped: metric(&seeds.iter().map(|t| &t.fused_clamped).collect::<Vec<_>>()),
     }
 }
 
@@ -308,12 +323,12 @@ pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
     let mut s = String::new();
     let table = |s: &mut String, title: &str, get: &dyn Fn(&Scores) -> Option<TripleScores>| {
         s.push_str(&format!(
-            "\n### {title}\n\n| environment | pixels | raw RMSE (m) | raw REL | model RMSE (m) | model REL | fused RMSE (m) | fused REL |\n|---|---|---|---|---|---|---|---|\n"
+            "\n### {title}\n\n| environment | pixels | raw RMSE (m) | raw REL | model RMSE (m) | model REL | fused RMSE (m) | fused REL | fused + free space RMSE (m) | fused + free space REL |\n|---|---|---|---|---|---|---|---|---|---|\n"
         ));
         for (env, sc) in scores {
             let Some(t) = get(sc) else { continue };
             s.push_str(&format!(
-                "| {env} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {env} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 t.raw.pixels,
                 fmt(&t.raw, |m| (m.rmse_m, m.rmse_m_std)),
                 fmt(&t.raw, |m| (m.rel, m.rel_std)),
@@ -321,6 +336,8 @@ pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
                 fmt(&t.model, |m| (m.rel, m.rel_std)),
                 fmt(&t.fused, |m| (m.rmse_m, m.rmse_m_std)),
                 fmt(&t.fused, |m| (m.rel, m.rel_std)),
+                fmt(&t.fused_clamped, |m| (m.rmse_m, m.rmse_m_std)),
+                fmt(&t.fused_clamped, |m| (m.rel, m.rel_std)),
             ));
         }
     };

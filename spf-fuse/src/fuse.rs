@@ -38,6 +38,10 @@ pub struct FuseConfig {
     pub max_range_m: f32,
     /// Predicted ranges below this are treated as no prediction, metres.
     pub min_predicted_range_m: f32,
+    /// Free-space constraint: a support pixel's predicted range is raised to the LiDAR range
+    /// where it falls short of it (the LiDAR ray passed through that point, so the support
+    /// surface cannot lie in front of the return). Not in the paper; off by default.
+    pub clamp_to_lidar: bool,
 }
 
 impl Default for FuseConfig {
@@ -47,6 +51,7 @@ impl Default for FuseConfig {
             coverage: Coverage::Lidar,
             max_range_m: 10.0,
             min_predicted_range_m: 0.05,
+            clamp_to_lidar: false,
         }
     }
 }
@@ -164,6 +169,7 @@ pub fn fuse(x_d: &ImageF32, out: &NetOutput, cfg: &FuseConfig) -> Result<FusedIm
     let mut class = vec![255u8; n];
     let mut raw = vec![0.0f32; n];
     let mut std = vec![f32::NAN; n];
+    let clamp = |y: f32, r: f32| if cfg.clamp_to_lidar { y.max(r) } else { y };
     for i in 0..n {
         let r = x_d.data[i];
         let lidar = (r > 0.0 && r.is_finite() && r <= cfg.max_range_m).then_some(r);
@@ -185,8 +191,8 @@ pub fn fuse(x_d: &ImageF32, out: &NetOutput, cfg: &FuseConfig) -> Result<FusedIm
             (None, _, Coverage::All) => None,
             (Some(r), None, _) => Some((r, 0)), // no prediction: the measurement stands
             (Some(r), Some(y), _) => match cfg.mode {
-                FuseMode::Hard => Some(if support { (y, 1) } else { (r, 0) }),
-                FuseMode::Soft => Some((p * y + (1.0 - p) * r, support as u8)),
+                FuseMode::Hard => Some(if support { (clamp(y, r), 1) } else { (r, 0) }),
+                FuseMode::Soft => Some((p * clamp(y, r) + (1.0 - p) * r, support as u8)),
             },
         };
         if let Some((v, c)) = value {
@@ -265,6 +271,29 @@ mod tests {
         // Support without lidar → prediction; rigid without lidar → nothing; a prediction
         // below min_predicted_range_m is no prediction.
         assert_eq!(f.range_m.data, vec![4.0, 0.0, 3.5, 0.0]);
+    }
+
+    #[test]
+    fn free_space_clamp_raises_support_ranges_short_of_the_lidar_return() {
+        // Support, predicted in front of the return (2.5 < 3.0) → 3.0; support, beyond it →
+        // kept; rigid → the raw range as always; support without LiDAR → nothing.
+        let x_d = img(vec![3.0, 3.0, 3.0, 0.0]);
+        let o = out(vec![2.5, 3.4, 2.0, 2.0], vec![0.9, 0.9, 0.1, 0.9]);
+        let cfg = FuseConfig {
+            clamp_to_lidar: true,
+            ..Default::default()
+        };
+        let f = fuse(&x_d, &o, &cfg).unwrap();
+        assert_eq!(f.range_m.data, vec![3.0, 3.4, 3.0, 0.0]);
+        assert_eq!(f.class.data, vec![1, 1, 0, 255]);
+        // Soft: p·max(ŷ, x_d) + (1 − p)·x_d = x_d when ŷ < x_d.
+        let soft = FuseConfig {
+            mode: FuseMode::Soft,
+            ..cfg
+        };
+        let f = fuse(&x_d, &o, &soft).unwrap();
+        assert!((f.range_m.data[0] - 3.0).abs() < 1e-6);
+        assert!((f.range_m.data[1] - (0.9 * 3.4 + 0.1 * 3.0)).abs() < 1e-6);
     }
 
     #[test]

@@ -440,7 +440,7 @@ fn check(report: &Value) -> anyhow::Result<()> {
     for abl in ABLATIONS {
         let all = &report["eval"][abl]["environments"]["All"];
         for proto in ["label", "gt"] {
-            for out in ["raw", "model", "fused"] {
+            for out in ["raw", "model", "fused", "fused_clamped"] {
                 let v = &all[proto][out];
                 if v["rmse_m"].as_f64().is_none()
                     || v["rel"].as_f64().is_none()
@@ -531,7 +531,7 @@ fn markdown(report: &Value) -> String {
         ),
     ] {
         md.push_str(&format!(
-            "\n## Table I: support-surface range error {title}\n\nPixels with a LiDAR return and a {} within 5 m{}. RMSE (m) / REL; mean ± std over seeds. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel.\n\n| environment | pixels | raw | SPF | SPF range | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|\n",
+            "\n## Table I: support-surface range error {title}\n\nPixels with a LiDAR return and a {} within 5 m{}. RMSE (m) / REL; mean ± std over seeds. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel, `SPF + free space` the fused output with the free-space clamp (a support pixel's range raised to the LiDAR return where it falls short of it; not in the paper).\n\n| environment | pixels | raw | SPF | SPF range | SPF + free space | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|---|\n",
             if proto == "gt" { "true support-surface pixel" } else { "label" },
             if proto == "gt" { "" } else { " (variance ≤ 0.03 m²)" },
         ));
@@ -543,11 +543,12 @@ fn markdown(report: &Value) -> String {
                 continue;
             }
             md.push_str(&format!(
-                "| {env} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {env} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 none["raw"]["pixels"],
                 cell(&none["raw"]),
                 cell(&none["fused"]),
                 cell(&none["model"]),
+                cell(&none["fused_clamped"]),
                 cell(&get("only-rgb")["fused"]),
                 cell(&get("only-lidar")["fused"]),
                 cell(&get("no-hand-label")["fused"]),
