@@ -1,30 +1,14 @@
 """PyTorch peer of `cargo bench -p spf-kernels --bench kernels` (called by `cargo xtask bench
 kernels`): the same ops at the same shapes and the same U-Net probe, 2 threads, f32, NCHW.
 Prints one JSON object per line: {"name", "torch_ms"} (median of several runs)."""
-import json
-import statistics
-import time
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from bench_common import median_ms, report
+
 torch.set_num_threads(2)
 torch.manual_seed(0)
-
-
-def median_ms(runs, f):
-    f()
-    ts = []
-    for _ in range(runs):
-        s = time.perf_counter()
-        f()
-        ts.append((time.perf_counter() - s) * 1e3)
-    return statistics.median(ts)
-
-
-def report(name, ms):
-    print(json.dumps({"name": name, "torch_ms": round(ms, 3)}), flush=True)
 
 
 def same(k, s, n):

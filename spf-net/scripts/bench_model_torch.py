@@ -4,11 +4,11 @@ dynamic TF SAME padding) tapped at strides 2…32, and the same decoder as spf-n
 (bottleneck 1×1 → 256, four stages nearest-upsample + concat + 2 × (conv3×3 + LeakyReLU 0.01)
 with widths 256/128/64/32, head conv3×3 32 → conv1×1 3, nearest resize to the input). 2 threads,
 f32, NCHW. Forward: eval mode, no autograd, 1×4×264×352. Train step: train mode (batch
-statistics), cross-entropy + 0.02 · weighted squared range error, backward, batch 4×4×176×352.
+statistics), cross-entropy + 0.02 · weighted squared range error, backward, batch 4×4×176×352
+and the standard pipeline's 2×4×264×128.
 Prints one JSON object per line: {"name", "torch_ms"} (median)."""
-import json
-import statistics
-import time
+import sys
+from pathlib import Path
 
 import torch
 import torch.nn as nn
@@ -16,24 +16,13 @@ import torch.nn.functional as F
 
 import efficientnet_lite_pytorch as lite_pkg
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "spf-kernels" / "scripts"))
+from bench_common import median_ms, report  # noqa: E402
+
 torch.set_num_threads(2)
 torch.manual_seed(0)
 
 WIDTHS = [256, 128, 64, 32]
-
-
-def median_ms(runs, f):
-    f()
-    ts = []
-    for _ in range(runs):
-        s = time.perf_counter()
-        f()
-        ts.append((time.perf_counter() - s) * 1e3)
-    return statistics.median(ts)
-
-
-def report(name, ms):
-    print(json.dumps({"name": name, "torch_ms": round(ms, 3)}), flush=True)
 
 
 class Spf(nn.Module):
@@ -89,18 +78,19 @@ def main():
     with torch.inference_mode():
         report("SPF cpu model forward 1x4x264x352", median_ms(7, lambda: net(x)))
     net.train()
-    n, h, w = 4, 176, 352
-    xb = torch.rand(n, 4, h, w)
-    target = (torch.rand(n, h, w) > 0.5).long()
-    label = 1 + 9 * torch.rand(n, 1, h, w)
+    # The preset's crops, and the standard pipeline's full-row crops (as benches/model.rs).
+    for n, h, w in [(4, 176, 352), (2, 264, 128)]:
+        xb = torch.rand(n, 4, h, w)
+        target = (torch.rand(n, h, w) > 0.5).long()
+        label = 1 + 9 * torch.rand(n, 1, h, w)
 
-    def step():
-        net.zero_grad(set_to_none=True)
-        y = net(xb)
-        loss = F.cross_entropy(y[:, :2], target) + 0.02 * ((y[:, 2:] - label) ** 2).mean()
-        loss.backward()
+        def step():
+            net.zero_grad(set_to_none=True)
+            y = net(xb)
+            loss = F.cross_entropy(y[:, :2], target) + 0.02 * ((y[:, 2:] - label) ** 2).mean()
+            loss.backward()
 
-    report(f"SPF cpu model train step {n}x4x{h}x{w}", median_ms(3, step))
+        report(f"SPF cpu model train step {n}x4x{h}x{w}", median_ms(3, step))
 
 
 if __name__ == "__main__":
