@@ -528,8 +528,26 @@ mod tests {
             let yd = direct(&g, &xs, &ws);
             let lv = Level::Portable;
             let act = Activation::None;
-            let yf = conv_engine::forward_flat(lv, &g, &xs, &ws, None, act, oh.min(3));
-            let yr = conv_engine::forward_rows(lv, &g, &xs, &ws, None, act);
+            let flat = conv_engine::RowLayout::Flat(oh.min(3));
+            let yf = conv_engine::forward_with(lv, &g, &xs, &ws, None, act, flat);
+            let rows = conv_engine::RowLayout::Rows;
+            let yr = conv_engine::forward_with(lv, &g, &xs, &ws, None, act, rows);
+            // Bias and activation through both epilogues.
+            let bias: Vec<f64> = (0..cout).map(|c| c as f64 * 0.1 - 0.3).collect();
+            let leaky = Activation::LeakyRelu(0.1);
+            let ydb: Vec<f64> = yd
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| leaky.apply(v + bias[i / (oh * ow) % cout]))
+                .collect();
+            for layout in [flat, rows] {
+                let y = conv_engine::forward_with(lv, &g, &xs, &ws, Some(&bias), leaky, layout);
+                let err = y
+                    .iter()
+                    .zip(&ydb)
+                    .fold(0f64, |m, (p, q)| m.max((p - q).abs()));
+                assert!(err < 1e-10, "{layout:?} bias+act k{k} w{w}: {err}");
+            }
             let dwf = conv_engine::weight_grad_flat(lv, &g, &xs, &dy);
             let dwr = conv_engine::weight_grad_rows(lv, &g, &xs, &dy);
             for (name, a, b) in [

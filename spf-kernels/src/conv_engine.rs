@@ -377,6 +377,16 @@ fn channel_chunk(cout_g: usize, work_per_channel: usize, other_tasks: usize) -> 
     cout_g.div_ceil(chunks).next_multiple_of(4).min(cout_g)
 }
 
+/// How a forward pass walks the output rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum RowLayout {
+    /// Row by row, straight into the output: tasks are (group, chunk of rows).
+    Rows,
+    /// Flattened runs of this many rows (see [`flat_rows`]) into a scratch buffer whose valid
+    /// columns are copied out: tasks are (group, chunk of output channels, run).
+    Flat(usize),
+}
+
 /// Convolution forward: `x` [n][cin][h][w], `w` [cout][cin/groups][kh][kw] → [n][cout][oh][ow],
 /// each output value passed through `act(v + bias[co])`.
 pub(crate) fn forward<T: Float>(
@@ -388,97 +398,25 @@ pub(crate) fn forward<T: Float>(
     act: Activation,
 ) -> Vec<T> {
     let [oh, ow] = g.out_hw().expect("validated by the caller");
-    let s = g.src();
     // Flattened runs of whole rows, up to ~2048 source elements each.
-    let flat_rows_n = (2048 / s.rowlen().max(1)).clamp(1, oh);
-    if flat_rows(g, ow, flat_rows_n) {
-        forward_flat(level, g, x, w, bias, act, flat_rows_n)
+    let run = (2048 / g.src().rowlen().max(1)).clamp(1, oh);
+    let layout = if flat_rows(g, ow, run) {
+        RowLayout::Flat(run)
     } else {
-        forward_rows(level, g, x, w, bias, act)
-    }
+        RowLayout::Rows
+    };
+    forward_with(level, g, x, w, bias, act, layout)
 }
 
-/// Apply `act(v + b)` to a run of outputs.
-#[inline]
-fn epilogue<T: Float>(dst: &mut [T], src: &[T], b: T, act: Activation) {
-    for (d, &v) in dst.iter_mut().zip(src) {
-        *d = act.apply(v + b);
-    }
-}
-
-/// Forward row by row: tasks are (group, chunk of output rows).
-pub(crate) fn forward_rows<T: Float>(
+/// [`forward`] with the row layout chosen by the caller.
+pub(crate) fn forward_with<T: Float>(
     level: Level,
     g: &ConvGeom,
     x: &[T],
     w: &[T],
     bias: Option<&[T]>,
     act: Activation,
-) -> Vec<T> {
-    let [oh, ow] = g.out_hw().expect("validated by the caller");
-    let s = g.src();
-    let offs = g.offsets(&s);
-    let (kg, cout_g) = (g.kg(), g.cout_g());
-    let wp = pack_weights(w, g.groups, cout_g, kg);
-    let mut y = vec![T::ZERO; g.n * g.cout * oh * ow];
-    let rows = rows_per_task(cout_g * kg * ow, oh, g.groups);
-    let chunks = oh.div_ceil(rows);
-    for n in 0..g.n {
-        let src = s.build(
-            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
-            slack(ow),
-        );
-        let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr());
-        let srcp = SyncPtr(src.as_ptr() as *mut T);
-        (0..g.groups * chunks).into_par_iter().for_each(|t| {
-            let (gi, c) = (t / chunks, t % chunks);
-            let (oy0, oy1) = (c * rows, ((c + 1) * rows).min(oh));
-            let task = FwdTask {
-                kg,
-                cout_g,
-                wp: &wp[gi * cout_g * kg..(gi + 1) * cout_g * kg],
-                // SAFETY: group offsets stay inside the source (cin_g planes per group).
-                src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) },
-                offs: &offs,
-                row_step: g.stride[0] * s.rowlen(),
-                ow,
-                y: unsafe { yimg.get().add(gi * cout_g * oh * ow) },
-                y_cstride: oh * ow,
-                oy0,
-                oy1,
-            };
-            T::fwd_task(level, &task);
-            if bias.is_some() || act != Activation::None {
-                for co in 0..cout_g {
-                    let b = bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
-                    // SAFETY: rows oy0..oy1 of this channel belong to this task alone.
-                    let row = unsafe {
-                        std::slice::from_raw_parts_mut(
-                            task.y.add(co * oh * ow + oy0 * ow),
-                            (oy1 - oy0) * ow,
-                        )
-                    };
-                    for v in row {
-                        *v = act.apply(*v + b);
-                    }
-                }
-            }
-        });
-    }
-    y
-}
-
-/// Forward over flattened runs of `rows` output rows (see [`flat_rows`]): tasks are (group,
-/// chunk of output channels, run of rows); each computes its run into a scratch buffer and
-/// copies the valid columns out through the epilogue.
-pub(crate) fn forward_flat<T: Float>(
-    level: Level,
-    g: &ConvGeom,
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    act: Activation,
-    rows: usize,
+    layout: RowLayout,
 ) -> Vec<T> {
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     let s = g.src();
@@ -487,9 +425,17 @@ pub(crate) fn forward_flat<T: Float>(
     let (kg, cout_g) = (g.kg(), g.cout_g());
     let wp = pack_weights(w, g.groups, cout_g, kg);
     let mut y = vec![T::ZERO; g.n * g.cout * oh * ow];
-    let runs = oh.div_ceil(rows);
-    let cchunk = channel_chunk(cout_g, kg * rows * pitch, g.groups * runs);
-    let cchunks = cout_g.div_ceil(cchunk);
+    let (rows, cchunk) = match layout {
+        RowLayout::Rows => (rows_per_task(cout_g * kg * ow, oh, g.groups), cout_g),
+        RowLayout::Flat(run) => {
+            let runs = oh.div_ceil(run);
+            (
+                run,
+                channel_chunk(cout_g, kg * run * pitch, g.groups * runs),
+            )
+        }
+    };
+    let (runs, cchunks) = (oh.div_ceil(rows), cout_g.div_ceil(cchunk));
     for n in 0..g.n {
         let src = s.build(
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
@@ -504,37 +450,75 @@ pub(crate) fn forward_flat<T: Float>(
                 let (cc, r) = (rest / runs, rest % runs);
                 let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(cout_g));
                 let (oy0, oy1) = (r * rows, ((r + 1) * rows).min(oh));
-                let len = (oy1 - oy0 - 1) * pitch + ow;
-                let mut tmp = vec![T::ZERO; (c1 - c0) * len];
-                let task = FwdTask {
-                    kg,
-                    cout_g: c1 - c0,
-                    // Chunks start at multiples of 4: their packing is the group's, shifted.
-                    wp: &wp[(gi * cout_g + c0) * kg..(gi * cout_g + c1) * kg],
-                    // SAFETY: the run starts inside the group's source planes; it reads at most
-                    // as far as the last row's vectors in row-by-row order.
-                    src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane() + oy0 * pitch) },
-                    offs: &offs,
-                    row_step: 0,
-                    ow: len,
-                    y: tmp.as_mut_ptr(),
-                    y_cstride: len,
-                    oy0: 0,
-                    oy1: 1,
+                // Output channel co of the task, row oy.
+                // SAFETY: rows oy0..oy1 of channels c0..c1 of group gi belong to this task alone.
+                let out_row = |co: usize, oy: usize| unsafe {
+                    std::slice::from_raw_parts_mut(
+                        yimg.get().add((gi * cout_g + co) * oh * ow + oy * ow),
+                        ow,
+                    )
                 };
-                T::fwd_task(level, &task);
-                for co in c0..c1 {
-                    let b = bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
-                    let run = &tmp[(co - c0) * len..(co - c0 + 1) * len];
-                    for oy in oy0..oy1 {
-                        // SAFETY: rows oy0..oy1 of channel co belong to this task alone.
-                        let dst = unsafe {
-                            std::slice::from_raw_parts_mut(
-                                yimg.get().add((gi * cout_g + co) * oh * ow + oy * ow),
-                                ow,
-                            )
+                let bias_of = |co: usize| bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
+                // Chunks start at multiples of 4: their packing is the group's, shifted.
+                let wp = &wp[(gi * cout_g + c0) * kg..(gi * cout_g + c1) * kg];
+                // SAFETY: group offsets stay inside the source (cin_g planes per group).
+                let src_g = unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) };
+                match layout {
+                    RowLayout::Rows => {
+                        let task = FwdTask {
+                            kg,
+                            cout_g: c1 - c0,
+                            wp,
+                            src: src_g,
+                            offs: &offs,
+                            row_step: g.stride[0] * pitch,
+                            ow,
+                            y: out_row(c0, 0).as_mut_ptr(),
+                            y_cstride: oh * ow,
+                            oy0,
+                            oy1,
                         };
-                        epilogue(dst, &run[(oy - oy0) * pitch..], b, act);
+                        T::fwd_task(level, &task);
+                        if bias.is_some() || act != Activation::None {
+                            for co in c0..c1 {
+                                for oy in oy0..oy1 {
+                                    for v in out_row(co, oy).iter_mut() {
+                                        *v = act.apply(*v + bias_of(co));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    RowLayout::Flat(_) => {
+                        let len = (oy1 - oy0 - 1) * pitch + ow;
+                        let mut tmp = vec![T::ZERO; (c1 - c0) * len];
+                        let task = FwdTask {
+                            kg,
+                            cout_g: c1 - c0,
+                            wp,
+                            // SAFETY: the run starts inside the group's source planes and reads at
+                            // most as far as the last row's vectors in row-by-row order.
+                            src: unsafe { src_g.add(oy0 * pitch) },
+                            offs: &offs,
+                            row_step: 0,
+                            ow: len,
+                            y: tmp.as_mut_ptr(),
+                            y_cstride: len,
+                            oy0: 0,
+                            oy1: 1,
+                        };
+                        T::fwd_task(level, &task);
+                        for co in c0..c1 {
+                            let run = &tmp[(co - c0) * len..(co - c0 + 1) * len];
+                            for oy in oy0..oy1 {
+                                let b = bias_of(co);
+                                for (d, &v) in
+                                    out_row(co, oy).iter_mut().zip(&run[(oy - oy0) * pitch..])
+                                {
+                                    *d = act.apply(v + b);
+                                }
+                            }
+                        }
                     }
                 }
             });
