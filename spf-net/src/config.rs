@@ -290,9 +290,11 @@ impl Preset {
     /// `cpu`: EfficientNet-Lite0 (ImageNet weights, ReLU6, no SE) at 264×352 — the 720×540
     /// frame downscaled by 2.05, which keeps the aspect ratio and puts a 0.5 m grass tuft 3 m
     /// ahead at ~15 px. Lite0 costs ≈ 0.39 GFLOP at 224×224, so ≈ 0.72 GFLOP at 264×352, and the
-    /// slimmed decoder (256/128/64/32, head 32) ≈ 0.5 GFLOP: ≈ 1.2 GFLOP per frame, which 2
-    /// cores at the 30–60 GFLOP/s of blocked f32 kernels run in 20–40 ms, inside the 100 ms of
-    /// 10 Hz with room for projection and fusion. Training crops 176×352 (the paper's
+    /// slimmed decoder (256/128/64/32, head 32) ≈ 0.5 GFLOP: ≈ 1.2 GFLOP per frame. The FLOPs
+    /// alone would fit 10 Hz on 2 cores, but the network is memory- and depthwise-bound:
+    /// measured on this project's 2-core machine (2026-12-16, `cargo bench -p spf-net --bench
+    /// model`) the forward takes ≈ 300 ms with spf-kernels and ≈ 200 ms in PyTorch, so the
+    /// online filter runs at ≈ 3 Hz at this resolution. Training crops 176×352 (the paper's
     /// 352/540 of the rows, all columns), batch 4.
     pub fn config(self) -> SpfConfig {
         match self {
