@@ -366,9 +366,9 @@ pub(crate) fn flat_rows(g: &ConvGeom, ow: usize, rows: usize) -> bool {
     10 * flat_vectors < 9 * row_vectors
 }
 
-/// Split `cout_g` output channels into chunks (multiples of 4 but the last) so that with
-/// `other_tasks` tasks besides there are about `want` tasks, none below `min_work` multiply-adds
-/// (`work_per_channel` each). Returns the chunk length.
+/// Split `cout_g` output channels into chunks (multiples of 4 but the last) so that, times
+/// `other_tasks` (groups × row runs), there are about four tasks per thread, none below 2¹⁶
+/// multiply-adds (`work_per_channel` per channel). Returns the chunk length.
 fn channel_chunk(cout_g: usize, work_per_channel: usize, other_tasks: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let want = (4 * threads).div_ceil(other_tasks.max(1));
