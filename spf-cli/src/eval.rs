@@ -10,8 +10,9 @@
 //!
 //! Each protocol scores the raw LiDAR range x_d, the network's range channel, and the fused
 //! output ŷ of paper eq. 3 (`spf_fuse::fuse`, hard mask, LiDAR-covered pixels) on the same
-//! pixels, and ŷ with the free-space clamp (`FuseConfig::clamp_to_lidar`: a support pixel's range
-//! is raised to the LiDAR return where it falls short of it; not in the paper). A prediction the model did not make (non-finite, ≤ 0) counts as 0 m, never dropped.
+//! pixels, and ŷ with the free-space clamp (`FuseConfig::clamp_to_lidar`: a support pixel's
+//! range is raised to the LiDAR return where it falls short of it; not in the paper). A
+//! prediction the model did not make (non-finite, ≤ 0) counts as 0 m, never dropped.
 //! mIoU: the hard mask against the segmentation labels (paper) and against the true classes.
 
 use std::collections::BTreeMap;
@@ -101,6 +102,10 @@ pub fn evaluate_model(
     let frames = load_frames(datasets, m.config.model.image_size)?;
     let mut out: BTreeMap<String, EnvErrors> = BTreeMap::new();
     let d = cfg.max_range_m;
+    let clamped = FuseConfig {
+        clamp_to_lidar: true,
+        ..cfg.fuse.clone()
+    };
     for f in &frames {
         let p = m.net.predict(&f.rgb, &f.lidar_range_m, f.size, device)?;
         let net_out = NetOutput {
@@ -110,10 +115,6 @@ pub fn evaluate_model(
         };
         let x_d = image(f, f.lidar_range_m.clone());
         let fused = fuse(&x_d, &net_out, &cfg.fuse)?;
-        let clamped = FuseConfig {
-            clamp_to_lidar: true,
-            ..cfg.fuse.clone()
-        };
         let fused_clamped = fuse(&x_d, &net_out, &clamped)?;
         let e = out.entry(f.environment.clone()).or_default();
         e.frames += 1;

@@ -536,6 +536,20 @@ pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T
     }
 }
 
+/// A copy of one image's output gradient `dy` [c][oh][ow] with rows `pitch` apart and channels
+/// `cstride` apart, zeros elsewhere (`pitch ≥ ow`, `cstride ≥ oh·pitch`).
+fn pitched<T: Float>(dy: &[T], [c, oh, ow]: [usize; 3], pitch: usize, cstride: usize) -> Vec<T> {
+    let mut out = vec![T::ZERO; c * cstride];
+    out.par_chunks_mut(cstride)
+        .zip(dy.par_chunks(oh * ow))
+        .for_each(|(d, s)| {
+            for (drow, srow) in d.chunks_mut(pitch).zip(s.chunks(ow)) {
+                drow[..ow].copy_from_slice(srow);
+            }
+        });
+    out
+}
+
 /// Weight gradient row by row: tasks are chunks of output rows, each summing every (output
 /// channel, tap) into its own accumulator, reduced at the end.
 pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
@@ -552,10 +566,8 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
             slack(owr),
         );
-        let mut dyp = vec![T::ZERO; g.cout * oh * owr];
-        dyp.par_chunks_mut(owr)
-            .zip(dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow].par_chunks(ow))
-            .for_each(|(d, s)| d[..ow].copy_from_slice(s));
+        let dy_img = &dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow];
+        let dyp = pitched(dy_img, [g.cout, oh, ow], owr, oh * owr);
         let srcp = SyncPtr(src.as_ptr() as *mut T);
         let dyp_p = SyncPtr(dyp.as_ptr() as *mut T);
         let part = (0..chunks)
@@ -620,14 +632,8 @@ pub(crate) fn weight_grad_flat<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
             slack(ow) + pitch,
         );
-        let mut dyf = vec![T::ZERO; g.cout * cstride];
-        dyf.par_chunks_mut(cstride)
-            .zip(dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow].par_chunks(oh * ow))
-            .for_each(|(d, s)| {
-                for (drow, srow) in d.chunks_mut(pitch).zip(s.chunks(ow)) {
-                    drow[..ow].copy_from_slice(srow);
-                }
-            });
+        let dy_img = &dy[n * g.cout * oh * ow..(n + 1) * g.cout * oh * ow];
+        let dyf = pitched(dy_img, [g.cout, oh, ow], pitch, cstride);
         let srcp = SyncPtr(src.as_ptr() as *mut T);
         let dyp = SyncPtr(dyf.as_ptr() as *mut T);
         (0..g.groups * cchunks).into_par_iter().for_each(|t| {
