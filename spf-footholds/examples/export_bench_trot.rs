@@ -9,9 +9,10 @@
 //! `OUT_DIR/trot.csv`: `stamp_ns, LF_x, LF_y, LF_z, RF_x, …, RH_z` (odom, m; shortest
 //! round-trip decimal, so Python reads the exact f64 values).
 //! `OUT_DIR/ours_reference.csv`: `leg, index` of every reference-mode contact, in output order.
-//! `OUT_DIR/ours.json`: best-of-20 wall and thread-CPU time of both modes on all four feet, s,
-//! with the allocating API, the buffer-reusing `*_into` API and the index-only API
-//! (Linux x86-64/aarch64).
+//! `OUT_DIR/ours.json`: best-of-20 wall and process CPU time (all threads: long trajectories are
+//! scanned in parallel runs) of both modes on all four feet, s, with the allocating API, the
+//! buffer-reusing `*_into` API and the index-only API (Linux x86-64/aarch64). Wall time is the
+//! speed a user sees; CPU time is the work, comparable with the single-threaded Python peer's.
 
 use std::io::Write;
 use std::time::Instant;
@@ -53,8 +54,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let reference = ReferenceFootholdConfig::default();
     let paper = FootholdConfig::default();
-    // Best of 20 runs over all four feet: wall time and this thread's CPU time (the machine is
-    // shared, so CPU time is the fairer figure), allocating API and buffer-reusing `_into` API.
+    // Best of 20 runs over all four feet: wall time and the process's CPU time (on a shared
+    // machine the work is the steadier figure), allocating API and buffer-reusing `_into` API.
     let mut wall = [f64::INFINITY; 6]; // see `names` below
     let mut cpu = [f64::INFINITY; 6];
     let mut index_buffers: Vec<Vec<usize>> = vec![Vec::new(); 4];
@@ -63,38 +64,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..20 {
         let mut record = |k: usize, start: (Instant, f64)| {
             wall[k] = wall[k].min(start.0.elapsed().as_secs_f64());
-            cpu[k] = cpu[k].min(thread_cpu_s() - start.1);
+            cpu[k] = cpu[k].min(process_cpu_s() - start.1);
         };
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         contacts = feet
             .iter()
             .map(|f| detect_footholds_reference(f, &reference))
             .collect::<Result<Vec<_>, _>>()?;
         record(0, t);
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         let n: usize = feet
             .iter()
             .map(|f| detect_footholds(f, &paper).map(|v| v.len()))
             .sum::<Result<_, _>>()?;
         record(1, t);
         std::hint::black_box(n);
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         for (f, buf) in feet.iter().zip(&mut buffers) {
             detect_footholds_reference_into(f, &reference, buf)?;
         }
         record(2, t);
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         for (f, buf) in feet.iter().zip(&mut buffers) {
             detect_footholds_into(f, &paper, buf)?;
         }
         record(3, t);
         std::hint::black_box(&buffers);
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         for (f, buf) in feet.iter().zip(&mut index_buffers) {
             reference_foothold_indices_into(f, &reference, buf)?;
         }
         record(4, t);
-        let t = (Instant::now(), thread_cpu_s());
+        let t = (Instant::now(), process_cpu_s());
         for (f, buf) in feet.iter().zip(&mut index_buffers) {
             foothold_indices_into(f, &paper, buf)?;
         }
@@ -142,8 +143,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// CPU time consumed by the calling thread, s (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`).
-fn thread_cpu_s() -> f64 {
+/// CPU time consumed by all threads of this process, s (`clock_gettime(CLOCK_PROCESS_CPUTIME_ID)`).
+fn process_cpu_s() -> f64 {
     #[repr(C)]
     struct Timespec {
         sec: i64,
@@ -152,10 +153,10 @@ fn thread_cpu_s() -> f64 {
     unsafe extern "C" {
         fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
     }
-    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    const CLOCK_PROCESS_CPUTIME_ID: i32 = 2;
     let mut ts = Timespec { sec: 0, nsec: 0 };
     // SAFETY: `ts` is a valid, writable timespec; the call only writes into it.
-    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    let rc = unsafe { clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
     if rc == 0 {
         ts.sec as f64 + ts.nsec as f64 * 1e-9
     } else {

@@ -30,8 +30,10 @@
 //!   and `r_S = max − min` the height range over `W_S`.
 //!
 //! Windows are durations, so the result does not depend on the joint-state rate, and irregular
-//! stamps or dropped samples are handled. Cost: O(N) per foot (a running sum for `mean_S`, one
-//! pairwise sum per block for `mean_B`, a two-stack sliding-extrema queue for the range).
+//! stamps or dropped samples are handled. Cost: O(N) per foot (running sums for `mean_S` and the
+//! centred `mean_B`, one pairwise sum per block for block `mean_B`, a two-stack sliding-extrema
+//! queue for the range). Long trajectories are scanned in parallel runs of samples whose output
+//! is concatenated: the result equals the serial scan's, bit for bit.
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
@@ -167,19 +169,16 @@ pub fn detect_footholds_into(
     config: &FootholdConfig,
     out: &mut Vec<Foothold>,
 ) -> Result<()> {
-    out.clear();
     let (points, stamps, leg) = (
         trajectory.points_odom(),
         trajectory.stamps(),
         trajectory.leg(),
     );
-    scan_paper(trajectory, config, |i| {
-        out.push(Foothold {
-            leg,
-            index: i,
-            stamp: stamps[i],
-            position_odom: points[i],
-        })
+    scan_paper(trajectory, config, out, |i| Foothold {
+        leg,
+        index: i,
+        stamp: stamps[i],
+        position_odom: points[i],
     })
 }
 
@@ -193,86 +192,135 @@ pub fn foothold_indices_into(
     config: &FootholdConfig,
     out: &mut Vec<usize>,
 ) -> Result<()> {
-    out.clear();
-    scan_paper(trajectory, config, |i| out.push(i))
+    scan_paper(trajectory, config, out, |i| i)
 }
 
-/// The paper rule; calls `emit(i)` for every foothold sample in order.
-fn scan_paper(
+/// The paper rule: `out` (cleared first) receives `make(i)` for every foothold sample `i`, in
+/// order. Long trajectories are scanned in parallel runs ([`crate::chunks`]).
+fn scan_paper<T: Send>(
     trajectory: &FootTrajectory,
     config: &FootholdConfig,
-    mut emit: impl FnMut(usize),
+    out: &mut Vec<T>,
+    make: impl Fn(usize) -> T + Sync,
 ) -> Result<()> {
+    out.clear();
     config.validate()?;
     let n = trajectory.len();
     if n == 0 {
         return Ok(());
     }
+    let blocks = match config.big_window {
+        BigWindow::Blocks => big_window_blocks(
+            trajectory.stamps(),
+            trajectory.points_odom(),
+            config.big_window_ns(),
+        ),
+        BigWindow::Centred => Vec::new(),
+    };
+    let runs = crate::chunks::runs(n, 1);
+    crate::chunks::scan_runs(&runs, out, |run, part| {
+        scan_paper_run(trajectory, config, &blocks, run, |i| part.push(make(i)));
+        Ok(())
+    })
+}
+
+/// First index whose stamp is ≥ `t_ns`, searching forward from `from` (stamps are sorted).
+#[inline(always)]
+fn first_at_or_after(stamps: &[Stamp], mut from: usize, t_ns: i64) -> usize {
+    while from < stamps.len() && stamps[from].ns() < t_ns {
+        from += 1;
+    }
+    from
+}
+
+/// The paper rule over the samples `run`; calls `emit(i)` for every foothold in order.
+/// `blocks` are the [`big_window_blocks`] for [`BigWindow::Blocks`] (unused when centred).
+///
+/// Window sums are differences of one prefix sum of `z − z₀` over the run's span (`z₀` the
+/// span's first height, so the sums stay small): one dependent addition per sample for both
+/// windows. The range is only needed where the cheaper tests pass, so the sliding extrema catch
+/// up lazily and restart after a gap — each sample is still pushed and popped at most once.
+fn scan_paper_run(
+    trajectory: &FootTrajectory,
+    config: &FootholdConfig,
+    blocks: &[(usize, f64)],
+    run: std::ops::Range<usize>,
+    mut emit: impl FnMut(usize),
+) {
+    let n = trajectory.len();
     let stamps = trajectory.stamps();
     let points = trajectory.points_odom();
-    let blocks = big_window_blocks(stamps, points, config.big_window_ns());
-    // Centred W_B: running sum over [t − t_B/2, t + t_B/2], re-summed like the short window.
-    let half_big = config.big_window_ns() / 2;
-    let (mut big_lo, mut big_next, mut big_sum) = (0usize, 0usize, 0.0f64);
-
+    if run.is_empty() || run.end > n {
+        return;
+    }
+    let centred = config.big_window == BigWindow::Centred;
     let half = config.half_short_window_ns();
+    // Centred W_B = [t − t_B/2, t + t_B/2]; with blocks it is not needed (an empty window).
+    let half_big = if centred {
+        config.big_window_ns() / 2
+    } else {
+        -1
+    };
     let (t_first, t_last) = (stamps[0].ns(), stamps[n - 1].ns());
-    // Sum of z − z0 over the window (the offset keeps the running sum small); recomputed
-    // exactly every RESUM samples so rounding cannot drift on long recordings.
-    const RESUM: usize = 4096;
-    let z0 = points[0][2];
-    let mut sum = 0.0;
-    let mut extrema = SlidingExtrema::default();
-    let (mut lo, mut next) = (0usize, 0usize); // window = [lo, next)
+    // Window = [lo, next): lo the first sample at or after t − h, next the first after t + h.
+    let window = |t: i64, h: i64| {
+        (
+            stamps.partition_point(|s| s.ns() < t - h),
+            stamps.partition_point(|s| s.ns() <= t + h),
+        )
+    };
+    let (t_a, t_b) = (stamps[run.start].ns(), stamps[run.end - 1].ns());
+    let ((mut lo, mut next), (mut big_lo, mut big_next)) =
+        (window(t_a, half), window(t_a, half_big.max(0)));
+    let span_start = lo.min(big_lo);
+    let span_end = window(t_b, half).1.max(window(t_b, half_big.max(0)).1);
+    let z0 = points[span_start][2];
+    // prefix[k] = Σ (z − z₀) over samples span_start .. span_start + k.
+    let mut prefix = Vec::with_capacity(span_end - span_start + 1);
+    let mut acc = 0.0;
+    prefix.push(acc);
+    for p in &points[span_start..span_end] {
+        acc += p[2] - z0;
+        prefix.push(acc);
+    }
+    let sum = |lo: usize, next: usize| prefix[next - span_start] - prefix[lo - span_start];
+    let mut extrema = SlidingExtrema::starting_at(lo);
     let mut block = 0;
-    for i in 0..n {
+    for i in run {
         let t = stamps[i].ns();
-        while next < n && stamps[next].ns() <= t + half {
-            let z = points[next][2];
-            extrema.push(next, z);
-            sum += z - z0;
-            next += 1;
-        }
-        while stamps[lo].ns() < t - half {
-            sum -= points[lo][2] - z0;
-            lo += 1;
-        }
-        extrema.advance_start(lo);
-        if i % RESUM == 0 {
-            sum = points[lo..next].iter().map(|p| p[2] - z0).sum();
-        }
-        while i >= blocks[block].0 {
-            block += 1;
-        }
-        if config.big_window == BigWindow::Centred {
-            while big_next < n && stamps[big_next].ns() <= t + half_big {
-                big_sum += points[big_next][2] - z0;
-                big_next += 1;
-            }
-            while stamps[big_lo].ns() < t - half_big {
-                big_sum -= points[big_lo][2] - z0;
-                big_lo += 1;
-            }
-            if i % RESUM == 0 {
-                big_sum = points[big_lo..big_next].iter().map(|p| p[2] - z0).sum();
-            }
-        }
+        lo = first_at_or_after(stamps, lo, t - half);
+        next = first_at_or_after(stamps, next, t + half + 1);
         if t - half < t_first || t + half > t_last {
             continue;
         }
-        let Some((min_s, max_s)) = extrema.extrema() else {
+        let count = (next - lo) as f64;
+        // mean_S ≤ mean_B, multiplied out (both counts are positive).
+        let mean_ok = if centred {
+            big_lo = first_at_or_after(stamps, big_lo, t - half_big);
+            big_next = first_at_or_after(stamps, big_next, t + half_big + 1);
+            sum(lo, next) * (big_next - big_lo) as f64 <= sum(big_lo, big_next) * count
+        } else {
+            while i >= blocks[block].0 {
+                block += 1;
+            }
+            sum(lo, next) <= (blocks[block].1 - z0) * count
+        };
+        if !mean_ok {
             continue;
-        };
-        let mean_b_rel = match config.big_window {
-            BigWindow::Blocks => blocks[block].1 - z0,
-            BigWindow::Centred => big_sum / (big_next - big_lo) as f64,
-        };
-        // mean_S ≤ mean_B, multiplied out to avoid a division per sample.
-        if sum <= mean_b_rel * (next - lo) as f64 && max_s - min_s <= config.range_threshold_m {
+        }
+        if extrema.end() < lo {
+            extrema.restart_at(lo);
+        }
+        for k in extrema.end()..next {
+            extrema.push(k, points[k][2]);
+        }
+        extrema.advance_start(lo);
+        if let Some((min_s, max_s)) = extrema.extrema()
+            && max_s - min_s <= config.range_threshold_m
+        {
             emit(i);
         }
     }
-    Ok(())
 }
 
 /// Big-window blocks as `(end index (exclusive), mean_B)`, in order, with the short-trailing-
@@ -414,6 +462,72 @@ mod tests {
             }
         }
         assert!(total > 1000, "the comparison must not be vacuous: {total}");
+    }
+
+    /// The centred paper rule by binary search and direct sums per sample, O(N·W): for long
+    /// trajectories, where [`brute_force`] (O(N²)) is too slow.
+    fn windowed_brute_force(traj: &FootTrajectory, cfg: &FootholdConfig) -> Vec<usize> {
+        let t: Vec<i64> = traj.stamps().iter().map(|s| s.ns()).collect();
+        let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();
+        let n = t.len();
+        let window = |i: usize, h: i64| {
+            &z[t.partition_point(|&s| s < t[i] - h)..t.partition_point(|&s| s <= t[i] + h)]
+        };
+        let mean = |w: &[f64]| w.iter().sum::<f64>() / w.len() as f64;
+        let half = cfg.half_short_window_ns();
+        (0..n)
+            .filter(|&i| t[i] - half >= t[0] && t[i] + half <= t[n - 1])
+            .filter(|&i| {
+                let w = window(i, half);
+                let max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+                mean(w) <= mean(window(i, cfg.big_window_ns() / 2))
+                    && max - min <= cfg.range_threshold_m
+            })
+            .collect()
+    }
+
+    #[test]
+    fn parallel_runs_equal_brute_force() {
+        // 210 s at 400 Hz with ±1 ms jitter = 84 000 samples: three runs of 32 768, with a gap
+        // of 0.5 s across the first run boundary.
+        let trot = synthetic_trot(&SyntheticTrotConfig {
+            duration_s: 210.0,
+            stamp_jitter_s: 0.001,
+            noise_m: 0.002,
+            ..Default::default()
+        })
+        .unwrap();
+        let traj = trot.feet.foot(Leg::RF);
+        let keep: Vec<usize> = (0..traj.len())
+            .filter(|&i| !(32_700..32_900).contains(&i))
+            .collect();
+        let gapped = FootTrajectory::new(
+            Leg::RF,
+            keep.iter().map(|&i| traj.stamps()[i]).collect(),
+            keep.iter().map(|&i| traj.points_odom()[i]).collect(),
+        )
+        .unwrap();
+        assert!(crate::chunks::runs(gapped.len(), 1).len() >= 3);
+        let cfg = FootholdConfig::default();
+        let slow = windowed_brute_force(&gapped, &cfg);
+        let mut fast = Vec::new();
+        foothold_indices_into(&gapped, &cfg, &mut fast).unwrap();
+        assert_eq!(fast, slow);
+        assert!(slow.len() > 10_000, "{}", slow.len());
+        assert_eq!(indices(&detect_footholds(&gapped, &cfg).unwrap()), slow);
+        // Blocks: the serial scan over the whole trajectory (itself checked against
+        // brute force on short ones) equals the parallel runs.
+        let cfg = FootholdConfig {
+            big_window: BigWindow::Blocks,
+            ..Default::default()
+        };
+        let blocks = big_window_blocks(gapped.stamps(), gapped.points_odom(), cfg.big_window_ns());
+        let mut serial = Vec::new();
+        scan_paper_run(&gapped, &cfg, &blocks, 0..gapped.len(), |i| serial.push(i));
+        foothold_indices_into(&gapped, &cfg, &mut fast).unwrap();
+        assert_eq!(fast, serial);
+        assert!(serial.len() > 10_000);
     }
 
     #[test]

@@ -56,6 +56,7 @@ pub mod synthetic;
 /// Foot trajectories in the odom frame from joint states and base poses.
 pub mod trajectory;
 
+mod chunks;
 mod error;
 mod window;
 

@@ -29,7 +29,8 @@
 //!
 //! The small-window extrema come from a streaming van Herk / Gil-Werman pass, each block mean
 //! from numpy's pairwise summation (so it equals the authors' `np.mean` bit for bit): O(N) time,
-//! O(window) scratch memory.
+//! O(window) scratch memory. Long trajectories are scanned in parallel runs of window starts
+//! that begin on big-window boundaries, concatenated in order: the same list as the serial loop.
 
 use serde::{Deserialize, Serialize};
 
@@ -112,19 +113,16 @@ pub fn detect_footholds_reference_into(
     config: &ReferenceFootholdConfig,
     out: &mut Vec<Foothold>,
 ) -> Result<()> {
-    out.clear();
     let (points, stamps, leg) = (
         trajectory.points_odom(),
         trajectory.stamps(),
         trajectory.leg(),
     );
-    scan_reference(trajectory, config, |s| {
-        out.push(Foothold {
-            leg,
-            index: s,
-            stamp: stamps[s],
-            position_odom: points[s],
-        })
+    scan_reference(trajectory, config, out, |s| Foothold {
+        leg,
+        index: s,
+        stamp: stamps[s],
+        position_odom: points[s],
     })
 }
 
@@ -139,16 +137,19 @@ pub fn reference_foothold_indices_into(
     config: &ReferenceFootholdConfig,
     out: &mut Vec<usize>,
 ) -> Result<()> {
-    out.clear();
-    scan_reference(trajectory, config, |s| out.push(s))
+    scan_reference(trajectory, config, out, |s| s)
 }
 
-/// The reference loop; calls `emit(s)` for every contact in output order.
-fn scan_reference(
+/// The reference loop: `out` (cleared first) receives `make(s)` for every contact in output
+/// order. Long trajectories are scanned in parallel runs of window starts that begin on
+/// big-window boundaries ([`crate::chunks`]).
+fn scan_reference<T: Send>(
     trajectory: &FootTrajectory,
     config: &ReferenceFootholdConfig,
-    mut emit: impl FnMut(usize),
+    out: &mut Vec<T>,
+    make: impl Fn(usize) -> T + Sync,
 ) -> Result<()> {
+    out.clear();
     config.validate()?;
     let n = trajectory.len();
     let (big, small) = (config.big_window_samples, config.small_window_samples);
@@ -162,17 +163,42 @@ fn scan_reference(
     let Some(last_start) = n.checked_sub(small + 2) else {
         return Ok(());
     };
-    let points = trajectory.points_odom();
+    let runs = crate::chunks::runs(last_start + 1, big);
+    crate::chunks::scan_runs(&runs, out, |run, part| {
+        scan_reference_run(trajectory.points_odom(), config, run, |s| {
+            part.push(make(s))
+        });
+        Ok(())
+    })
+}
+
+/// The reference loop over the window starts `run` (beginning at 0 or on a big-window boundary
+/// `B·k`; ending at most one past the last valid start); calls `emit(s)` per contact in order.
+fn scan_reference_run(
+    points: &[[f64; 3]],
+    config: &ReferenceFootholdConfig,
+    run: std::ops::Range<usize>,
+    mut emit: impl FnMut(usize),
+) {
+    let n = points.len();
+    let (big, small) = (config.big_window_samples, config.small_window_samples);
+    debug_assert!(run.start.is_multiple_of(big) && run.end + small < n);
+    if run.is_empty() {
+        return;
+    }
     let threshold = config.range_threshold_m;
     let block_mean = |k: usize| -> Option<f64> {
         let first = big * k;
         (first + big < n - 1).then(|| numpy_mean_z(&points[first..first + big]))
     };
-    // Reference of big window k = s / big (block 0's exists because n ≥ big + 2).
-    let mut reference = block_mean(0).unwrap_or(f64::NAN);
-    // Counts down to the next big-window boundary s = big·k, k ≥ 1 (avoids a division per s).
-    let mut next_boundary_in = big;
-    let mut windows = FixedWindowExtrema::over_z(points, small, last_start);
+    // State at s = run.start. From 0: block 0's reference (it exists because n ≥ B + 2), next
+    // boundary B samples ahead. From B·k (k ≥ 1): block k − 1's reference, which exists because
+    // B·k is a valid start (B·k < N − 1), and the boundary is this sample.
+    let (mut reference, mut next_boundary_in) = match run.start / big {
+        0 => (block_mean(0).unwrap_or(f64::NAN), big),
+        k => (block_mean(k - 1).unwrap_or(f64::NAN), 0),
+    };
+    let mut windows = FixedWindowExtrema::over_z(points, small, run.start, run.end - 1);
     while let Some((first, mins, maxs)) = windows.next_chunk() {
         for (j, (&min, &max)) in mins.iter().zip(maxs).enumerate() {
             let s = first + j;
@@ -191,7 +217,6 @@ fn scan_reference(
             }
         }
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -283,6 +308,37 @@ mod tests {
                 .collect();
             assert_eq!(fast, brute_force(&z, &cfg), "big {big} small {small}");
         }
+    }
+
+    #[test]
+    fn parallel_runs_equal_the_reference_loop() {
+        // 210 s at 400 Hz = 84 000 samples: three runs of 33 000 window starts (32 768 rounded up
+        // to a multiple of B = 500), so two run starts fall on block boundaries.
+        let trot = synthetic_trot(&SyntheticTrotConfig {
+            duration_s: 210.0,
+            noise_m: 0.002,
+            ..Default::default()
+        })
+        .unwrap();
+        let cfg = ReferenceFootholdConfig::default();
+        let traj = trot.feet.foot(Leg::LF);
+        let starts = traj.len() - cfg.small_window_samples - 1;
+        let runs = crate::chunks::runs(starts, cfg.big_window_samples);
+        assert!(runs.len() >= 3, "{runs:?}");
+        let z: Vec<f64> = traj.points_odom().iter().map(|p| p[2]).collect();
+        let slow = brute_force(&z, &cfg);
+        let mut fast = Vec::new();
+        reference_foothold_indices_into(traj, &cfg, &mut fast).unwrap();
+        assert_eq!(fast, slow);
+        // The loop's duplicates (boundary samples tested with two references) survive the
+        // split, and some stance phases cross a run start.
+        let dups = |v: &[usize]| v.windows(2).filter(|w| w[0] == w[1]).count();
+        assert!(dups(&slow) > 0 && dups(&fast) == dups(&slow));
+        let crossing = runs[1..]
+            .iter()
+            .filter(|r| fast.contains(&(r.start - 1)) && fast.contains(&r.start))
+            .count();
+        assert!(crossing >= 1, "{runs:?}");
     }
 
     #[test]

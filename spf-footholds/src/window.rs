@@ -18,15 +18,20 @@ pub(crate) struct FixedWindowExtrema<'a> {
 }
 
 impl<'a> FixedWindowExtrema<'a> {
-    /// Windows over the z coordinates of `points`. Requires `width ≥ 1` and
-    /// `last_start + width ≤ points.len()`.
-    pub(crate) fn over_z(points: &'a [[f64; 3]], width: usize, last_start: usize) -> Self {
+    /// Windows over the z coordinates of `points` starting at `first ..= last_start` (none when
+    /// `first > last_start`). Requires `width ≥ 1` and `last_start + width ≤ points.len()`.
+    pub(crate) fn over_z(
+        points: &'a [[f64; 3]],
+        width: usize,
+        first: usize,
+        last_start: usize,
+    ) -> Self {
         debug_assert!(width >= 1 && last_start + width <= points.len());
         Self {
             points,
             width,
             last_start,
-            block: 0,
+            block: first,
             suffix_min: vec![0.0; width],
             suffix_max: vec![0.0; width],
             mins: vec![0.0; width],
@@ -152,6 +157,29 @@ pub(crate) struct SlidingExtrema {
 }
 
 impl SlidingExtrema {
+    /// An empty window whose first sample will be `i`.
+    pub(crate) fn starting_at(i: usize) -> Self {
+        Self {
+            start: i,
+            end: i,
+            ..Self::default()
+        }
+    }
+
+    /// One past the newest sample.
+    #[inline]
+    pub(crate) fn end(&self) -> usize {
+        self.end
+    }
+
+    /// Empties the window (keeping its memory); its next sample will be `i`.
+    pub(crate) fn restart_at(&mut self, i: usize) {
+        self.back.clear();
+        self.front.clear();
+        self.start = i;
+        self.end = i;
+    }
+
     /// Adds sample `i` with value `v`; `i` must be the next index (`end` of the window).
     #[inline]
     pub(crate) fn push(&mut self, i: usize, v: f64) {
@@ -212,12 +240,15 @@ mod tests {
             .map(|i| [0.0, 0.0, ((i * 37 % 23) as f64).sin()])
             .collect();
         for width in [1, 2, 5, 40, 96, 97] {
-            for last_start in [0, 1, points.len() / 2, points.len() - width] {
+            for (first, last_start) in [0, 1, points.len() / 2, points.len() - width]
+                .into_iter()
+                .flat_map(|last| [(0, last), (last / 3, last), (last + 1, last)])
+            {
                 if last_start + width > points.len() {
                     continue;
                 }
                 let mut seen = Vec::new();
-                let mut ext = FixedWindowExtrema::over_z(&points, width, last_start);
+                let mut ext = FixedWindowExtrema::over_z(&points, width, first, last_start);
                 while let Some((first, mins, maxs)) = ext.next_chunk() {
                     for j in 0..mins.len() {
                         let w: Vec<f64> = points[first + j..first + j + width]
@@ -229,7 +260,11 @@ mod tests {
                         seen.push(first + j);
                     }
                 }
-                assert_eq!(seen, (0..=last_start).collect::<Vec<_>>(), "width {width}");
+                assert_eq!(
+                    seen,
+                    (first..=last_start).collect::<Vec<_>>(),
+                    "width {width}"
+                );
             }
         }
     }
