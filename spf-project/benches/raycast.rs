@@ -5,7 +5,10 @@
 //!
 //! On a shared machine wall-clock times swing with the load; `SPF_CPU_TIME=1 cargo bench -p
 //! spf-project --bench raycast` instead prints the CPU time per image on one rayon thread
-//! (from `/proc/thread-self/stat`, 10 ms ticks, averaged over 10–40 images) and exits.
+//! (from `/proc/thread-self/stat`, 10 ms ticks, averaged over 10–40 images) and exits;
+//! `SPF_CPU_TIME=dda` (or `parry`, `rays`) times that one alone, `SPF_CPU_TIME_IMAGES=N` over
+//! N images (e.g. 1 under `valgrind --tool=cachegrind`, whose instruction counts do not depend
+//! on the machine's load).
 
 mod common;
 
@@ -124,8 +127,16 @@ fn bench(c: &mut Criterion) {
             .build()
             .unwrap();
         pool.install(|| {
+            // SPF_CPU_TIME=dda (or parry, rays) times that one only.
+            let only = std::env::var("SPF_CPU_TIME").unwrap_or_default();
             for (name, which) in [("dda", 0), ("parry", 1), ("rays", 2)] {
-                let n = if which == 1 { 10 } else { 40 };
+                if ["dda", "parry", "rays"].contains(&only.as_str()) && only != name {
+                    continue;
+                }
+                let n = std::env::var("SPF_CPU_TIME_IMAGES")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(if which == 1 { 10 } else { 40 });
                 let t0 = cpu();
                 for _ in 0..n {
                     match which {

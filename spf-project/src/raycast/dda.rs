@@ -229,6 +229,8 @@ fn traverse<R>(
         }
     };
     let (sx, sy) = (step(ray.d[0]), step(ray.d[1]));
+    // Ray parameter where the walk leaves cell index `i` along axis `k` (step `s`); computed
+    // from the index, not accumulated, so every boundary is exact to one rounding.
     let boundary = |i: isize, s: isize, k: usize| -> f64 {
         match s {
             1 => ((i + 1) as f64 * cell - ray.o[k]) * inv[k],
@@ -236,10 +238,9 @@ fn traverse<R>(
             _ => f64::INFINITY,
         }
     };
+    let (mut next_x, mut next_y) = (boundary(ix, sx, 0), boundary(iy, sy, 1));
     let mut t = t0;
     loop {
-        let next_x = boundary(ix, sx, 0);
-        let next_y = boundary(iy, sy, 1);
         let t_exit = max(min(min(next_x, next_y), t1), t);
         if let Some(r) = visit(ix, iy, t, t_exit) {
             return Some(r);
@@ -247,16 +248,19 @@ fn traverse<R>(
         if t_exit >= t1 {
             return None;
         }
+        // Only the crossed axis's boundary moves.
         if next_x <= next_y {
             ix += sx;
             if ix < lo[0] || ix >= hi[0] {
                 return None;
             }
+            next_x = boundary(ix, sx, 0);
         } else {
             iy += sy;
             if iy < lo[1] || iy >= hi[1] {
                 return None;
             }
+            next_y = boundary(iy, sy, 1);
         }
         t = t_exit;
     }
