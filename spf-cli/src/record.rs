@@ -8,9 +8,9 @@
 //! | `/joint_states` | `sensor_msgs/JointState` | 400 Hz | 12 joints (`LF_HAA` … `RH_KFE`), IK angles + encoder noise |
 //! | `/tf` | `tf2_msgs/TFMessage` | 200 Hz | `odom → base` (with odometry drift when configured), `base → LF_FOOT`, `RF_FOOT`, `LH_FOOT`, `RH_FOOT` (foot-sphere centres) |
 //! | `/tf_static` | `tf2_msgs/TFMessage` | once | `base → camera_optical`, `base → lidar` |
-//! | `/camera/image/compressed` | `sensor_msgs/CompressedImage` | camera rate | JPEG of the rendered fisheye image |
+//! | `/camera/image/compressed` | `sensor_msgs/CompressedImage` | camera rate | JPEG (4:2:0, quality 80 as ROS `compressed_image_transport`'s default) of the rendered fisheye image |
 //! | `/camera/camera_info` | `sensor_msgs/CameraInfo` | camera rate | `equidistant` model |
-//! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z (quantised to 2⁻⁹ m) intensity (integer), NaN = no return |
+//! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z (quantised to 2⁻⁷ m) intensity (integer), NaN = no return |
 //! | `/gt/support` | `grid_map_msgs/GridMap` | once | layers `elevation`, `rigid`, `vegetation_height` around the path |
 //! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻⁸ m |
 //! | `/gt/class` | `sensor_msgs/Image` mono8 | camera rate | 0 rigid obstacle, 1 support surface, 255 none |
@@ -74,7 +74,8 @@ pub struct RecordConfig {
     pub tf_rate_hz: f64,
     /// Encoder noise (standard deviation), rad.
     pub encoder_noise_rad: f64,
-    /// JPEG quality of the camera images (1..=100).
+    /// JPEG quality of the camera images (1..=100). Default 80, `compressed_image_transport`'s
+    /// default, so the images carry the compression a ROS recording has.
     pub jpeg_quality: u8,
     /// Resolution of the `/gt/support` map, metres (≤ 0.05 as the issue asks).
     pub gt_resolution_m: f64,
@@ -96,7 +97,7 @@ impl Default for RecordConfig {
             joint_rate_hz: 400.0,
             tf_rate_hz: 200.0,
             encoder_noise_rad: 2e-4,
-            jpeg_quality: 85,
+            jpeg_quality: 80,
             gt_resolution_m: 0.05,
             gt_margin_m: 8.0,
             drift: DriftConfig::default(),
@@ -152,8 +153,10 @@ fn quantise(v: f32, bits: i32) -> f32 {
 
 /// Ground-truth range: 2⁻⁸ m steps (≤ 2 mm error, an order below the label errors measured).
 const GT_RANGE_BITS: i32 = 8;
-/// LiDAR coordinates: 2⁻⁹ m steps (≤ 1 mm error, far below the sensor's ≈ 2 cm noise).
-const LIDAR_BITS: i32 = 9;
+/// LiDAR coordinates: 2⁻⁷ m steps (≤ 3.9 mm error, 2.3 mm RMS: it adds 0.1 mm in quadrature to
+/// the sensor's ≈ 2 cm noise; the RS-Bpearl itself reports ranges in 5 mm units). At 2⁻⁹ the
+/// clouds were 20 % larger (2.9 against 2.3 MB per recorded second on meadow).
+const LIDAR_BITS: i32 = 7;
 
 /// Record `sim` for `cfg.seconds` into `out`. `progress` is called with the fraction done.
 ///

@@ -436,22 +436,36 @@ impl CompressedImageMsg {
             }
         };
         let mut data = Vec::new();
-        let (format, res) = match jpeg_quality {
-            Some(q) => (
-                "jpeg",
-                ::image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, q.clamp(1, 100))
-                    .encode(&img.data, img.width, img.height, color),
-            ),
+        let format = match jpeg_quality {
+            Some(q) => {
+                let side = |name: &'static str, v: u32| {
+                    u16::try_from(v)
+                        .map_err(|_| FieldError::new(name, format!("{v} px: JPEG holds ≤ 65 535")))
+                };
+                let (w, h) = (side("width", img.width)?, side("height", img.height)?);
+                let mut enc = jpeg_encoder::Encoder::new(&mut data, q.clamp(1, 100));
+                // 4:2:0 with box-averaged chroma (libjpeg's default, as ROS image_transport
+                // writes). Standard Huffman tables: jpeg-encoder 0.7's optimised tables decode
+                // correctly with libjpeg (Pillow) but not with zune-jpeg 0.5 (image 0.25's
+                // decoder, which our reader uses): mean error 107 grey levels on the test below.
+                enc.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+                enc.set_chroma_subsampling_method(jpeg_encoder::ChromaSubsamplingMethod::Average);
+                let color = match img.channels {
+                    3 => jpeg_encoder::ColorType::Rgb,
+                    _ => jpeg_encoder::ColorType::Luma,
+                };
+                enc.encode(&img.data, w, h, color)
+                    .map_err(|e| FieldError::new("data", format!("cannot encode jpeg: {e}")))?;
+                "jpeg"
+            }
             None => {
                 use ::image::ImageEncoder;
-                (
-                    "png",
-                    ::image::codecs::png::PngEncoder::new(&mut data)
-                        .write_image(&img.data, img.width, img.height, color),
-                )
+                ::image::codecs::png::PngEncoder::new(&mut data)
+                    .write_image(&img.data, img.width, img.height, color)
+                    .map_err(|e| FieldError::new("data", format!("cannot encode png: {e}")))?;
+                "png"
             }
         };
-        res.map_err(|e| FieldError::new("data", format!("cannot encode {format}: {e}")))?;
         Ok(CompressedImageMsg {
             stamp: img.stamp,
             frame_id: img.frame_id.clone(),
@@ -581,5 +595,61 @@ mod tests {
             ..c
         };
         assert_eq!(garbage.decode().unwrap_err().field, "data");
+    }
+
+    #[test]
+    fn jpeg_is_4_2_0_and_round_trips_within_its_loss() {
+        // A smooth 64×48 gradient (odd sizes exercise the partial chroma blocks).
+        let (w, h) = (64u32, 48u32);
+        let data: Vec<u8> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = (i % w, i / w);
+                [(4 * x) as u8, (5 * y) as u8, (2 * (x + y)) as u8]
+            })
+            .collect();
+        let img = ImageU8 {
+            stamp: Stamp(7),
+            frame_id: "cam".into(),
+            width: w,
+            height: h,
+            channels: 3,
+            data,
+        };
+        let c = CompressedImageMsg::encode(&img, Some(85)).unwrap();
+        assert_eq!(c.format, "jpeg");
+        // SOF0 component table: Y sampled 2×2 (0x22), Cb and Cr 1×1 (0x11) = 4:2:0.
+        let sof = c
+            .data
+            .windows(2)
+            .position(|m| m == [0xFF, 0xC0])
+            .expect("baseline SOF0");
+        let comps = &c.data[sof + 10..sof + 19];
+        assert_eq!([comps[1], comps[4], comps[7]], [0x22, 0x11, 0x11]);
+        let DecodedImage::Rgb8(back) = c.decode().unwrap() else {
+            panic!()
+        };
+        assert_eq!((back.width, back.height), (w, h));
+        let mean_abs = back
+            .data
+            .iter()
+            .zip(&img.data)
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).abs())
+            .sum::<f64>()
+            / img.data.len() as f64;
+        // Quality 85 on a smooth gradient: a few grey levels of error at most.
+        assert!(mean_abs < 3.0, "mean |error| {mean_abs}");
+        let wide = ImageU8 {
+            width: 70_000,
+            height: 1,
+            channels: 1,
+            data: vec![0; 70_000],
+            ..img
+        };
+        assert_eq!(
+            CompressedImageMsg::encode(&wide, Some(85))
+                .unwrap_err()
+                .field,
+            "width"
+        );
     }
 }
