@@ -293,12 +293,13 @@ fn scan_paper_run(
         if t - half < t_first || t + half > t_last {
             continue;
         }
-        let count = (next - lo) as f64;
+        // Window counts fit i64; `i64 as f64` is one instruction, `usize as f64` several.
+        let count = (next - lo) as i64 as f64;
         // mean_S ≤ mean_B, multiplied out (both counts are positive).
         let mean_ok = if centred {
             big_lo = first_at_or_after(stamps, big_lo, t - half_big);
             big_next = first_at_or_after(stamps, big_next, t + half_big + 1);
-            sum(lo, next) * (big_next - big_lo) as f64 <= sum(big_lo, big_next) * count
+            sum(lo, next) * (big_next - big_lo) as i64 as f64 <= sum(big_lo, big_next) * count
         } else {
             while i >= blocks[block].0 {
                 block += 1;
