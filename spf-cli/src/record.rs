@@ -155,7 +155,7 @@ fn quantise(v: f32, bits: i32) -> f32 {
 const GT_RANGE_BITS: i32 = 8;
 /// LiDAR coordinates: 2⁻⁷ m steps (≤ 3.9 mm error, 2.3 mm RMS: it adds 0.1 mm in quadrature to
 /// the sensor's ≈ 2 cm noise; the RS-Bpearl itself reports ranges in 5 mm units). At 2⁻⁹ the
-/// clouds were 20 % larger (2.9 against 2.3 MB per recorded second on meadow).
+/// clouds were 25 % larger (2.86 against 2.28 MB per recorded second on meadow, zstd 6).
 const LIDAR_BITS: i32 = 7;
 
 /// Record `sim` for `cfg.seconds` into `out`. `progress` is called with the fraction done.
