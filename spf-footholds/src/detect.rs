@@ -465,6 +465,17 @@ mod tests {
         assert!(total > 1000, "the comparison must not be vacuous: {total}");
     }
 
+    /// `traj` with the samples `gap` dropped (a hole in the stamps).
+    fn without(traj: &FootTrajectory, gap: std::ops::Range<usize>) -> FootTrajectory {
+        let keep: Vec<usize> = (0..traj.len()).filter(|i| !gap.contains(i)).collect();
+        FootTrajectory::new(
+            traj.leg(),
+            keep.iter().map(|&i| traj.stamps()[i]).collect(),
+            keep.iter().map(|&i| traj.points_odom()[i]).collect(),
+        )
+        .unwrap()
+    }
+
     /// The centred paper rule by binary search and direct sums per sample, O(N·W): for long
     /// trajectories, where [`brute_force`] (O(N²)) is too slow.
     fn windowed_brute_force(traj: &FootTrajectory, cfg: &FootholdConfig) -> Vec<usize> {
@@ -499,16 +510,7 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let traj = trot.feet.foot(Leg::RF);
-        let keep: Vec<usize> = (0..traj.len())
-            .filter(|&i| !(32_700..32_900).contains(&i))
-            .collect();
-        let gapped = FootTrajectory::new(
-            Leg::RF,
-            keep.iter().map(|&i| traj.stamps()[i]).collect(),
-            keep.iter().map(|&i| traj.points_odom()[i]).collect(),
-        )
-        .unwrap();
+        let gapped = without(trot.feet.foot(Leg::RF), 32_700..32_900);
         assert!(crate::chunks::runs(gapped.len(), 1).len() >= 3);
         let cfg = FootholdConfig::default();
         let slow = windowed_brute_force(&gapped, &cfg);
@@ -539,16 +541,7 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let traj = trot.feet.foot(Leg::LH);
-        let keep: Vec<usize> = (0..traj.len())
-            .filter(|&i| !(400..560).contains(&i))
-            .collect();
-        let gapped = FootTrajectory::new(
-            Leg::LH,
-            keep.iter().map(|&i| traj.stamps()[i]).collect(),
-            keep.iter().map(|&i| traj.points_odom()[i]).collect(),
-        )
-        .unwrap();
+        let gapped = without(trot.feet.foot(Leg::LH), 400..560);
         let cfg = FootholdConfig {
             big_window_s: 0.3,
             ..Default::default()
