@@ -1,10 +1,11 @@
 //! Splitting one foot's scan into runs of samples that rayon scans in parallel.
 //!
-//! Both detectors are streaming scans whose state at a sample (window pointers, running sums,
-//! the current reference) can be rebuilt exactly from the trajectory alone. A run therefore
-//! starts from a freshly built state at its first sample and emits what the serial scan would
-//! emit over the same samples; runs are concatenated in order, so the output is the serial
-//! output, element for element.
+//! Both detectors are streaming scans whose state at a sample (window pointers, the current
+//! reference) can be rebuilt from the trajectory alone, so a run starts from a freshly built
+//! state at its first sample, and the runs' outputs are concatenated in order. The reference
+//! mode's output is then the serial loop's, element for element. The paper rule sums its windows
+//! from a prefix sum per run; the runs are fixed by the trajectory (not by the thread count), so
+//! the output is the same on any machine, and the tests check it against brute force.
 
 use std::ops::Range;
 
