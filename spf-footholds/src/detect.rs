@@ -30,10 +30,11 @@
 //!   and `r_S = max − min` the height range over `W_S`.
 //!
 //! Windows are durations, so the result does not depend on the joint-state rate, and irregular
-//! stamps or dropped samples are handled. Cost: O(N) per foot (running sums for `mean_S` and the
-//! centred `mean_B`, one pairwise sum per block for block `mean_B`, a two-stack sliding-extrema
-//! queue for the range). Long trajectories are scanned in parallel runs of samples whose output
-//! is concatenated: the result equals the serial scan's, bit for bit.
+//! stamps or dropped samples are handled. Cost: O(N) per foot (one prefix sum of the heights for
+//! `mean_S` and the centred `mean_B`, one pairwise sum per block for block `mean_B`, a two-stack
+//! sliding-extrema queue for the range, fed only where the mean test passes). Long trajectories
+//! are scanned in parallel runs of samples fixed by the trajectory, not by the thread count
+//! ([`crate::chunks`]), so the output is the same on any machine.
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
