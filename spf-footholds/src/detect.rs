@@ -34,7 +34,7 @@
 //! `mean_S` and the centred `mean_B`, one pairwise sum per block for block `mean_B`, a two-stack
 //! sliding-extrema queue for the range, fed only where the mean test passes). Long trajectories
 //! are scanned in parallel runs of samples fixed by the trajectory, not by the thread count
-//! ([`crate::chunks`]), so the output is the same on any machine.
+//! (`chunks.rs`), so the output is the same on any machine.
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
