@@ -1,12 +1,12 @@
-//! One 540×720 equidistant label image ray-cast against a 20 m × 20 m map at 0.1 m: the
-//! dedicated DDA (with and without the per-camera ray table and surface preparation) and the
-//! peer, parry3d 0.31's `HeightField::cast_local_ray`, on the same rays (rayon over rows for
-//! both). Run: `cargo bench -p spf-project --bench raycast`.
+//! One 540×720 equidistant label image ray-cast against a 20 m × 20 m map at 0.1 m: the default
+//! rasteriser (with and without the per-camera ray table and surface preparation), the per-ray
+//! DDA, and the peer, parry3d 0.31's `HeightField::cast_local_ray`, on the same rays (rayon
+//! over rows). Run: `cargo bench -p spf-project --bench raycast`.
 //!
 //! On a shared machine wall-clock times swing with the load; `SPF_CPU_TIME=1 cargo bench -p
 //! spf-project --bench raycast` instead prints the CPU time per image on one rayon thread
 //! (from `/proc/thread-self/stat`, 10 ms ticks, averaged over 10–40 images) and exits;
-//! `SPF_CPU_TIME=dda` (or `parry`, `rays`) times that one alone, `SPF_CPU_TIME_IMAGES=N` over
+//! `SPF_CPU_TIME=raster` (or `dda`, `parry`, `rays`) times that one alone, `SPF_CPU_TIME_IMAGES=N` over
 //! N images (e.g. 1 under `valgrind --tool=cachegrind`, whose instruction counts do not depend
 //! on the machine's load).
 
@@ -20,7 +20,7 @@ use parry3d::shape::HeightField;
 use parry3d::utils::Array2;
 use rayon::prelude::*;
 use spf_project::{
-    PixelRays, RaycastConfig, SupportSurface, raycast_support, raycast_support_with,
+    PixelRays, RaycastConfig, RaycastMethod, SupportSurface, raycast_support, raycast_support_with,
 };
 use spf_types::{GridMap, Isometry};
 
@@ -87,12 +87,28 @@ fn bench(c: &mut Criterion) {
     let map = common::terrain();
     let pose = common::world_from_cam(&map);
     let config = RaycastConfig::default();
+    let dda = RaycastConfig {
+        method: RaycastMethod::Dda,
+        ..RaycastConfig::default()
+    };
     let rays = PixelRays::new(&camera);
     let surface = SupportSurface::from_grid_map(&map, "elevation", "variance").expect("surface");
     let (hf, centre) = parry_field(&map);
 
     // Agreement on this image (printed once).
     let ours = raycast_support_with(&surface, &pose, &rays, &config).expect("label");
+    let walked = raycast_support_with(&surface, &pose, &rays, &dda).expect("label");
+    let worst_dda = ours
+        .range_m
+        .data
+        .iter()
+        .zip(&walked.range_m.data)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!(
+        "raster vs dda: same outcome counts: {}, max |Δrange| = {worst_dda:.2e} m",
+        ours.report == walked.report
+    );
     let theirs = parry_image(&hf, centre, &rays, &pose, config.max_range_m);
     let (mut both, mut differ, mut worst) = (0usize, 0usize, 0.0f32);
     for (&a, &b) in ours.range_m.data.iter().zip(&theirs) {
@@ -129,8 +145,9 @@ fn bench(c: &mut Criterion) {
         pool.install(|| {
             // SPF_CPU_TIME=dda (or parry, rays) times that one only.
             let only = std::env::var("SPF_CPU_TIME").unwrap_or_default();
-            for (name, which) in [("dda", 0), ("parry", 1), ("rays", 2)] {
-                if ["dda", "parry", "rays"].contains(&only.as_str()) && only != name {
+            let names = ["raster", "dda", "parry", "rays"];
+            for (name, which) in [("raster", 3), ("dda", 0), ("parry", 1), ("rays", 2)] {
+                if names.contains(&only.as_str()) && only != name {
                     continue;
                 }
                 let n = std::env::var("SPF_CPU_TIME_IMAGES")
@@ -141,6 +158,11 @@ fn bench(c: &mut Criterion) {
                 for _ in 0..n {
                     match which {
                         0 => {
+                            std::hint::black_box(
+                                raycast_support_with(&surface, &pose, &rays, &dda).unwrap(),
+                            );
+                        }
+                        3 => {
                             std::hint::black_box(
                                 raycast_support_with(&surface, &pose, &rays, &config).unwrap(),
                             );
@@ -171,11 +193,14 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("raycast_540x720_equidistant_20m_map");
     group.throughput(Throughput::Elements(pixels));
     group.sample_size(20);
-    group.bench_function("dda_prepared_rays_and_surface", |b| {
+    group.bench_function("raster_prepared_rays_and_surface", |b| {
         b.iter(|| raycast_support_with(&surface, &pose, &rays, &config).expect("label"))
     });
-    group.bench_function("dda_from_scratch", |b| {
+    group.bench_function("raster_from_scratch", |b| {
         b.iter(|| raycast_support(&map, &pose, &camera, &config).expect("label"))
+    });
+    group.bench_function("dda_prepared_rays_and_surface", |b| {
+        b.iter(|| raycast_support_with(&surface, &pose, &rays, &dda).expect("label"))
     });
     group.bench_function("parry3d_heightfield", |b| {
         b.iter(|| parry_image(&hf, centre, &rays, &pose, config.max_range_m))

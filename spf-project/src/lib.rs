@@ -85,6 +85,7 @@ pub use range_image::{ProjectionReport, RangeImageConfig, range_image_from_cloud
 pub use raycast::dda::RayHit;
 pub use raycast::surface::SupportSurface;
 pub use raycast::{
-    RaycastConfig, RaycastReport, SupportLabel, raycast_support, raycast_support_with,
+    RaycastConfig, RaycastMethod, RaycastReport, SupportLabel, raycast_support,
+    raycast_support_with,
 };
 pub use rays::PixelRays;

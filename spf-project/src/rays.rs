@@ -1,15 +1,22 @@
 //! Per-pixel unit rays of a camera, computed once (undistortion is the expensive part of ray
 //! casting and back-projection, and it does not change between frames).
 
+use std::sync::OnceLock;
+
 use rayon::prelude::*;
 
 use crate::camera::{Camera, CameraModel};
+use crate::raycast::raster::RayBins;
 
 /// Unit rays in the camera optical frame through every pixel centre, row-major.
 ///
 /// Pixels whose ray the model cannot give (outside a fisheye's image circle, undistortion not
 /// converged) hold `None`.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// The first label image cast through these rays also sorts them into the ray-space bins of
+/// the rasteriser ([`crate::raycast::raster`]); that table is kept with the rays, so do not
+/// change `rays_cam` after casting (build a new `PixelRays` instead).
+#[derive(Debug, Clone)]
 pub struct PixelRays {
     /// Width, px.
     pub width: u32,
@@ -18,6 +25,14 @@ pub struct PixelRays {
     /// `height * width` rays, row-major; `rays_cam[row * width + col]` goes through
     /// `(u, v) = (col, row)`.
     pub rays_cam: Vec<Option<[f64; 3]>>,
+    /// Ray-space bins of the rasteriser, built on first use.
+    bins: OnceLock<RayBins>,
+}
+
+impl PartialEq for PixelRays {
+    fn eq(&self, other: &Self) -> bool {
+        self.width == other.width && self.height == other.height && self.rays_cam == other.rays_cam
+    }
 }
 
 impl PixelRays {
@@ -37,7 +52,13 @@ impl PixelRays {
             width,
             height,
             rays_cam,
+            bins: OnceLock::new(),
         }
+    }
+
+    /// The rays sorted into ray-space bins (built on the first call).
+    pub(crate) fn bins(&self) -> &RayBins {
+        self.bins.get_or_init(|| RayBins::new(&self.rays_cam))
     }
 
     /// Ray through pixel `(row, col)`, if any.

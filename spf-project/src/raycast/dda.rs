@@ -7,7 +7,7 @@ use super::surface::{BLOCK_QUADS, SupportSurface};
 
 /// Padding of the height slab a ray is clipped to, m: a ray meeting a flat map exactly at its
 /// height must keep a non-empty interval despite rounding.
-const SLAB_PAD_M: f64 = 1e-6;
+pub(crate) const SLAB_PAD_M: f64 = 1e-6;
 /// Padding of the block and quad height-bound tests, m (rounding of the ray height).
 const BOUND_PAD_M: f64 = 1e-9;
 
@@ -131,11 +131,11 @@ impl SupportSurface {
         );
         match outcome {
             Some(QuadOutcome::Hit(t)) => {
-                let clamp = |x: f64, n: usize| ((x + 0.5).floor().max(0.0) as usize).min(n - 1);
+                let (row, col) = CellLocator::new(self, origin_m).cell(dir, t);
                 RayHit::Hit {
                     range_m: t,
-                    row: clamp(o[1] + t * d[1], self.rows),
-                    col: clamp(o[0] + t * d[0], self.cols),
+                    row,
+                    col,
                 }
             }
             Some(QuadOutcome::Unknown(t)) => RayHit::Unknown { range_m: t },
@@ -166,6 +166,45 @@ impl SupportSurface {
         let h = [e[i], e[i + 1], e[i + self.cols], e[i + self.cols + 1]];
         let h = h.map(f64::from);
         intersect_quad(h, ray, qx as f64, qy as f64, ta, tb).map(QuadOutcome::Hit)
+    }
+}
+
+/// Finds the cell that contains a point along a ray from one origin (the nearest cell centre,
+/// clamped to the map); shared by the DDA and the rasteriser, so both make the same choice.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CellLocator {
+    /// Origin in grid units from the centre of cell (0, 0).
+    o: [f64; 2],
+    inv_res: f64,
+    rows: usize,
+    cols: usize,
+}
+
+impl CellLocator {
+    pub(crate) fn new(surface: &SupportSurface, origin_m: [f64; 3]) -> Self {
+        let inv_res = 1.0 / surface.resolution_m;
+        CellLocator {
+            o: [
+                (origin_m[0] - surface.first_centre_xy_m[0]) * inv_res,
+                (origin_m[1] - surface.first_centre_xy_m[1]) * inv_res,
+            ],
+            inv_res,
+            rows: surface.rows,
+            cols: surface.cols,
+        }
+    }
+
+    /// Cell `(row, col)` of the point at `t` along the unit world ray `dir`.
+    #[inline]
+    pub(crate) fn cell(&self, dir: [f64; 3], t: f64) -> (usize, usize) {
+        let d = [dir[0] * self.inv_res, dir[1] * self.inv_res];
+        // `as usize` truncates, which is `floor` for the values ≥ 0 that `max` leaves (and
+        // avoids a libm call); NaN becomes 0.
+        let clamp = |x: f64, n: usize| ((x + 0.5).max(0.0) as usize).min(n - 1);
+        (
+            clamp(self.o[1] + t * d[1], self.rows),
+            clamp(self.o[0] + t * d[0], self.cols),
+        )
     }
 }
 

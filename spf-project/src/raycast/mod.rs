@@ -3,8 +3,11 @@
 //!
 //! - [`surface`](crate::raycast::surface): the height map as a triangulated surface with block height bounds.
 //! - [`dda`](crate::raycast::dda): casting one ray (two-level Amanatides–Woo walk, exact triangle test).
+//! - `raster`: a whole image at once (the surface drawn in ray space, the same exact test per
+//!   candidate pixel); the default, [`RaycastMethod::Raster`].
 
 pub mod dda;
+pub(crate) mod raster;
 pub mod surface;
 
 use rayon::prelude::*;
@@ -14,7 +17,8 @@ use spf_types::{GridMap, Image, ImageF32, ImageU8, Isometry};
 use crate::camera::Camera;
 use crate::rays::PixelRays;
 use crate::{ProjectError, Result};
-use dda::RayHit;
+use dda::{CellLocator, RayHit};
+use raster::Drawn;
 use surface::SupportSurface;
 
 /// Settings of [`raycast_support`].
@@ -35,6 +39,21 @@ pub struct RaycastConfig {
     /// maps of footholds degrade beyond (localisation drift, paper IV-B). Use `f64::INFINITY`
     /// for the reference's unbounded cast.
     pub max_range_m: f64,
+    /// How the image is computed. Both give the same labels up to rounding. Default `raster`.
+    pub method: RaycastMethod,
+}
+
+/// How [`raycast_support_with`] computes an image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RaycastMethod {
+    /// Draw the surface in ray space with an exact test per candidate pixel (cost grows with
+    /// the number of quads in view, not with the ranges); rays more than 80° off the optical
+    /// axis, and images taken within 0.6 mm of the surface, fall back to the DDA.
+    #[default]
+    Raster,
+    /// One grid walk per pixel ([`SupportSurface::cast_ray`]).
+    Dda,
 }
 
 impl Default for RaycastConfig {
@@ -44,6 +63,7 @@ impl Default for RaycastConfig {
             variance_layer: "variance".to_owned(),
             max_variance: 0.03,
             max_range_m: 10.0,
+            method: RaycastMethod::Raster,
         }
     }
 }
@@ -177,6 +197,18 @@ pub fn raycast_support_with(
     let origin = world_from_cam.translation.vector;
     let origin = [origin.x, origin.y, origin.z];
     let tau = config.max_variance;
+    let r_rows = [
+        [r[(0, 0)], r[(0, 1)], r[(0, 2)]],
+        [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
+        [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
+    ];
+    let raster = match config.method {
+        RaycastMethod::Raster => {
+            raster::draw(surface, rays.bins(), origin, r_rows, config.max_range_m)
+        }
+        RaycastMethod::Dda => None,
+    };
+    let cells = CellLocator::new(surface, origin);
     let mut range_m = Image::filled(width, height, 1, 0.0f32);
     let mut variance = Image::filled(width, height, 1, f32::NAN);
     let mut valid = Image::filled(width, height, 1, 0u8);
@@ -186,7 +218,8 @@ pub fn raycast_support_with(
         .zip(variance.data.par_chunks_mut(w))
         .zip(valid.data.par_chunks_mut(w))
         .zip(rays.rays_cam.par_chunks(w))
-        .map(|(((range_row, var_row), valid_row), ray_row)| {
+        .enumerate()
+        .map(|(row, (((range_row, var_row), valid_row), ray_row))| {
             let mut rep = RaycastReport {
                 pixels: w,
                 ..Default::default()
@@ -196,12 +229,27 @@ pub fn raycast_support_with(
                     rep.no_ray += 1;
                     continue;
                 };
-                let dir = [
-                    r[(0, 0)] * d[0] + r[(0, 1)] * d[1] + r[(0, 2)] * d[2],
-                    r[(1, 0)] * d[0] + r[(1, 1)] * d[1] + r[(1, 2)] * d[2],
-                    r[(2, 0)] * d[0] + r[(2, 1)] * d[1] + r[(2, 2)] * d[2],
-                ];
-                match surface.cast_ray(origin, dir, config.max_range_m) {
+                let rotate = |d: [f64; 3]| {
+                    [
+                        r_rows[0][0] * d[0] + r_rows[0][1] * d[1] + r_rows[0][2] * d[2],
+                        r_rows[1][0] * d[0] + r_rows[1][1] * d[1] + r_rows[1][2] * d[2],
+                        r_rows[2][0] * d[0] + r_rows[2][1] * d[1] + r_rows[2][2] * d[2],
+                    ]
+                };
+                let drawn = match &raster {
+                    Some(raster) => raster.get(row * w + col),
+                    None => Drawn::Cast,
+                };
+                let hit = match drawn {
+                    Drawn::Miss => RayHit::Miss,
+                    Drawn::Unknown(range_m) => RayHit::Unknown { range_m },
+                    Drawn::Hit(range_m) => {
+                        let (row, col) = cells.cell(rotate(d), range_m);
+                        RayHit::Hit { range_m, row, col }
+                    }
+                    Drawn::Cast => surface.cast_ray(origin, rotate(d), config.max_range_m),
+                };
+                match hit {
                     RayHit::Hit {
                         range_m,
                         row,

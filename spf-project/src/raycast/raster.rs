@@ -1,0 +1,837 @@
+//! A whole label image at once: the support surface rasterised in ray space, with an exact
+//! ray–triangle test per candidate pixel.
+//!
+//! Casting one ray per pixel walks the grid from the camera out to the hit, so the cost grows
+//! with the range (≈ 900 instructions per ray on a 20 m map). Drawing the surface instead
+//! touches each quad once and each pixel a few times, whatever the range. The output is the
+//! DDA's (`cast_ray`) up to rounding, because nothing is approximated:
+//!
+//! - **Candidates.** The pixel rays are sorted once per camera into square bins of a warped
+//!   pinhole plane ([`RayBins`]): `(W(x/z), W(y/z))` with `W(a) = a / (1 + c|a|)`, `c` chosen
+//!   per camera so that a fisheye's rays spread evenly (`c = 0` is the pinhole plane itself).
+//!   Under the pinhole map a triangle in front of the camera stays a triangle, and `W` is
+//!   monotone per axis, so for every bin row the exact extent of a primitive's projected edges
+//!   within that row gives every bin whose rays can meet it. That holds for any camera model:
+//!   distortion only decides where the rays are, not which bin a ray is in.
+//! - **Test.** A ray `t·d` meets triangle `ABC` inside iff the three triple products
+//!   `(A×B)·d, (B×C)·d, (C×A)·d` have the sign of `(A×B)·C`, at `t = (A×B)·C / (n·d)` with
+//!   `n·d` the sum of the three (camera frame, f64). Unknown quads are boxes spanning the
+//!   height slab of the known surface, as the DDA treats them (it stops where a ray enters an
+//!   unknown quad within that slab); runs of them along a row are merged into one box.
+//! - **Z-buffer.** The nearest candidate per pixel wins; a hit beats an unknown box at equal
+//!   range (the lowest mantissa bit of the stored range says which it is).
+//!
+//! Not rasterised, and cast with the DDA instead: rays within 10° of the image plane
+//! (`d_z < cos 80°`, wide fisheyes' rims), and the whole image when the camera is within
+//! `CLIP_Z_M / cos 80°` (0.6 mm) of the surface, where geometry behind the clip plane that
+//! bounds footprints could be hit.
+
+use rayon::prelude::*;
+
+use super::dda::SLAB_PAD_M;
+use super::surface::{BLOCK_QUADS, SupportSurface};
+
+/// Rays with `d_z` below this (more than 80° off the optical axis) are not binned.
+pub(crate) const MIN_RAY_DZ: f64 = 0.173_648_177_666_930_35;
+/// Footprints are computed for the part of a primitive with `z_cam ≥ CLIP_Z_M`, m. A binned ray
+/// reaches `z_cam < CLIP_Z_M` only within `CLIP_Z_M / MIN_RAY_DZ` of the camera.
+const CLIP_Z_M: f64 = 1e-4;
+/// Ranges below which geometry behind the clip plane could be hit, m.
+const NEAR_M: f64 = CLIP_Z_M / MIN_RAY_DZ;
+/// Rays per bin aimed at (over the bounding box of the warped rays).
+const RAYS_PER_BIN: f64 = 3.0;
+/// Warp parameters tried per camera (the one with the most even bins is kept).
+const WARP_C: [f64; 5] = [0.0, 0.15, 0.3, 0.6, 1.0];
+/// Relative margin of footprints: covers the rounding of projections, warps and clip points,
+/// so that a ray on a footprint's edge is never left out.
+const PAD: f64 = 1e-9;
+/// Bin rows per rayon task of the drawing pass.
+const BAND_BIN_ROWS: usize = 4;
+/// No slot.
+const NONE: u32 = u32::MAX;
+
+#[inline(always)]
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline(always)]
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// `min` without NaN handling (one instruction; the footprint values are never NaN).
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// `max` without NaN handling.
+#[inline(always)]
+fn max(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
+/// `floor` for the bin arithmetic (a libm call on baseline x86-64; this is two instructions).
+#[inline(always)]
+fn floor(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t > v { t - 1.0 } else { t }
+}
+
+/// `v` moved outward by the relative margin.
+#[inline(always)]
+fn pad_down(v: f64) -> f64 {
+    v - PAD * (1.0 + v.abs())
+}
+
+#[inline(always)]
+fn pad_up(v: f64) -> f64 {
+    v + PAD * (1.0 + v.abs())
+}
+
+/// The warp `W(a) = a / (1 + c|a|)` of a pinhole coordinate (monotone for `c ≥ 0`).
+#[inline(always)]
+fn warp(c: f64, a: f64) -> f64 {
+    a / (1.0 + c * a.abs())
+}
+
+/// `W⁻¹(w) = w / (1 − c|w|)`; ±∞ where `c|w| ≥ 1` (beyond every finite `a`).
+#[inline]
+fn unwarp(c: f64, w: f64) -> f64 {
+    let den = 1.0 - c * w.abs();
+    if den <= 0.0 {
+        f64::INFINITY.copysign(w)
+    } else {
+        w / den
+    }
+}
+
+/// Bin layout of warped coordinates.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    c: f64,
+    w0: [f64; 2],
+    bin: f64,
+    inv_bin: f64,
+    nbx: usize,
+    nby: usize,
+}
+
+impl Grid {
+    /// Bins of edge ≈ `RAYS_PER_BIN` rays over the bounding box of `ab` under warp `c`.
+    fn new(c: f64, ab: &[[f64; 2]]) -> Grid {
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for p in ab {
+            for k in 0..2 {
+                let w = warp(c, p[k]);
+                lo[k] = lo[k].min(w);
+                hi[k] = hi[k].max(w);
+            }
+        }
+        let span = [(hi[0] - lo[0]).max(1e-9), (hi[1] - lo[1]).max(1e-9)];
+        let bin = (span[0] * span[1] * RAYS_PER_BIN / ab.len() as f64).sqrt();
+        // At most 4096 bins per axis (a 16 M-pixel camera at the target density).
+        let bin = bin.max(span[0] / 4095.0).max(span[1] / 4095.0);
+        let inv_bin = 1.0 / bin;
+        // floor((w − lo)·inv) is monotone in w, so w ≤ hi never lands past the last bin.
+        let nbx = ((hi[0] - lo[0]) * inv_bin) as usize + 1;
+        let nby = ((hi[1] - lo[1]) * inv_bin) as usize + 1;
+        Grid {
+            c,
+            w0: lo,
+            bin,
+            inv_bin,
+            nbx,
+            nby,
+        }
+    }
+
+    /// Bin of a binned ray's pinhole coordinates.
+    #[inline]
+    fn bin_of(&self, p: [f64; 2]) -> usize {
+        let bx = ((warp(self.c, p[0]) - self.w0[0]) * self.inv_bin) as usize;
+        let by = ((warp(self.c, p[1]) - self.w0[1]) * self.inv_bin) as usize;
+        by * self.nbx + bx.min(self.nbx - 1)
+    }
+
+    /// Inclusive bin range along axis `k` of the pinhole interval `[lo, hi]` (padded), or
+    /// `None` when no bin of that axis meets it.
+    #[inline]
+    fn range(&self, k: usize, lo: f64, hi: f64) -> Option<[u32; 2]> {
+        let n = if k == 0 { self.nbx } else { self.nby } as f64;
+        // Finite bounds (NaN → the widest), so that the warp and `floor` stay defined.
+        let (lo, hi) = (lo.max(-1e300), hi.min(1e300));
+        let cell = |a: f64| floor((warp(self.c, a) - self.w0[k]) * self.inv_bin);
+        let (i0, i1) = (cell(pad_down(lo)), cell(pad_up(hi)));
+        if !(i1 >= 0.0 && i0 < n) {
+            return None;
+        }
+        Some([i0.max(0.0) as u32, i1.min(n - 1.0) as u32])
+    }
+}
+
+/// The pixel rays of one camera sorted into bins of the warped pinhole plane (built once per
+/// camera by [`crate::PixelRays`]).
+#[derive(Debug, Clone)]
+pub(crate) struct RayBins {
+    grid: Grid,
+    /// CSR offsets: the rays of bin `(bx, by)` are at `offsets[i]..offsets[i + 1]`,
+    /// `i = by·nbx + bx`; within a bin, in pixel order.
+    offsets: Vec<u32>,
+    /// Binned unit rays (camera frame), in bin order, by component.
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    zs: Vec<f64>,
+    /// Pinhole `y/z` at the lower edge of each bin row (`nby + 1` values, ±∞ past the warp's
+    /// range).
+    row_b: Vec<f64>,
+    /// Per pixel: its index in the binned rays, or `NONE` (no ray, or a ray that is not binned).
+    slot: Vec<u32>,
+}
+
+impl RayBins {
+    /// Sort `rays_cam` (row-major, `None` = no ray) into bins.
+    pub(crate) fn new(rays_cam: &[Option<[f64; 3]>]) -> Self {
+        let binned: Vec<(u32, [f64; 2])> = rays_cam
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| {
+                let d = (*r)?;
+                (d.iter().all(|v| v.is_finite()) && d[2] >= MIN_RAY_DZ)
+                    .then(|| (i as u32, [d[0] / d[2], d[1] / d[2]]))
+            })
+            .collect();
+        let mut slot = vec![NONE; rays_cam.len()];
+        if binned.is_empty() {
+            return RayBins {
+                grid: Grid::new(0.0, &[[0.0; 2]]),
+                offsets: vec![0, 0],
+                xs: Vec::new(),
+                ys: Vec::new(),
+                zs: Vec::new(),
+                row_b: vec![f64::NEG_INFINITY, f64::INFINITY],
+                slot,
+            };
+        }
+        let ab: Vec<[f64; 2]> = binned.iter().map(|(_, p)| *p).collect();
+        // The warp whose bins are most even: least Σ n² (the rays a bin shows each of its rays).
+        let grid = WARP_C
+            .iter()
+            .map(|&c| {
+                let grid = Grid::new(c, &ab);
+                let mut counts = vec![0u32; grid.nbx * grid.nby];
+                for p in &ab {
+                    counts[grid.bin_of(*p)] += 1;
+                }
+                let cost: f64 = counts.iter().map(|&n| f64::from(n) * f64::from(n)).sum();
+                (cost, grid)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, grid)| grid)
+            .expect("warps tried");
+        let mut offsets = vec![0u32; grid.nbx * grid.nby + 1];
+        for p in &ab {
+            offsets[grid.bin_of(*p) + 1] += 1;
+        }
+        for i in 1..offsets.len() {
+            offsets[i] += offsets[i - 1];
+        }
+        let mut fill = offsets.clone();
+        let n = binned.len();
+        let (mut xs, mut ys, mut zs) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for (pixel, p) in &binned {
+            let b = grid.bin_of(*p);
+            let k = fill[b] as usize;
+            fill[b] += 1;
+            let d = rays_cam[*pixel as usize].expect("binned rays exist");
+            (xs[k], ys[k], zs[k]) = (d[0], d[1], d[2]);
+            slot[*pixel as usize] = k as u32;
+        }
+        let row_b = (0..=grid.nby)
+            .map(|i| unwarp(grid.c, grid.w0[1] + i as f64 * grid.bin))
+            .collect();
+        RayBins {
+            grid,
+            offsets,
+            xs,
+            ys,
+            zs,
+            row_b,
+            slot,
+        }
+    }
+
+    /// Index range of the rays in bins `bx0..=bx1` of row `by`.
+    #[inline]
+    fn slice(&self, by: usize, bx0: usize, bx1: usize) -> (usize, usize) {
+        let row = by * self.grid.nbx;
+        (
+            self.offsets[row + bx0] as usize,
+            self.offsets[row + bx1 + 1] as usize,
+        )
+    }
+
+    /// Bins of row `by` that the polygon edges `edges` over pinhole points `ab` reach: the
+    /// extent of the edges clipped to the row's strip of `y/z`.
+    fn scan_row(&self, ab: &[[f64; 2]], edges: &[[u8; 2]], by: usize) -> Option<[u32; 2]> {
+        let (b_lo, b_hi) = (pad_down(self.row_b[by]), pad_up(self.row_b[by + 1]));
+        let mut a_lo = f64::INFINITY;
+        let mut a_hi = f64::NEG_INFINITY;
+        for &[i, j] in edges {
+            let (p, q) = (ab[i as usize], ab[j as usize]);
+            if (p[1] < b_lo && q[1] < b_lo) || (p[1] > b_hi && q[1] > b_hi) {
+                continue;
+            }
+            let db = q[1] - p[1];
+            let (mut s0, mut s1) = (0.0f64, 1.0f64);
+            if db != 0.0 {
+                let (u, v) = ((b_lo - p[1]) / db, (b_hi - p[1]) / db);
+                s0 = max(s0, min(u, v));
+                s1 = min(s1, max(u, v));
+            }
+            let da = q[0] - p[0];
+            let (a0, a1) = (p[0] + s0 * da, p[0] + s1 * da);
+            a_lo = min(a_lo, min(a0, a1));
+            a_hi = max(a_hi, max(a0, a1));
+        }
+        if a_lo > a_hi {
+            return None;
+        }
+        self.grid.range(0, a_lo, a_hi)
+    }
+}
+
+/// Edges of a quad `[A, B, C, D]` = corners `(u, v) = (0,0), (1,0), (0,1), (1,1)`: the outline
+/// and the diagonal `B–C`.
+const QUAD_EDGES: [[u8; 2]; 5] = [[0, 1], [1, 3], [3, 2], [2, 0], [1, 2]];
+/// Edges of a box with corner `i` at `(i & 1, (i >> 1) & 1, (i >> 2) & 1)`.
+const BOX_EDGES: [[u8; 2]; 12] = [
+    [0, 1],
+    [2, 3],
+    [4, 5],
+    [6, 7],
+    [0, 2],
+    [1, 3],
+    [4, 6],
+    [5, 7],
+    [0, 4],
+    [1, 5],
+    [2, 6],
+    [3, 7],
+];
+
+/// Which bins a primitive may cover.
+#[derive(Debug, Clone, Copy)]
+enum Footprint {
+    /// All of the bins `[x0, x1] × [y0, y1]` (primitives that reach behind the clip plane).
+    Rect([u32; 4]),
+    /// Bin rows `[y0, y1]`, each scanned for the edges of the polygon with pinhole vertices
+    /// `ab` (a footprint of one row takes the bins `cols` of the whole polygon's extent).
+    Scan {
+        rows: [u32; 2],
+        cols: [u32; 2],
+        ab: [[f64; 2]; 8],
+        edges: &'static [[u8; 2]],
+    },
+}
+
+impl Footprint {
+    fn rows(&self) -> [u32; 2] {
+        match self {
+            Footprint::Rect([_, _, y0, y1]) => [*y0, *y1],
+            Footprint::Scan { rows, .. } => *rows,
+        }
+    }
+}
+
+/// What is drawn.
+#[derive(Debug, Clone, Copy)]
+enum Shape {
+    /// The two triangles `ABC` (`u + v ≤ 1`) and `BDC` of a known quad, camera frame. `edge` =
+    /// `A×B, B×C, C×A, B×D, D×C`; `det` = `(A×B)·C, (B×D)·C`; `sign` = their signs (NaN for a
+    /// triangle whose plane contains the camera centre: no ray meets it at one point).
+    Quad {
+        edge: [[f64; 3]; 5],
+        det: [f64; 2],
+        sign: [f64; 2],
+    },
+    /// An unknown box, world frame relative to the camera centre, m.
+    Box { lo: [f64; 3], hi: [f64; 3] },
+}
+
+/// A primitive and its footprint.
+#[derive(Debug, Clone, Copy)]
+struct Prim {
+    footprint: Footprint,
+    shape: Shape,
+}
+
+/// The camera and surface of one image.
+struct Scene<'a> {
+    surface: &'a SupportSurface,
+    bins: &'a RayBins,
+    /// World (map) position of the camera centre, m.
+    origin: [f64; 3],
+    /// `world_from_cam` rotation, row-major.
+    r: [[f64; 3]; 3],
+    max_range_m: f64,
+    /// Height slab of the unknown boxes, m (as the DDA clips rays).
+    slab: [f64; 2],
+}
+
+impl Scene<'_> {
+    /// Camera-frame coordinates of a world point.
+    #[inline]
+    fn to_cam(&self, p: [f64; 3]) -> [f64; 3] {
+        let q = [
+            p[0] - self.origin[0],
+            p[1] - self.origin[1],
+            p[2] - self.origin[2],
+        ];
+        let r = &self.r;
+        [
+            r[0][0] * q[0] + r[1][0] * q[1] + r[2][0] * q[2],
+            r[0][1] * q[0] + r[1][1] * q[1] + r[2][1] * q[2],
+            r[0][2] * q[0] + r[1][2] * q[1] + r[2][2] * q[2],
+        ]
+    }
+
+    /// Distance from the camera centre to the world box `[lo, hi]`, m.
+    fn distance_to_box(&self, lo: [f64; 3], hi: [f64; 3]) -> f64 {
+        (0..3)
+            .map(|k| {
+                let o = self.origin[k];
+                let d = (lo[k] - o).max(o - hi[k]).max(0.0);
+                d * d
+            })
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// Footprint of the convex polytope (or quad) with camera-frame vertices `points` and
+    /// edges `edges`. In front of the clip plane: scanned rows. Otherwise the bins of the part
+    /// in front (its vertices there and the edges' crossings of the plane).
+    fn footprint(&self, points: &[[f64; 3]], edges: &'static [[u8; 2]]) -> Option<Footprint> {
+        let grid = &self.bins.grid;
+        if points.iter().all(|p| p[2] >= CLIP_Z_M) {
+            let mut ab = [[0.0; 2]; 8];
+            let mut lo = [f64::INFINITY; 2];
+            let mut hi = [f64::NEG_INFINITY; 2];
+            for (q, p) in ab.iter_mut().zip(points) {
+                let inv_z = 1.0 / p[2];
+                *q = [p[0] * inv_z, p[1] * inv_z];
+                for k in 0..2 {
+                    lo[k] = min(lo[k], q[k]);
+                    hi[k] = max(hi[k], q[k]);
+                }
+            }
+            return Some(Footprint::Scan {
+                rows: grid.range(1, lo[1], hi[1])?,
+                cols: grid.range(0, lo[0], hi[0])?,
+                ab,
+                edges,
+            });
+        }
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        let mut add = |p: [f64; 3]| {
+            for k in 0..2 {
+                let a = p[k] / p[2];
+                lo[k] = lo[k].min(a);
+                hi[k] = hi[k].max(a);
+            }
+        };
+        for p in points {
+            if p[2] >= CLIP_Z_M {
+                add(*p);
+            }
+        }
+        for &[a, b] in edges {
+            let (pa, pb) = (points[a as usize], points[b as usize]);
+            if (pa[2] >= CLIP_Z_M) != (pb[2] >= CLIP_Z_M) {
+                let s = (CLIP_Z_M - pa[2]) / (pb[2] - pa[2]);
+                add([
+                    pa[0] + s * (pb[0] - pa[0]),
+                    pa[1] + s * (pb[1] - pa[1]),
+                    CLIP_Z_M,
+                ]);
+            }
+        }
+        if lo[0] > hi[0] {
+            return None; // Wholly behind the clip plane.
+        }
+        let [x0, x1] = grid.range(0, lo[0], hi[0])?;
+        let [y0, y1] = grid.range(1, lo[1], hi[1])?;
+        Some(Footprint::Rect([x0, x1, y0, y1]))
+    }
+
+    /// Footprint of the world box `[lo, hi]`: every bin when the camera is within `NEAR_M`.
+    fn box_footprint(&self, lo: [f64; 3], hi: [f64; 3]) -> Option<Footprint> {
+        if self.distance_to_box(lo, hi) < NEAR_M {
+            let g = &self.bins.grid;
+            return Some(Footprint::Rect([0, g.nbx as u32 - 1, 0, g.nby as u32 - 1]));
+        }
+        let corners: [[f64; 3]; 8] = std::array::from_fn(|i| {
+            let pick = |k: usize| if (i >> k) & 1 == 0 { lo[k] } else { hi[k] };
+            self.to_cam([pick(0), pick(1), pick(2)])
+        });
+        self.footprint(&corners, &BOX_EDGES)
+    }
+
+    /// World x of cell column `c` and y of cell row `r` (cell centres = quad corners), m.
+    fn xy(&self, r: usize, c: usize) -> [f64; 2] {
+        let s = self.surface;
+        [
+            s.first_centre_xy_m[0] + c as f64 * s.resolution_m,
+            s.first_centre_xy_m[1] + r as f64 * s.resolution_m,
+        ]
+    }
+
+    /// Primitives of block `(bx, by)`; `Err(())` when the camera is within `NEAR_M` of a quad
+    /// that reaches behind the clip plane (the image is then cast with the DDA).
+    fn block_prims(&self, bx: usize, by: usize, out: &mut Vec<Prim>) -> Result<(), ()> {
+        let s = self.surface;
+        let block = s.blocks[by * s.block_cols + bx];
+        let (qc0, qr0) = (bx * BLOCK_QUADS, by * BLOCK_QUADS);
+        let qc1 = (qc0 + BLOCK_QUADS).min(s.cols - 1);
+        let qr1 = (qr0 + BLOCK_QUADS).min(s.rows - 1);
+        let [x0, y0] = self.xy(qr0, qc0);
+        let [x1, y1] = self.xy(qr1, qc1);
+        let (z0, z1) = if block.has_unknown {
+            (self.slab[0], self.slab[1])
+        } else {
+            (f64::from(block.z_min), f64::from(block.z_max))
+        };
+        let (lo, hi) = ([x0, y0, z0], [x1, y1, z1]);
+        let dist = self.distance_to_box(lo, hi);
+        if dist > self.max_range_m || (dist >= NEAR_M && self.box_footprint(lo, hi).is_none()) {
+            return Ok(());
+        }
+        // Corner cache of the block: camera-frame points (NaN where unknown).
+        let (nr, nc) = (qr1 - qr0 + 1, qc1 - qc0 + 1);
+        let mut corner = [[f64::NAN; 3]; (BLOCK_QUADS + 1) * (BLOCK_QUADS + 1)];
+        for r in 0..nr {
+            for c in 0..nc {
+                let h = s.elevation_m[(qr0 + r) * s.cols + qc0 + c];
+                if h.is_finite() {
+                    let [x, y] = self.xy(qr0 + r, qc0 + c);
+                    corner[r * nc + c] = self.to_cam([x, y, f64::from(h)]);
+                }
+            }
+        }
+        let rel = |p: [f64; 3]| {
+            [
+                p[0] - self.origin[0],
+                p[1] - self.origin[1],
+                p[2] - self.origin[2],
+            ]
+        };
+        for qr in qr0..qr1 {
+            let mut qc = qc0;
+            while qc < qc1 {
+                let q = qr * (s.cols - 1) + qc;
+                let [q_lo, q_hi] = s.quad_bounds[q];
+                if q_lo.is_nan() {
+                    // A run of unknown quads along the row: one box.
+                    let start = qc;
+                    while qc < qc1 && s.quad_bounds[qr * (s.cols - 1) + qc][0].is_nan() {
+                        qc += 1;
+                    }
+                    let [bx0, by0] = self.xy(qr, start);
+                    let [bx1, by1] = self.xy(qr + 1, qc);
+                    let (lo, hi) = ([bx0, by0, self.slab[0]], [bx1, by1, self.slab[1]]);
+                    if self.distance_to_box(lo, hi) > self.max_range_m {
+                        continue;
+                    }
+                    if let Some(footprint) = self.box_footprint(lo, hi) {
+                        out.push(Prim {
+                            footprint,
+                            shape: Shape::Box {
+                                lo: rel(lo),
+                                hi: rel(hi),
+                            },
+                        });
+                    }
+                    continue;
+                }
+                let (r, c) = (qr - qr0, qc - qc0);
+                let idx = [
+                    r * nc + c,
+                    r * nc + c + 1,
+                    (r + 1) * nc + c,
+                    (r + 1) * nc + c + 1,
+                ];
+                let p = idx.map(|i| corner[i]);
+                let [xa, ya] = self.xy(qr, qc);
+                let [xb, yb] = self.xy(qr + 1, qc + 1);
+                let (lo, hi) = ([xa, ya, f64::from(q_lo)], [xb, yb, f64::from(q_hi)]);
+                qc += 1;
+                let dist = self.distance_to_box(lo, hi);
+                if dist > self.max_range_m {
+                    continue;
+                }
+                if dist < NEAR_M && p.iter().any(|p| p[2] < CLIP_Z_M) {
+                    return Err(());
+                }
+                let Some(footprint) = self.footprint(&p, &QUAD_EDGES) else {
+                    continue;
+                };
+                let [a, b, c, d] = p;
+                let edge = [
+                    cross(a, b),
+                    cross(b, c),
+                    cross(c, a),
+                    cross(b, d),
+                    cross(d, c),
+                ];
+                let det = [dot(edge[0], c), dot(edge[3], c)];
+                let sign = det.map(|v| {
+                    if v > 0.0 {
+                        1.0
+                    } else if v < 0.0 {
+                        -1.0
+                    } else {
+                        f64::NAN
+                    }
+                });
+                out.push(Prim {
+                    footprint,
+                    shape: Shape::Quad { edge, det, sign },
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The primitives of each block; `None` when the image must be cast with the DDA.
+    fn prims(&self) -> Option<Vec<Vec<Prim>>> {
+        let s = self.surface;
+        (0..s.block_rows * s.block_cols)
+            .into_par_iter()
+            .map(|i| {
+                let mut out = Vec::new();
+                self.block_prims(i % s.block_cols, i / s.block_cols, &mut out)
+                    .map(|()| out)
+            })
+            .collect::<Result<Vec<_>, ()>>()
+            .ok()
+    }
+}
+
+/// Nearest candidate per binned ray.
+pub(crate) struct Raster<'a> {
+    bins: &'a RayBins,
+    /// Range of the nearest candidate, m, marked hit or unknown (`as_hit`, `as_unknown`);
+    /// ∞ = none.
+    best_t: Vec<f64>,
+}
+
+/// What the z-buffer holds for one pixel.
+pub(crate) enum Drawn {
+    /// No binned ray: cast it with the DDA (or it has no ray).
+    Cast,
+    Miss,
+    Unknown(f64),
+    Hit(f64),
+}
+
+impl Raster<'_> {
+    /// The outcome for `pixel` (row-major).
+    #[inline]
+    pub(crate) fn get(&self, pixel: usize) -> Drawn {
+        let k = self.bins.slot[pixel];
+        if k == NONE {
+            return Drawn::Cast;
+        }
+        let t = self.best_t[k as usize];
+        if t == f64::INFINITY {
+            Drawn::Miss
+        } else if t.to_bits() & 1 == 1 {
+            Drawn::Unknown(t)
+        } else {
+            Drawn::Hit(t)
+        }
+    }
+}
+
+/// Draw the surface into the binned rays of one image (`r` = `world_from_cam` rotation,
+/// row-major). `None` when the image must be cast ray by ray: nothing known, or the camera
+/// within `NEAR_M` of the surface.
+pub(crate) fn draw<'a>(
+    surface: &SupportSurface,
+    bins: &'a RayBins,
+    origin_m: [f64; 3],
+    r: [[f64; 3]; 3],
+    max_range_m: f64,
+) -> Option<Raster<'a>> {
+    if surface.z_min > surface.z_max {
+        return None;
+    }
+    let scene = Scene {
+        surface,
+        bins,
+        origin: origin_m,
+        r,
+        max_range_m,
+        slab: [surface.z_min - SLAB_PAD_M, surface.z_max + SLAB_PAD_M],
+    };
+    let prims = if bins.xs.is_empty() {
+        Vec::new()
+    } else {
+        scene.prims()?
+    };
+    let grid = &bins.grid;
+    let n = bins.xs.len();
+    let mut best_t = vec![f64::INFINITY; n];
+    // Bands of bin rows, each with the primitives that reach it and its slice of the z-buffer.
+    let n_bands = grid.nby.div_ceil(BAND_BIN_ROWS);
+    let mut band_prims: Vec<Vec<&Prim>> = vec![Vec::new(); n_bands];
+    for prim in prims.iter().flatten() {
+        let [y0, y1] = prim.footprint.rows();
+        for band in band_prims
+            .iter_mut()
+            .take(y1 as usize / BAND_BIN_ROWS + 1)
+            .skip(y0 as usize / BAND_BIN_ROWS)
+        {
+            band.push(prim);
+        }
+    }
+    let mut bands = Vec::with_capacity(n_bands);
+    {
+        let mut rest = &mut best_t[..];
+        for (b, list) in band_prims.iter().enumerate() {
+            let y0 = b * BAND_BIN_ROWS;
+            let y1 = (y0 + BAND_BIN_ROWS).min(grid.nby);
+            let len = (bins.offsets[y1 * grid.nbx] - bins.offsets[y0 * grid.nbx]) as usize;
+            let (band, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            bands.push((y0, y1, list, band));
+            rest = tail;
+        }
+    }
+    bands.into_par_iter().for_each(|(y0, y1, list, t_band)| {
+        let base = bins.offsets[y0 * grid.nbx] as usize;
+        for prim in list {
+            let [r0, r1] = prim.footprint.rows().map(|v| v as usize);
+            for by in r0.max(y0)..=r1.min(y1 - 1) {
+                let cols = match &prim.footprint {
+                    Footprint::Rect([x0, x1, _, _]) => Some([*x0, *x1]),
+                    Footprint::Scan { cols, .. } if r0 == r1 => Some(*cols),
+                    Footprint::Scan { ab, edges, .. } => bins.scan_row(ab, edges, by),
+                };
+                let Some([x0, x1]) = cols else { continue };
+                let (start, end) = bins.slice(by, x0 as usize, x1 as usize);
+                let rays = [
+                    &bins.xs[start..end],
+                    &bins.ys[start..end],
+                    &bins.zs[start..end],
+                ];
+                let t_out = &mut t_band[start - base..end - base];
+                match &prim.shape {
+                    Shape::Quad { edge, det, sign } => {
+                        draw_quad(rays, t_out, edge, *det, *sign, max_range_m)
+                    }
+                    Shape::Box { lo, hi } => draw_box(rays, t_out, &r, *lo, *hi, max_range_m),
+                }
+            }
+        }
+    });
+    Some(Raster { bins, best_t })
+}
+
+/// `t` marked as a hit: lowest mantissa bit 0 (1 ulp, far below the `f32` of the output).
+/// Positive floats order as their bits, so a hit and an unknown at the same range compare
+/// hit-first, and the z-buffer is a plain minimum.
+#[inline(always)]
+fn as_hit(t: f64) -> f64 {
+    f64::from_bits(t.to_bits() & !1)
+}
+
+/// `t` marked as an unknown box: lowest mantissa bit 1.
+#[inline(always)]
+fn as_unknown(t: f64) -> f64 {
+    f64::from_bits(t.to_bits() | 1)
+}
+
+/// The exact two-triangle test of one quad against a run of rays (branch-free, so that it
+/// vectorises).
+#[inline(never)]
+fn draw_quad(
+    [xs, ys, zs]: [&[f64]; 3],
+    t_out: &mut [f64],
+    edge: &[[f64; 3]; 5],
+    det: [f64; 2],
+    sign: [f64; 2],
+    max_range_m: f64,
+) {
+    let n = t_out.len().min(xs.len()).min(ys.len()).min(zs.len());
+    for k in 0..n {
+        let d = [xs[k], ys[k], zs[k]];
+        let e_ab = dot(edge[0], d);
+        let e_bc = dot(edge[1], d);
+        let e_ca = dot(edge[2], d);
+        let e_bd = dot(edge[3], d);
+        let e_dc = dot(edge[4], d);
+        let t1 = det[0] / (e_ab + e_bc + e_ca);
+        let t2 = det[1] / (e_bd + e_dc - e_bc);
+        // `t ≥ 0` also rejects the −∞ / NaN of a ray parallel to a plane.
+        let in1 = (sign[0] * e_ab >= 0.0)
+            & (sign[0] * e_bc >= 0.0)
+            & (sign[0] * e_ca >= 0.0)
+            & (t1 >= 0.0)
+            & (t1 <= max_range_m);
+        let in2 = (sign[1] * e_bd >= 0.0)
+            & (sign[1] * e_dc >= 0.0)
+            & (sign[1] * e_bc <= 0.0)
+            & (t2 >= 0.0)
+            & (t2 <= max_range_m);
+        let t1 = if in1 { t1 } else { f64::INFINITY };
+        let t2 = if in2 { t2 } else { f64::INFINITY };
+        let t = as_hit(if t2 < t1 { t2 } else { t1 });
+        let best = t_out[k];
+        t_out[k] = if t < best { t } else { best };
+    }
+}
+
+/// Entry of each ray into an unknown box (`lo`, `hi` relative to the camera centre, world
+/// axes), clipped to `[0, max_range_m]`, as the DDA clips rays.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn draw_box(
+    [xs, ys, zs]: [&[f64]; 3],
+    t_out: &mut [f64],
+    r: &[[f64; 3]; 3],
+    lo: [f64; 3],
+    hi: [f64; 3],
+    max_range_m: f64,
+) {
+    let n = t_out.len().min(xs.len()).min(ys.len()).min(zs.len());
+    'ray: for k in 0..n {
+        let d = [xs[k], ys[k], zs[k]];
+        let dir = [dot(r[0], d), dot(r[1], d), dot(r[2], d)];
+        let (mut t0, mut t1) = (0.0f64, max_range_m);
+        for k in 0..3 {
+            if dir[k].abs() < 1e-300 {
+                if lo[k] > 0.0 || hi[k] < 0.0 {
+                    continue 'ray;
+                }
+            } else {
+                let inv = 1.0 / dir[k];
+                let (a, b) = (lo[k] * inv, hi[k] * inv);
+                t0 = t0.max(a.min(b));
+                t1 = t1.min(a.max(b));
+            }
+        }
+        if t0 <= t1 {
+            let t = as_unknown(t0);
+            if t < t_out[k] {
+                t_out[k] = t;
+            }
+        }
+    }
+}
