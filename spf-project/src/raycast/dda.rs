@@ -174,10 +174,10 @@ impl SupportSurface {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct CellLocator {
     /// Origin in grid units from the centre of cell (0, 0).
-    o: [f64; 2],
-    inv_res: f64,
-    rows: usize,
-    cols: usize,
+    pub(crate) o: [f64; 2],
+    pub(crate) inv_res: f64,
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
 }
 
 impl CellLocator {
@@ -197,15 +197,27 @@ impl CellLocator {
     /// Cell `(row, col)` of the point at `t` along the unit world ray `dir`.
     #[inline]
     pub(crate) fn cell(&self, dir: [f64; 3], t: f64) -> (usize, usize) {
-        let d = [dir[0] * self.inv_res, dir[1] * self.inv_res];
-        // `as usize` truncates, which is `floor` for the values ≥ 0 that `max` leaves (and
-        // avoids a libm call); NaN becomes 0.
-        let clamp = |x: f64, n: usize| ((x + 0.5).max(0.0) as usize).min(n - 1);
+        self.cell_of_scaled([dir[0] * self.inv_res, dir[1] * self.inv_res], t)
+    }
+
+    /// As [`CellLocator::cell`], with the ray's x, y already in grid units per metre.
+    #[inline]
+    pub(crate) fn cell_of_scaled(&self, d: [f64; 2], t: f64) -> (usize, usize) {
         (
-            clamp(self.o[1] + t * d[1], self.rows),
-            clamp(self.o[0] + t * d[0], self.cols),
+            clamp_cell(self.o[1] + t * d[1], self.rows),
+            clamp_cell(self.o[0] + t * d[0], self.cols),
         )
     }
+}
+
+/// Index of the cell whose centre is nearest to grid coordinate `x`, clamped to `[0, n)`.
+///
+/// The cast truncates, which is `floor` for the values ≥ 0 that `max` leaves (and avoids a libm
+/// call); NaN becomes 0 and values past `i32::MAX` saturate, then clamp to `n − 1`. (`i32`, not
+/// `usize`: x86-64 converts doubles to signed integers in one instruction, also in vectors.)
+#[inline(always)]
+pub(crate) fn clamp_cell(x: f64, n: usize) -> usize {
+    (((x + 0.5).max(0.0) as i32) as usize).min(n - 1)
 }
 
 /// What a quad visit found.

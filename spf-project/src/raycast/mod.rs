@@ -17,8 +17,7 @@ use spf_types::{GridMap, Image, ImageF32, ImageU8, Isometry};
 use crate::camera::Camera;
 use crate::rays::PixelRays;
 use crate::{ProjectError, Result};
-use dda::{CellLocator, RayHit};
-use raster::Drawn;
+use dda::RayHit;
 use surface::SupportSurface;
 
 /// Settings of [`raycast_support`].
@@ -203,12 +202,16 @@ pub fn raycast_support_with(
         [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
     ];
     let raster = match config.method {
-        RaycastMethod::Raster => {
-            raster::draw(surface, rays.bins(), origin, r_rows, config.max_range_m)
-        }
+        RaycastMethod::Raster => raster::draw(
+            surface,
+            rays.bins(),
+            origin,
+            r_rows,
+            config.max_range_m,
+            config.max_variance,
+        ),
         RaycastMethod::Dda => None,
     };
-    let cells = CellLocator::new(surface, origin);
     let mut range_m = Image::filled(width, height, 1, 0.0f32);
     let mut variance = Image::filled(width, height, 1, f32::NAN);
     let mut valid = Image::filled(width, height, 1, 0u8);
@@ -225,31 +228,23 @@ pub fn raycast_support_with(
                 ..Default::default()
             };
             for col in 0..w {
+                if let Some([range, var]) = raster.as_ref().and_then(|r| r.get(row * w + col)) {
+                    // Drawn (and counted) by the rasteriser.
+                    range_row[col] = range;
+                    var_row[col] = var;
+                    valid_row[col] = u8::from(f64::from(var) <= tau);
+                    continue;
+                }
                 let Some(d) = ray_row[col] else {
                     rep.no_ray += 1;
                     continue;
                 };
-                let rotate = |d: [f64; 3]| {
-                    [
-                        r_rows[0][0] * d[0] + r_rows[0][1] * d[1] + r_rows[0][2] * d[2],
-                        r_rows[1][0] * d[0] + r_rows[1][1] * d[1] + r_rows[1][2] * d[2],
-                        r_rows[2][0] * d[0] + r_rows[2][1] * d[1] + r_rows[2][2] * d[2],
-                    ]
-                };
-                let drawn = match &raster {
-                    Some(raster) => raster.get(row * w + col),
-                    None => Drawn::Cast,
-                };
-                let hit = match drawn {
-                    Drawn::Miss => RayHit::Miss,
-                    Drawn::Unknown(range_m) => RayHit::Unknown { range_m },
-                    Drawn::Hit(range_m) => {
-                        let (row, col) = cells.cell(rotate(d), range_m);
-                        RayHit::Hit { range_m, row, col }
-                    }
-                    Drawn::Cast => surface.cast_ray(origin, rotate(d), config.max_range_m),
-                };
-                match hit {
+                let dir = [
+                    r_rows[0][0] * d[0] + r_rows[0][1] * d[1] + r_rows[0][2] * d[2],
+                    r_rows[1][0] * d[0] + r_rows[1][1] * d[1] + r_rows[1][2] * d[2],
+                    r_rows[2][0] * d[0] + r_rows[2][1] * d[1] + r_rows[2][2] * d[2],
+                ];
+                match surface.cast_ray(origin, dir, config.max_range_m) {
                     RayHit::Hit {
                         range_m,
                         row,
@@ -273,6 +268,10 @@ pub fn raycast_support_with(
             rep
         })
         .reduce(RaycastReport::default, RaycastReport::add);
+    let report = match &raster {
+        Some(raster) => report.add(raster.report),
+        None => report,
+    };
     range_m.stamp = surface.stamp;
     variance.stamp = surface.stamp;
     valid.stamp = surface.stamp;

@@ -28,7 +28,8 @@
 
 use rayon::prelude::*;
 
-use super::dda::SLAB_PAD_M;
+use super::RaycastReport;
+use super::dda::{CellLocator, SLAB_PAD_M};
 use super::surface::{BLOCK_QUADS, SupportSurface};
 
 /// Rays with `d_z` below this (more than 80° off the optical axis) are not binned.
@@ -39,7 +40,7 @@ const CLIP_Z_M: f64 = 1e-4;
 /// Ranges below which geometry behind the clip plane could be hit, m.
 const NEAR_M: f64 = CLIP_Z_M / MIN_RAY_DZ;
 /// Rays per bin aimed at (over the bounding box of the warped rays).
-const RAYS_PER_BIN: f64 = 3.0;
+const RAYS_PER_BIN: f64 = 6.0;
 /// Warp parameters tried per camera (the one with the most even bins is kept).
 const WARP_C: [f64; 5] = [0.0, 0.15, 0.3, 0.6, 1.0];
 /// Relative margin of footprints: covers the rounding of projections, warps and clip points,
@@ -49,20 +50,6 @@ const PAD: f64 = 1e-9;
 const BAND_BIN_ROWS: usize = 4;
 /// No slot.
 const NONE: u32 = u32::MAX;
-
-#[inline(always)]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-#[inline(always)]
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
 
 /// `min` without NaN handling (one instruction; the footprint values are never NaN).
 #[inline(always)]
@@ -350,18 +337,21 @@ impl Footprint {
     }
 }
 
-/// What is drawn.
+/// What is drawn, in grid coordinates: `X`, `Y` in cells from the centre of cell (0, 0), `Z`
+/// in metres, relative to the camera centre; rays are `t·D` with `t` in metres.
 #[derive(Debug, Clone, Copy)]
 enum Shape {
-    /// The two triangles `ABC` (`u + v ≤ 1`) and `BDC` of a known quad, camera frame. `edge` =
-    /// `A×B, B×C, C×A, B×D, D×C`; `det` = `(A×B)·C, (B×D)·C`; `sign` = their signs (NaN for a
-    /// triangle whose plane contains the camera centre: no ray meets it at one point).
+    /// The two triangles of a known quad whose corner `(u, v) = (0, 0)` is at grid offset
+    /// `−o` from the camera: `A` (`u + v ≤ 1`) is `z = h00 + a₀u + b₀v`, `B` (`u + v ≥ 1`) is
+    /// `z = h11 + a₁(u − 1) + b₁(v − 1)`; `c` = the planes' heights above the camera at
+    /// `(u, v) = o`, so that a ray meets plane `i` at `t = cᵢ / (D_z − aᵢD_u − bᵢD_v)`.
     Quad {
-        edge: [[f64; 3]; 5],
-        det: [f64; 2],
-        sign: [f64; 2],
+        o: [f64; 2],
+        a: [f64; 2],
+        b: [f64; 2],
+        c: [f64; 2],
     },
-    /// An unknown box, world frame relative to the camera centre, m.
+    /// An unknown box `[lo, hi]` relative to the camera.
     Box { lo: [f64; 3], hi: [f64; 3] },
 }
 
@@ -383,6 +373,8 @@ struct Scene<'a> {
     max_range_m: f64,
     /// Height slab of the unknown boxes, m (as the DDA clips rays).
     slab: [f64; 2],
+    /// The camera centre in grid units (`CellLocator`'s origin).
+    grid_o: [f64; 2],
 }
 
 impl Scene<'_> {
@@ -525,13 +517,6 @@ impl Scene<'_> {
                 }
             }
         }
-        let rel = |p: [f64; 3]| {
-            [
-                p[0] - self.origin[0],
-                p[1] - self.origin[1],
-                p[2] - self.origin[2],
-            ]
-        };
         for qr in qr0..qr1 {
             let mut qc = qc0;
             while qc < qc1 {
@@ -550,11 +535,12 @@ impl Scene<'_> {
                         continue;
                     }
                     if let Some(footprint) = self.box_footprint(lo, hi) {
+                        let (o, oz) = (self.grid_o, self.origin[2]);
                         out.push(Prim {
                             footprint,
                             shape: Shape::Box {
-                                lo: rel(lo),
-                                hi: rel(hi),
+                                lo: [start as f64 - o[0], qr as f64 - o[1], self.slab[0] - oz],
+                                hi: [qc as f64 - o[0], (qr + 1) as f64 - o[1], self.slab[1] - oz],
                             },
                         });
                     }
@@ -571,6 +557,7 @@ impl Scene<'_> {
                 let [xa, ya] = self.xy(qr, qc);
                 let [xb, yb] = self.xy(qr + 1, qc + 1);
                 let (lo, hi) = ([xa, ya, f64::from(q_lo)], [xb, yb, f64::from(q_hi)]);
+                let col = qc;
                 qc += 1;
                 let dist = self.distance_to_box(lo, hi);
                 if dist > self.max_range_m {
@@ -582,27 +569,21 @@ impl Scene<'_> {
                 let Some(footprint) = self.footprint(&p, &QUAD_EDGES) else {
                     continue;
                 };
-                let [a, b, c, d] = p;
-                let edge = [
-                    cross(a, b),
-                    cross(b, c),
-                    cross(c, a),
-                    cross(b, d),
-                    cross(d, c),
+                let i = qr * s.cols + col;
+                let e = &s.elevation_m;
+                let [h00, h10, h01, h11] =
+                    [e[i], e[i + 1], e[i + s.cols], e[i + s.cols + 1]].map(f64::from);
+                let o = [self.grid_o[0] - col as f64, self.grid_o[1] - qr as f64];
+                let a = [h10 - h00, h11 - h01];
+                let b = [h01 - h00, h11 - h10];
+                let oz = self.origin[2];
+                let c = [
+                    h00 + a[0] * o[0] + b[0] * o[1] - oz,
+                    h11 + a[1] * (o[0] - 1.0) + b[1] * (o[1] - 1.0) - oz,
                 ];
-                let det = [dot(edge[0], c), dot(edge[3], c)];
-                let sign = det.map(|v| {
-                    if v > 0.0 {
-                        1.0
-                    } else if v < 0.0 {
-                        -1.0
-                    } else {
-                        f64::NAN
-                    }
-                });
                 out.push(Prim {
                     footprint,
-                    shape: Shape::Quad { edge, det, sign },
+                    shape: Shape::Quad { o, a, b, c },
                 });
             }
         }
@@ -624,55 +605,43 @@ impl Scene<'_> {
     }
 }
 
-/// Nearest candidate per binned ray.
+/// The drawn label of every binned ray.
+#[derive(Debug)]
 pub(crate) struct Raster<'a> {
     bins: &'a RayBins,
-    /// Range of the nearest candidate, m, marked hit or unknown (`as_hit`, `as_unknown`);
-    /// ∞ = none.
-    best_t: Vec<f64>,
-}
-
-/// What the z-buffer holds for one pixel.
-pub(crate) enum Drawn {
-    /// No binned ray: cast it with the DDA (or it has no ray).
-    Cast,
-    Miss,
-    Unknown(f64),
-    Hit(f64),
+    /// Per binned ray: range (m, 0 without a hit) and the hit cell's variance (NaN without a
+    /// hit), as the label stores them.
+    label: Vec<[f32; 2]>,
+    /// Outcomes of the binned rays (`pixels` and `no_ray` are the caller's).
+    pub(crate) report: RaycastReport,
 }
 
 impl Raster<'_> {
-    /// The outcome for `pixel` (row-major).
+    /// Range and variance for `pixel` (row-major), or `None` when it has no binned ray.
     #[inline]
-    pub(crate) fn get(&self, pixel: usize) -> Drawn {
+    pub(crate) fn get(&self, pixel: usize) -> Option<[f32; 2]> {
         let k = self.bins.slot[pixel];
-        if k == NONE {
-            return Drawn::Cast;
-        }
-        let t = self.best_t[k as usize];
-        if t == f64::INFINITY {
-            Drawn::Miss
-        } else if t.to_bits() & 1 == 1 {
-            Drawn::Unknown(t)
-        } else {
-            Drawn::Hit(t)
-        }
+        (k != NONE).then(|| self.label[k as usize])
     }
 }
 
 /// Draw the surface into the binned rays of one image (`r` = `world_from_cam` rotation,
-/// row-major). `None` when the image must be cast ray by ray: nothing known, or the camera
-/// within `NEAR_M` of the surface.
+/// row-major); hits keep the variance of their cell, valid where it is `≤ max_variance`.
+/// `None` when the image must be cast ray by ray: nothing known, or the camera within `NEAR_M`
+/// of the surface.
 pub(crate) fn draw<'a>(
     surface: &SupportSurface,
     bins: &'a RayBins,
     origin_m: [f64; 3],
     r: [[f64; 3]; 3],
     max_range_m: f64,
+    max_variance: f64,
 ) -> Option<Raster<'a>> {
     if surface.z_min > surface.z_max {
         return None;
     }
+    let cells = CellLocator::new(surface, origin_m);
+    let inv_res = 1.0 / surface.resolution_m;
     let scene = Scene {
         surface,
         bins,
@@ -680,6 +649,10 @@ pub(crate) fn draw<'a>(
         r,
         max_range_m,
         slab: [surface.z_min - SLAB_PAD_M, surface.z_max + SLAB_PAD_M],
+        grid_o: [
+            (origin_m[0] - surface.first_centre_xy_m[0]) * inv_res,
+            (origin_m[1] - surface.first_centre_xy_m[1]) * inv_res,
+        ],
     };
     let prims = if bins.xs.is_empty() {
         Vec::new()
@@ -688,8 +661,8 @@ pub(crate) fn draw<'a>(
     };
     let grid = &bins.grid;
     let n = bins.xs.len();
-    let mut best_t = vec![f64::INFINITY; n];
-    // Bands of bin rows, each with the primitives that reach it and its slice of the z-buffer.
+    let mut label = vec![[0.0f32, f32::NAN]; n];
+    // Bands of bin rows, each with the primitives that reach it and its slice of the labels.
     let n_bands = grid.nby.div_ceil(BAND_BIN_ROWS);
     let mut band_prims: Vec<Vec<&Prim>> = vec![Vec::new(); n_bands];
     for prim in prims.iter().flatten() {
@@ -704,7 +677,7 @@ pub(crate) fn draw<'a>(
     }
     let mut bands = Vec::with_capacity(n_bands);
     {
-        let mut rest = &mut best_t[..];
+        let mut rest = &mut label[..];
         for (b, list) in band_prims.iter().enumerate() {
             let y0 = b * BAND_BIN_ROWS;
             let y1 = (y0 + BAND_BIN_ROWS).min(grid.nby);
@@ -714,34 +687,87 @@ pub(crate) fn draw<'a>(
             rest = tail;
         }
     }
-    bands.into_par_iter().for_each(|(y0, y1, list, t_band)| {
-        let base = bins.offsets[y0 * grid.nbx] as usize;
-        for prim in list {
-            let [r0, r1] = prim.footprint.rows().map(|v| v as usize);
-            for by in r0.max(y0)..=r1.min(y1 - 1) {
-                let cols = match &prim.footprint {
-                    Footprint::Rect([x0, x1, _, _]) => Some([*x0, *x1]),
-                    Footprint::Scan { cols, .. } if r0 == r1 => Some(*cols),
-                    Footprint::Scan { ab, edges, .. } => bins.scan_row(ab, edges, by),
-                };
-                let Some([x0, x1]) = cols else { continue };
-                let (start, end) = bins.slice(by, x0 as usize, x1 as usize);
-                let rays = [
-                    &bins.xs[start..end],
-                    &bins.ys[start..end],
-                    &bins.zs[start..end],
-                ];
-                let t_out = &mut t_band[start - base..end - base];
-                match &prim.shape {
-                    Shape::Quad { edge, det, sign } => {
-                        draw_quad(rays, t_out, edge, *det, *sign, max_range_m)
+    let kernels = Kernels::detect();
+    let report = bands
+        .into_par_iter()
+        .map_init(
+            || -> [Vec<f64>; 5] { Default::default() },
+            |scratch, (y0, y1, list, label)| {
+                let base = bins.offsets[y0 * grid.nbx] as usize;
+                let m = label.len();
+                // (Grown, never cleared: every entry used is written below.)
+                for v in scratch.iter_mut() {
+                    if v.len() < m {
+                        v.resize(m, 0.0);
                     }
-                    Shape::Box { lo, hi } => draw_box(rays, t_out, &r, *lo, *hi, max_range_m),
                 }
-            }
-        }
-    });
-    Some(Raster { bins, best_t })
+                let [du, dv, dz, best_t, cell] = scratch;
+                let (du, dv, dz) = (&mut du[..m], &mut dv[..m], &mut dz[..m]);
+                let (best_t, cell) = (&mut best_t[..m], &mut cell[..m]);
+                best_t.fill(f64::INFINITY);
+                // The band's rays in world grid units: D = (R·d / res, R·d / res, R·d).
+                let cam = [
+                    &bins.xs[base..base + m],
+                    &bins.ys[base..base + m],
+                    &bins.zs[base..base + m],
+                ];
+                kernels.rotate(cam, [du, dv, dz], &r, inv_res);
+                for prim in list {
+                    let [r0, r1] = prim.footprint.rows().map(|v| v as usize);
+                    for by in r0.max(y0)..=r1.min(y1 - 1) {
+                        let cols = match &prim.footprint {
+                            Footprint::Rect([x0, x1, _, _]) => Some([*x0, *x1]),
+                            Footprint::Scan { cols, .. } if r0 == r1 => Some(*cols),
+                            Footprint::Scan { ab, edges, .. } => bins.scan_row(ab, edges, by),
+                        };
+                        let Some([x0, x1]) = cols else { continue };
+                        let (start, end) = bins.slice(by, x0 as usize, x1 as usize);
+                        // Whole vectors: the extra rays of neighbouring bins are tested too,
+                        // which is harmless (the test is exact for any ray) and cheaper than a
+                        // scalar tail.
+                        let i0 = (start - base) & !(LANES - 1);
+                        let i1 = (end - base).next_multiple_of(LANES).min(m);
+                        let rays = [&du[i0..i1], &dv[i0..i1], &dz[i0..i1]];
+                        let t_out = &mut best_t[i0..i1];
+                        match &prim.shape {
+                            Shape::Quad { o, a, b, c } => {
+                                kernels.quad(rays, t_out, *o, *a, *b, *c, max_range_m)
+                            }
+                            Shape::Box { lo, hi } => {
+                                kernels.boxed(rays, t_out, *lo, *hi, max_range_m)
+                            }
+                        }
+                    }
+                }
+                // Labels: the cell of each hit (as the DDA finds it) and its variance.
+                kernels.cells(best_t, [du, dv], cell, &cells);
+                let mut rep = RaycastReport::default();
+                for k in 0..m {
+                    let t = best_t[k];
+                    let drawn = t < f64::INFINITY;
+                    let unknown = t.to_bits() & 1 == 1;
+                    rep.misses += usize::from(!drawn);
+                    rep.unknown += usize::from(drawn & unknown);
+                    if drawn & !unknown {
+                        // The integer `cell[k]` (< 2⁵²) is the low mantissa of `cell + 2⁵²`.
+                        let index = (cell[k] + TWO_52).to_bits() & ((1 << 52) - 1);
+                        let var = surface.variance[index as usize];
+                        label[k] = [t as f32, var];
+                        let valid = f64::from(var) <= max_variance;
+                        rep.valid += usize::from(valid);
+                        rep.above_max_variance += usize::from(!valid);
+                    }
+                }
+                rep.hits = rep.valid + rep.above_max_variance;
+                rep
+            },
+        )
+        .reduce(RaycastReport::default, RaycastReport::add);
+    Some(Raster {
+        bins,
+        label,
+        report,
+    })
 }
 
 /// `t` marked as a hit: lowest mantissa bit 0 (1 ulp, far below the `f32` of the output).
@@ -758,79 +784,346 @@ fn as_unknown(t: f64) -> f64 {
     f64::from_bits(t.to_bits() | 1)
 }
 
-/// The exact two-triangle test of one quad against a run of rays (branch-free, so that it
-/// vectorises).
-#[inline(never)]
-fn draw_quad(
-    [xs, ys, zs]: [&[f64]; 3],
+/// Rays per vector of the kernels (AVX2 `f64`); slices are widened to multiples of it.
+const LANES: usize = 4;
+
+/// Tolerance of the inside tests in grid units: a ray through a shared edge must not slip
+/// between two triangles by rounding (the overlap costs nothing: both planes agree there).
+const EDGE_TOL: f64 = 1e-9;
+
+/// The two-triangle test of one quad against a run of rays (branch-free, so that it
+/// vectorises); see [`Shape::Quad`].
+#[inline(always)]
+fn quad_kernel(
+    [du, dv, dz]: [&[f64]; 3],
     t_out: &mut [f64],
-    edge: &[[f64; 3]; 5],
-    det: [f64; 2],
-    sign: [f64; 2],
+    o: [f64; 2],
+    a: [f64; 2],
+    b: [f64; 2],
+    c: [f64; 2],
     max_range_m: f64,
 ) {
-    let n = t_out.len().min(xs.len()).min(ys.len()).min(zs.len());
+    let n = t_out.len().min(du.len()).min(dv.len()).min(dz.len());
     for k in 0..n {
-        let d = [xs[k], ys[k], zs[k]];
-        let e_ab = dot(edge[0], d);
-        let e_bc = dot(edge[1], d);
-        let e_ca = dot(edge[2], d);
-        let e_bd = dot(edge[3], d);
-        let e_dc = dot(edge[4], d);
-        let t1 = det[0] / (e_ab + e_bc + e_ca);
-        let t2 = det[1] / (e_bd + e_dc - e_bc);
-        // `t ≥ 0` also rejects the −∞ / NaN of a ray parallel to a plane.
-        let in1 = (sign[0] * e_ab >= 0.0)
-            & (sign[0] * e_bc >= 0.0)
-            & (sign[0] * e_ca >= 0.0)
+        let (du, dv, dz) = (du[k], dv[k], dz[k]);
+        let t0 = c[0] / (dz - a[0] * du - b[0] * dv);
+        let t1 = c[1] / (dz - a[1] * du - b[1] * dv);
+        let (u0, v0) = (o[0] + t0 * du, o[1] + t0 * dv);
+        let (u1, v1) = (o[0] + t1 * du, o[1] + t1 * dv);
+        // `t ≥ 0` also rejects the NaN of a ray parallel to a plane.
+        let in0 = (u0 >= -EDGE_TOL)
+            & (v0 >= -EDGE_TOL)
+            & (u0 + v0 <= 1.0 + EDGE_TOL)
+            & (t0 >= 0.0)
+            & (t0 <= max_range_m);
+        let in1 = (u1 <= 1.0 + EDGE_TOL)
+            & (v1 <= 1.0 + EDGE_TOL)
+            & (u1 + v1 >= 1.0 - EDGE_TOL)
             & (t1 >= 0.0)
             & (t1 <= max_range_m);
-        let in2 = (sign[1] * e_bd >= 0.0)
-            & (sign[1] * e_dc >= 0.0)
-            & (sign[1] * e_bc <= 0.0)
-            & (t2 >= 0.0)
-            & (t2 <= max_range_m);
+        let t0 = if in0 { t0 } else { f64::INFINITY };
         let t1 = if in1 { t1 } else { f64::INFINITY };
-        let t2 = if in2 { t2 } else { f64::INFINITY };
-        let t = as_hit(if t2 < t1 { t2 } else { t1 });
+        let t = as_hit(if t1 < t0 { t1 } else { t0 });
         let best = t_out[k];
         t_out[k] = if t < best { t } else { best };
     }
 }
 
-/// Entry of each ray into an unknown box (`lo`, `hi` relative to the camera centre, world
-/// axes), clipped to `[0, max_range_m]`, as the DDA clips rays.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn draw_box(
-    [xs, ys, zs]: [&[f64]; 3],
+/// Entry of each ray into an unknown box (relative to the camera), clipped to
+/// `[0, max_range_m]`, as the DDA clips rays.
+#[inline(always)]
+fn box_kernel(
+    [du, dv, dz]: [&[f64]; 3],
     t_out: &mut [f64],
-    r: &[[f64; 3]; 3],
     lo: [f64; 3],
     hi: [f64; 3],
     max_range_m: f64,
 ) {
-    let n = t_out.len().min(xs.len()).min(ys.len()).min(zs.len());
+    let n = t_out.len().min(du.len()).min(dv.len()).min(dz.len());
     'ray: for k in 0..n {
-        let d = [xs[k], ys[k], zs[k]];
-        let dir = [dot(r[0], d), dot(r[1], d), dot(r[2], d)];
+        let d = [du[k], dv[k], dz[k]];
         let (mut t0, mut t1) = (0.0f64, max_range_m);
-        for k in 0..3 {
-            if dir[k].abs() < 1e-300 {
-                if lo[k] > 0.0 || hi[k] < 0.0 {
+        for i in 0..3 {
+            if d[i].abs() < 1e-300 {
+                if lo[i] > 0.0 || hi[i] < 0.0 {
                     continue 'ray;
                 }
             } else {
-                let inv = 1.0 / dir[k];
-                let (a, b) = (lo[k] * inv, hi[k] * inv);
-                t0 = t0.max(a.min(b));
-                t1 = t1.min(a.max(b));
+                let inv = 1.0 / d[i];
+                let (a, b) = (lo[i] * inv, hi[i] * inv);
+                t0 = max(t0, min(a, b));
+                t1 = min(t1, max(a, b));
             }
         }
         if t0 <= t1 {
             let t = as_unknown(t0);
             if t < t_out[k] {
                 t_out[k] = t;
+            }
+        }
+    }
+}
+
+/// 2⁵²: from here on, `f64` holds integers only.
+const TWO_52: f64 = 4_503_599_627_370_496.0;
+
+/// `floor(clamp(v, 0, hi))` for `hi < 2⁵²` without a float-to-int conversion (those do not
+/// vectorise with saturation): adding and removing 2⁵² rounds to an integer, then one step
+/// down where that rounded up. NaN gives 0, as `clamp_cell`'s cast does.
+#[inline(always)]
+fn floor_clamped(v: f64, hi: f64) -> f64 {
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < hi { v } else { hi };
+    let r = (v + TWO_52) - TWO_52;
+    if r > v { r - 1.0 } else { r }
+}
+
+/// Hit cells (see [`Kernels::cells`]), branch-free.
+#[inline(always)]
+fn cells_kernel(t: &[f64], [du, dv]: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
+    let n = t.len().min(du.len()).min(dv.len()).min(cell.len());
+    let (cols, hi_col, hi_row) = (
+        cells.cols as f64,
+        (cells.cols - 1) as f64,
+        (cells.rows - 1) as f64,
+    );
+    for k in 0..n {
+        let x = cells.o[0] + t[k] * du[k];
+        let y = cells.o[1] + t[k] * dv[k];
+        cell[k] = floor_clamped(y + 0.5, hi_row) * cols + floor_clamped(x + 0.5, hi_col);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn cells_avx2(t: &[f64], d: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
+    cells_kernel(t, d, cell, cells)
+}
+
+/// World grid directions of camera rays (see [`Kernels::rotate`]).
+#[inline(always)]
+fn rotate_kernel(
+    [xs, ys, zs]: [&[f64]; 3],
+    [du, dv, dz]: [&mut [f64]; 3],
+    r: &[[f64; 3]; 3],
+    inv_res: f64,
+) {
+    let n = xs.len().min(ys.len()).min(zs.len());
+    let n = n.min(du.len()).min(dv.len()).min(dz.len());
+    for k in 0..n {
+        let d = [xs[k], ys[k], zs[k]];
+        du[k] = (r[0][0] * d[0] + r[0][1] * d[1] + r[0][2] * d[2]) * inv_res;
+        dv[k] = (r[1][0] * d[0] + r[1][1] * d[1] + r[1][2] * d[2]) * inv_res;
+        dz[k] = r[2][0] * d[0] + r[2][1] * d[1] + r[2][2] * d[2];
+    }
+}
+
+/// The kernels compiled for the CPU found at run time (AVX2 where there is one: 4 lanes
+/// instead of SSE2's 2; no FMA contraction, so both give the same bits).
+#[derive(Debug, Clone, Copy)]
+struct Kernels {
+    #[cfg(target_arch = "x86_64")]
+    avx2: bool,
+}
+
+impl Kernels {
+    fn detect() -> Self {
+        Kernels {
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::is_x86_feature_detected!("avx2"),
+        }
+    }
+
+    #[inline]
+    fn quad(
+        &self,
+        rays: [&[f64]; 3],
+        t_out: &mut [f64],
+        o: [f64; 2],
+        a: [f64; 2],
+        b: [f64; 2],
+        c: [f64; 2],
+        max_range_m: f64,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` was detected on this CPU.
+            return unsafe { quad_avx2(rays, t_out, o, a, b, c, max_range_m) };
+        }
+        quad_kernel(rays, t_out, o, a, b, c, max_range_m)
+    }
+
+    /// `cell[k]` = index (`row · cols + col`, as an `f64`) of the cell containing the point at
+    /// `t[k]` along ray `k`, exactly as `CellLocator::cell_of_scaled` finds it (anything for
+    /// rays without a hit).
+    #[inline]
+    fn cells(&self, t: &[f64], d: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` was detected on this CPU.
+            return unsafe { cells_avx2(t, d, cell, cells) };
+        }
+        cells_kernel(t, d, cell, cells)
+    }
+
+    /// `out = (R·d / res, R·d / res, R·d)` for each camera ray `d`, computed as the DDA
+    /// scales its rays.
+    #[inline]
+    fn rotate(&self, cam: [&[f64]; 3], out: [&mut [f64]; 3], r: &[[f64; 3]; 3], inv_res: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` was detected on this CPU.
+            return unsafe { rotate_avx2(cam, out, r, inv_res) };
+        }
+        rotate_kernel(cam, out, r, inv_res)
+    }
+
+    #[inline]
+    fn boxed(
+        &self,
+        rays: [&[f64]; 3],
+        t_out: &mut [f64],
+        lo: [f64; 3],
+        hi: [f64; 3],
+        max_range_m: f64,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` was detected on this CPU.
+            return unsafe { box_avx2(rays, t_out, lo, hi, max_range_m) };
+        }
+        box_kernel(rays, t_out, lo, hi, max_range_m)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn quad_avx2(
+    rays: [&[f64]; 3],
+    t_out: &mut [f64],
+    o: [f64; 2],
+    a: [f64; 2],
+    b: [f64; 2],
+    c: [f64; 2],
+    max_range_m: f64,
+) {
+    quad_kernel(rays, t_out, o, a, b, c, max_range_m)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn rotate_avx2(cam: [&[f64]; 3], out: [&mut [f64]; 3], r: &[[f64; 3]; 3], inv_res: f64) {
+    rotate_kernel(cam, out, r, inv_res)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn box_avx2(rays: [&[f64]; 3], t_out: &mut [f64], lo: [f64; 3], hi: [f64; 3], max_range_m: f64) {
+    box_kernel(rays, t_out, lo, hi, max_range_m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::dda::clamp_cell;
+    use super::*;
+
+    /// Seeded xorshift64*: uniform numbers in [lo, hi).
+    fn rng(state: &mut u64, lo: f64, hi: f64) -> f64 {
+        *state ^= *state >> 12;
+        *state ^= *state << 25;
+        *state ^= *state >> 27;
+        let u = (state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64;
+        lo + (hi - lo) * u
+    }
+
+    #[test]
+    fn floor_clamped_is_the_cast_of_clamp_cell() {
+        let n = 37usize;
+        let mut state = 99u64;
+        let mut values = vec![
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -0.0,
+            0.0,
+            -0.5,
+            0.5,
+            1.0 - 1e-16,
+            1.0,
+            35.999_999_999,
+            36.0,
+            36.5,
+            1e12,
+            -1e12,
+        ];
+        values.extend((0..2000).map(|_| rng(&mut state, -5.0, 45.0)));
+        values.extend((0..80).map(|i| f64::from(i) * 0.5 - 2.0));
+        for x in values {
+            let ours = floor_clamped(x + 0.5, (n - 1) as f64);
+            assert_eq!(ours, clamp_cell(x, n) as f64, "x = {x}");
+        }
+    }
+
+    /// The kernels give the same bits with and without AVX2 (no FMA contraction either way),
+    /// so labels do not depend on the CPU.
+    #[test]
+    fn kernels_agree_with_and_without_avx2() {
+        let mut state = 7u64;
+        let n = 203;
+        let mut sample = |lo, hi| (0..n).map(|_| rng(&mut state, lo, hi)).collect::<Vec<_>>();
+        // Rays from above a quad, mostly down through it.
+        let (du, dv, dz) = (sample(-0.6, 0.6), sample(-0.6, 0.6), sample(-1.0, -0.2));
+        let rays = [&du[..], &dv[..], &dz[..]];
+        let scalar = Kernels {
+            #[cfg(target_arch = "x86_64")]
+            avx2: false,
+        };
+        let detected = Kernels::detect();
+        let mut quad_hits = 0;
+        for round in 0..20 {
+            let mut p = |lo, hi| rng(&mut state, lo, hi);
+            let o = [p(0.1, 0.9), p(0.1, 0.9)];
+            let a = [p(-0.5, 0.5), p(-0.5, 0.5)];
+            let b = [p(-0.5, 0.5), p(-0.5, 0.5)];
+            let c = [p(-1.5, -0.2), p(-1.5, -0.2)];
+            let (mut t1, mut t2) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n]);
+            scalar.quad(rays, &mut t1, o, a, b, c, 10.0);
+            detected.quad(rays, &mut t2, o, a, b, c, 10.0);
+            assert_eq!(
+                t1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                t2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "quad, round {round}"
+            );
+            quad_hits += t1.iter().filter(|v| v.is_finite()).count();
+            let lo = [p(-4.0, 0.0), p(-4.0, 0.0), p(-1.0, 0.0)];
+            let hi = [
+                lo[0] + p(0.5, 3.0),
+                lo[1] + p(0.5, 3.0),
+                lo[2] + p(0.1, 1.0),
+            ];
+            scalar.boxed(rays, &mut t1, lo, hi, 10.0);
+            detected.boxed(rays, &mut t2, lo, hi, 10.0);
+            assert_eq!(t1, t2, "box, round {round}");
+        }
+        // Something was hit, so the comparisons are not vacuous.
+        assert!(quad_hits > 100, "{quad_hits} quad hits");
+        let mut t = vec![f64::INFINITY; n];
+        detected.boxed(rays, &mut t, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], 10.0);
+        assert!(t.iter().filter(|v| v.is_finite()).count() > n / 2);
+        let cells = CellLocator {
+            o: [3.2, -1.7],
+            inv_res: 10.0,
+            rows: 50,
+            cols: 40,
+        };
+        let (mut c1, mut c2) = (vec![0.0; n], vec![0.0; n]);
+        scalar.cells(&t, [&du, &dv], &mut c1, &cells);
+        detected.cells(&t, [&du, &dv], &mut c2, &cells);
+        assert_eq!(c1, c2);
+        for k in 0..n {
+            if t[k].is_finite() {
+                let (row, col) = cells.cell_of_scaled([du[k], dv[k]], t[k]);
+                assert_eq!(c1[k], (row * 40 + col) as f64);
             }
         }
     }
