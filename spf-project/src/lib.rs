@@ -42,14 +42,25 @@
 //! # Ok::<(), spf_project::ProjectError>(())
 //! ```
 //!
-//! # Ray casting: why a dedicated DDA
+//! # Ray casting: a rasteriser, a DDA, and why not parry3d
 //!
 //! The height map is a triangulated surface through the cell centres (the same triangulation as
-//! parry3d's `HeightField`, against which the tests check it). [`raycast_support`] walks the
-//! grid with a two-level Amanatides–Woo traversal (8×8-quad blocks with height bounds, then
-//! quads) after clipping each ray to the map and to the height range of the known surface, and
-//! intersects only the quads whose height range the ray crosses. It is the default rather than
-//! parry3d because parry's `HeightField` (i) is `f32` and centred on its own origin, (ii) cannot
+//! parry3d's `HeightField`, against which the tests check it). A label image is computed in one
+//! of two ways that give the same labels up to rounding ([`RaycastMethod`]):
+//!
+//! - **Raster** (default): the surface is drawn in ray space. Each pixel ray is sorted once per
+//!   camera into bins of a warped pinhole plane; each known quad (two triangles) and each run of
+//!   unknown quads (a box over the height slab) finds the rays it can meet through the exact
+//!   extent of its projected edges per bin row, and tests them exactly (plane intersection and
+//!   inside test in grid coordinates, `f64`, AVX2 where the CPU has it); a z-buffer keeps the
+//!   nearest. The cost follows the quads in view, not the ranges walked.
+//! - **Dda**: a two-level Amanatides–Woo walk per pixel (8×8-quad blocks with height bounds, then
+//!   quads) after clipping each ray to the map and to the height range of the known surface;
+//!   it also serves the rays the rasteriser does not take (more than 80° off the optical axis)
+//!   and single rays ([`SupportSurface::cast_ray`]).
+//!
+//! Both stop at unknown quads within the height range of the known surface. parry3d's
+//! `HeightField` is not used because it (i) is `f32` and centred on its own origin, (ii) cannot
 //! represent unknown cells except by removing triangles, so a ray would pass through unknown
 //! ground instead of stopping, (iii) tests both triangles of every cell on the path with no
 //! height bounds, and (iv) would make a physics library a runtime dependency of label
@@ -57,13 +68,14 @@
 //!
 //! # Cost
 //!
-//! `benches/raycast.rs` (540×720 equidistant image, 20 m × 20 m map at 0.1 m, 388 800 rays;
-//! measured on 2 cores shared with other builds, load ≈ 5): 51 ms per image with prepared rays
-//! and surface (7.6 M rays/s; 32 ms CPU on one thread, ≈ 80 ns per ray, so ≈ 16 ms expected on
-//! two idle cores), 5.9× faster than parry3d's `HeightField` on the same rays (299 ms; 200 ms
-//! CPU), with identical hit/miss decisions and ranges within 2e-4 m (parry is `f32`). Building
-//! the per-camera ray table ([`PixelRays`], Newton undistortion per pixel) costs ≈ 30 ms
-//! CPU once per camera. Projecting a 64 k-point cloud into a range image takes ≈ 4.3 ms.
+//! `benches/raycast.rs` (540×720 equidistant image, 20 m × 20 m map at 0.1 m, 388 800 rays, 2
+//! cores of a 2.0 GHz Xeon shared with other work; all in one run, 2026-12-16): raster 17.8 ms
+//! per image with prepared rays and surface, DDA 43.8 ms (2.5× slower), parry3d's
+//! `HeightField` 223 ms (12.6× slower), with identical hit/miss decisions (ranges within
+//! 2e-4 m of parry, which is `f32`; raster and DDA agree to the `f32` of the output). On one
+//! thread: raster 24.8 ms, DDA 63.5 ms, parry 430 ms of CPU. Building the per-camera ray table
+//! ([`PixelRays`], Newton undistortion per pixel) and its bins costs ≈ 100 ms CPU once per
+//! camera. Projecting a 64 k-point cloud into a range image takes ≈ 4.3 ms.
 
 /// Back-projection of range images to points.
 pub mod backproject;

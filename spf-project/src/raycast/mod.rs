@@ -213,7 +213,8 @@ pub fn raycast_support_with(
         RaycastMethod::Dda => None,
     };
     let mut range_m = Image::filled(width, height, 1, 0.0f32);
-    let mut variance = Image::filled(width, height, 1, f32::NAN);
+    // (Zeroed pages, no fill: every pixel's variance is written below.)
+    let mut variance = Image::filled(width, height, 1, 0.0f32);
     let mut valid = Image::filled(width, height, 1, 0u8);
     let report = range_m
         .data
@@ -235,6 +236,7 @@ pub fn raycast_support_with(
                     valid_row[col] = u8::from(f64::from(var) <= tau);
                     continue;
                 }
+                var_row[col] = f32::NAN;
                 let Some(d) = ray_row[col] else {
                     rep.no_ray += 1;
                     continue;

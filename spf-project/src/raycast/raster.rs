@@ -661,7 +661,8 @@ pub(crate) fn draw<'a>(
     };
     let grid = &bins.grid;
     let n = bins.xs.len();
-    let mut label = vec![[0.0f32, f32::NAN]; n];
+    // (Zeroed pages, no fill: the bands write every entry.)
+    let mut label = vec![[0.0f32; 2]; n];
     // Bands of bin rows, each with the primitives that reach it and its slice of the labels.
     let n_bands = grid.nby.div_ceil(BAND_BIN_ROWS);
     let mut band_prims: Vec<Vec<&Prim>> = vec![Vec::new(); n_bands];
@@ -748,6 +749,7 @@ pub(crate) fn draw<'a>(
                     let unknown = t.to_bits() & 1 == 1;
                     rep.misses += usize::from(!drawn);
                     rep.unknown += usize::from(drawn & unknown);
+                    label[k] = [0.0, f32::NAN];
                     if drawn & !unknown {
                         // The integer `cell[k]` (< 2⁵²) is the low mantissa of `cell + 2⁵²`.
                         let index = (cell[k] + TWO_52).to_bits() & ((1 << 52) - 1);
