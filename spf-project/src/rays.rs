@@ -14,7 +14,7 @@ use crate::raycast::raster::RayBins;
 /// converged) hold `None`.
 ///
 /// The first label image cast through these rays also sorts them into the ray-space bins of
-/// the rasteriser ([`crate::raycast::raster`]); that table is kept with the rays, so do not
+/// the rasteriser ([`crate::RaycastMethod::Raster`]); that table is kept with the rays, so do not
 /// change `rays_cam` after casting (build a new `PixelRays` instead).
 #[derive(Debug, Clone)]
 pub struct PixelRays {
