@@ -605,6 +605,11 @@ impl Scene<'_> {
     }
 }
 
+thread_local! {
+    /// Per-thread band buffers (world rays, z-buffer, cells), kept between bands and images.
+    static SCRATCH: std::cell::RefCell<[Vec<f64>; 5]> = Default::default();
+}
+
 /// The drawn label of every binned ray.
 #[derive(Debug)]
 pub(crate) struct Raster<'a> {
@@ -691,9 +696,8 @@ pub(crate) fn draw<'a>(
     let kernels = Kernels::detect();
     let report = bands
         .into_par_iter()
-        .map_init(
-            || -> [Vec<f64>; 5] { Default::default() },
-            |scratch, (y0, y1, list, label)| {
+        .map(|(y0, y1, list, label)| {
+            SCRATCH.with_borrow_mut(|scratch| {
                 let base = bins.offsets[y0 * grid.nbx] as usize;
                 let m = label.len();
                 // (Grown, never cleared: every entry used is written below.)
@@ -762,8 +766,8 @@ pub(crate) fn draw<'a>(
                 }
                 rep.hits = rep.valid + rep.above_max_variance;
                 rep
-            },
-        )
+            })
+        })
         .reduce(RaycastReport::default, RaycastReport::add);
     Some(Raster {
         bins,
