@@ -262,4 +262,8 @@ fn config_reads_from_toml_with_paper_defaults() {
     assert_eq!(cfg.max_range_m, 5.0);
     assert_eq!(cfg.max_variance, 0.03);
     assert_eq!(cfg.elevation_layer, "elevation");
+    assert_eq!(cfg.method, RaycastMethod::Raster);
+    let cfg: RaycastConfig = toml::from_str("method = \"dda\"").unwrap();
+    assert_eq!(cfg.method, RaycastMethod::Dda);
+    assert!(toml::from_str::<RaycastConfig>("method = \"bvh\"").is_err());
 }
