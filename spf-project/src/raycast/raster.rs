@@ -265,27 +265,31 @@ impl RayBins {
     }
 
     /// Bins of row `by` that the polygon edges `edges` over pinhole points `ab` reach: the
-    /// extent of the edges clipped to the row's strip of `y/z`.
-    fn scan_row(&self, ab: &[[f64; 2]], edges: &[[u8; 2]], by: usize) -> Option<[u32; 2]> {
+    /// extent of the edges clipped to the row's strip of `y/z`. `slope[e]` is edge `e`'s
+    /// `da/db` (unused for an edge with `db = 0`).
+    fn scan_row(
+        &self,
+        ab: &[[f64; 2]],
+        edges: &[[u8; 2]],
+        slope: &[f64],
+        by: usize,
+    ) -> Option<[u32; 2]> {
         let (b_lo, b_hi) = (pad_down(self.row_b[by]), pad_up(self.row_b[by + 1]));
         let mut a_lo = f64::INFINITY;
         let mut a_hi = f64::NEG_INFINITY;
-        for &[i, j] in edges {
+        // Branch-free: which edges meet which rows is data, not a pattern a predictor learns.
+        for (&[i, j], &k) in edges.iter().zip(slope) {
             let (p, q) = (ab[i as usize], ab[j as usize]);
-            if (p[1] < b_lo && q[1] < b_lo) || (p[1] > b_hi && q[1] > b_hi) {
-                continue;
-            }
-            let db = q[1] - p[1];
-            let (mut s0, mut s1) = (0.0f64, 1.0f64);
-            if db != 0.0 {
-                let (u, v) = ((b_lo - p[1]) / db, (b_hi - p[1]) / db);
-                s0 = max(s0, min(u, v));
-                s1 = min(s1, max(u, v));
-            }
-            let da = q[0] - p[0];
-            let (a0, a1) = (p[0] + s0 * da, p[0] + s1 * da);
-            a_lo = min(a_lo, min(a0, a1));
-            a_hi = max(a_hi, max(a0, a1));
+            let (e_lo, e_hi) = (min(p[1], q[1]), max(p[1], q[1]));
+            let (lo, hi) = (max(b_lo, e_lo), min(b_hi, e_hi));
+            // The edge's part inside the strip, by its slope (no division per row); a
+            // horizontal edge (inside or not) keeps its end points.
+            let flat = e_lo == e_hi;
+            let a0 = if flat { p[0] } else { p[0] + (lo - p[1]) * k };
+            let a1 = if flat { q[0] } else { p[0] + (hi - p[1]) * k };
+            let inside = lo <= hi;
+            a_lo = if inside { min(a_lo, min(a0, a1)) } else { a_lo };
+            a_hi = if inside { max(a_hi, max(a0, a1)) } else { a_hi };
         }
         if a_lo > a_hi {
             return None;
@@ -314,6 +318,9 @@ const BOX_EDGES: [[u8; 2]; 12] = [
 ];
 
 /// Which bins a primitive may cover.
+// Inline on purpose: nearly every primitive is a `Scan`, and boxing it would add an allocation
+// and a pointer chase per primitive.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 enum Footprint {
     /// All of the bins `[x0, x1] × [y0, y1]` (primitives that reach behind the clip plane).
@@ -325,6 +332,8 @@ enum Footprint {
         cols: [u32; 2],
         ab: [[f64; 2]; 8],
         edges: &'static [[u8; 2]],
+        /// `da/db` of each edge.
+        slope: [f64; 12],
     },
 }
 
@@ -423,11 +432,21 @@ impl Scene<'_> {
                     hi[k] = max(hi[k], q[k]);
                 }
             }
+            let rows = grid.range(1, lo[1], hi[1])?;
+            let cols = grid.range(0, lo[0], hi[0])?;
+            let mut slope = [0.0; 12];
+            if rows[0] != rows[1] {
+                for (k, &[i, j]) in slope.iter_mut().zip(edges) {
+                    let (p, q) = (ab[i as usize], ab[j as usize]);
+                    *k = (q[0] - p[0]) / (q[1] - p[1]);
+                }
+            }
             return Some(Footprint::Scan {
-                rows: grid.range(1, lo[1], hi[1])?,
-                cols: grid.range(0, lo[0], hi[0])?,
+                rows,
+                cols,
                 ab,
                 edges,
+                slope,
             });
         }
         let mut lo = [f64::INFINITY; 2];
@@ -723,7 +742,9 @@ pub(crate) fn draw<'a>(
                         let cols = match &prim.footprint {
                             Footprint::Rect([x0, x1, _, _]) => Some([*x0, *x1]),
                             Footprint::Scan { cols, .. } if r0 == r1 => Some(*cols),
-                            Footprint::Scan { ab, edges, .. } => bins.scan_row(ab, edges, by),
+                            Footprint::Scan {
+                                ab, edges, slope, ..
+                            } => bins.scan_row(ab, edges, slope, by),
                         };
                         let Some([x0, x1]) = cols else { continue };
                         let (start, end) = bins.slice(by, x0 as usize, x1 as usize);
