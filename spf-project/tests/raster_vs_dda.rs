@@ -10,19 +10,9 @@ use spf_project::{
 };
 use spf_types::{CameraInfo, DistortionModel, GridMap, Isometry, Stamp};
 
-/// Seeded xorshift64*: uniform numbers in [0, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
+mod common;
+
+use common::Rng;
 
 /// Rough rolling terrain, `n × n` cells at 0.1 m centred on the origin, with unknown discs
 /// (NaN) and a steep step; variance in [0, 0.06].

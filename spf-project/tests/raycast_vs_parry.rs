@@ -8,19 +8,9 @@ use parry3d::utils::Array2;
 use spf_project::{RayHit, SupportSurface};
 use spf_types::GridMap;
 
-/// Seeded xorshift64*: uniform numbers in [0, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
+mod common;
+
+use common::Rng;
 
 /// Rolling terrain with cell-scale roughness: 60 × 80 cells at 0.1 m.
 fn terrain(seed: u64) -> GridMap {

@@ -12,14 +12,15 @@ pub(crate) const SLAB_PAD_M: f64 = 1e-6;
 const BOUND_PAD_M: f64 = 1e-9;
 
 /// `min` without NaN handling (inputs here are never NaN): one instruction instead of four.
+/// Shared with the rasteriser.
 #[inline(always)]
-fn min(a: f64, b: f64) -> f64 {
+pub(crate) fn min(a: f64, b: f64) -> f64 {
     if a < b { a } else { b }
 }
 
 /// `max` without NaN handling.
 #[inline(always)]
-fn max(a: f64, b: f64) -> f64 {
+pub(crate) fn max(a: f64, b: f64) -> f64 {
     if a > b { a } else { b }
 }
 

@@ -29,7 +29,7 @@
 use rayon::prelude::*;
 
 use super::RaycastReport;
-use super::dda::{CellLocator, SLAB_PAD_M};
+use super::dda::{CellLocator, SLAB_PAD_M, max, min};
 use super::surface::{BLOCK_QUADS, SupportSurface};
 
 /// Rays with `d_z` below this (more than 80° off the optical axis) are not binned.
@@ -50,18 +50,6 @@ const PAD: f64 = 1e-9;
 const BAND_BIN_ROWS: usize = 4;
 /// No slot.
 const NONE: u32 = u32::MAX;
-
-/// `min` without NaN handling (one instruction; the footprint values are never NaN).
-#[inline(always)]
-fn min(a: f64, b: f64) -> f64 {
-    if a < b { a } else { b }
-}
-
-/// `max` without NaN handling.
-#[inline(always)]
-fn max(a: f64, b: f64) -> f64 {
-    if a > b { a } else { b }
-}
 
 /// `floor` for the bin arithmetic (a libm call on baseline x86-64; this is two instructions).
 #[inline(always)]
