@@ -723,7 +723,7 @@ pub(crate) fn draw<'a>(
                     &bins.ys[base..base + m],
                     &bins.zs[base..base + m],
                 ];
-                kernels.rotate(cam, [du, dv, dz], &r, inv_res);
+                kernels.run(|| rotate_kernel(cam, [du, dv, dz], &r, inv_res));
                 for prim in list {
                     let [r0, r1] = prim.footprint.rows().map(|v| v as usize);
                     for by in r0.max(y0)..=r1.min(y1 - 1) {
@@ -744,17 +744,16 @@ pub(crate) fn draw<'a>(
                         let rays = [&du[i0..i1], &dv[i0..i1], &dz[i0..i1]];
                         let t_out = &mut best_t[i0..i1];
                         match &prim.shape {
-                            Shape::Quad { o, a, b, c } => {
-                                kernels.quad(rays, t_out, *o, *a, *b, *c, max_range_m)
-                            }
+                            Shape::Quad { o, a, b, c } => kernels
+                                .run(|| quad_kernel(rays, t_out, *o, *a, *b, *c, max_range_m)),
                             Shape::Box { lo, hi } => {
-                                kernels.boxed(rays, t_out, *lo, *hi, max_range_m)
+                                kernels.run(|| box_kernel(rays, t_out, *lo, *hi, max_range_m))
                             }
                         }
                     }
                 }
                 // Labels: the cell of each hit (as the DDA finds it) and its variance.
-                kernels.cells(best_t, [du, dv], cell, &cells);
+                kernels.run(|| cells_kernel(best_t, [du, dv], cell, &cells));
                 let mut rep = RaycastReport::default();
                 for k in 0..m {
                     let t = best_t[k];
@@ -893,7 +892,9 @@ fn floor_clamped(v: f64, hi: f64) -> f64 {
     if r > v { r - 1.0 } else { r }
 }
 
-/// Hit cells (see [`Kernels::cells`]), branch-free.
+/// `cell[k]` = index (`row · cols + col`, as an `f64`) of the cell containing the point at
+/// `t[k]` along ray `k`, exactly as `CellLocator::cell_of_scaled` finds it (anything for rays
+/// without a hit); branch-free.
 #[inline(always)]
 fn cells_kernel(t: &[f64], [du, dv]: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
     let n = t.len().min(du.len()).min(dv.len()).min(cell.len());
@@ -909,13 +910,8 @@ fn cells_kernel(t: &[f64], [du, dv]: [&[f64]; 2], cell: &mut [f64], cells: &Cell
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn cells_avx2(t: &[f64], d: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
-    cells_kernel(t, d, cell, cells)
-}
-
-/// World grid directions of camera rays (see [`Kernels::rotate`]).
+/// `out = (R·d / res, R·d / res, R·d)` for each camera ray `d`: world grid directions,
+/// computed as the DDA scales its rays.
 #[inline(always)]
 fn rotate_kernel(
     [xs, ys, zs]: [&[f64]; 3],
@@ -949,92 +945,26 @@ impl Kernels {
         }
     }
 
-    #[inline]
-    fn quad(
-        &self,
-        rays: [&[f64]; 3],
-        t_out: &mut [f64],
-        o: [f64; 2],
-        a: [f64; 2],
-        b: [f64; 2],
-        c: [f64; 2],
-        max_range_m: f64,
-    ) {
+    /// Run `f` (one of the `*_kernel` functions, which are `#[inline(always)]`) compiled for
+    /// AVX2 where the CPU has it.
+    #[inline(always)]
+    fn run<R>(&self, f: impl FnOnce() -> R) -> R {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` was detected on this CPU.
-            return unsafe { quad_avx2(rays, t_out, o, a, b, c, max_range_m) };
+            return unsafe { with_avx2(f) };
         }
-        quad_kernel(rays, t_out, o, a, b, c, max_range_m)
-    }
-
-    /// `cell[k]` = index (`row · cols + col`, as an `f64`) of the cell containing the point at
-    /// `t[k]` along ray `k`, exactly as `CellLocator::cell_of_scaled` finds it (anything for
-    /// rays without a hit).
-    #[inline]
-    fn cells(&self, t: &[f64], d: [&[f64]; 2], cell: &mut [f64], cells: &CellLocator) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` was detected on this CPU.
-            return unsafe { cells_avx2(t, d, cell, cells) };
-        }
-        cells_kernel(t, d, cell, cells)
-    }
-
-    /// `out = (R·d / res, R·d / res, R·d)` for each camera ray `d`, computed as the DDA
-    /// scales its rays.
-    #[inline]
-    fn rotate(&self, cam: [&[f64]; 3], out: [&mut [f64]; 3], r: &[[f64; 3]; 3], inv_res: f64) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` was detected on this CPU.
-            return unsafe { rotate_avx2(cam, out, r, inv_res) };
-        }
-        rotate_kernel(cam, out, r, inv_res)
-    }
-
-    #[inline]
-    fn boxed(
-        &self,
-        rays: [&[f64]; 3],
-        t_out: &mut [f64],
-        lo: [f64; 3],
-        hi: [f64; 3],
-        max_range_m: f64,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` was detected on this CPU.
-            return unsafe { box_avx2(rays, t_out, lo, hi, max_range_m) };
-        }
-        box_kernel(rays, t_out, lo, hi, max_range_m)
+        f()
     }
 }
 
+/// `f()` with AVX2 enabled: `f` and the kernel inlined into it are compiled (and vectorised)
+/// for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn quad_avx2(
-    rays: [&[f64]; 3],
-    t_out: &mut [f64],
-    o: [f64; 2],
-    a: [f64; 2],
-    b: [f64; 2],
-    c: [f64; 2],
-    max_range_m: f64,
-) {
-    quad_kernel(rays, t_out, o, a, b, c, max_range_m)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn rotate_avx2(cam: [&[f64]; 3], out: [&mut [f64]; 3], r: &[[f64; 3]; 3], inv_res: f64) {
-    rotate_kernel(cam, out, r, inv_res)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn box_avx2(rays: [&[f64]; 3], t_out: &mut [f64], lo: [f64; 3], hi: [f64; 3], max_range_m: f64) {
-    box_kernel(rays, t_out, lo, hi, max_range_m)
+#[inline]
+fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 #[cfg(test)]
@@ -1102,8 +1032,8 @@ mod tests {
             let b = [p(-0.5, 0.5), p(-0.5, 0.5)];
             let c = [p(-1.5, -0.2), p(-1.5, -0.2)];
             let (mut t1, mut t2) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n]);
-            scalar.quad(rays, &mut t1, o, a, b, c, 10.0);
-            detected.quad(rays, &mut t2, o, a, b, c, 10.0);
+            scalar.run(|| quad_kernel(rays, &mut t1, o, a, b, c, 10.0));
+            detected.run(|| quad_kernel(rays, &mut t2, o, a, b, c, 10.0));
             assert_eq!(
                 t1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                 t2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
@@ -1116,14 +1046,14 @@ mod tests {
                 lo[1] + p(0.5, 3.0),
                 lo[2] + p(0.1, 1.0),
             ];
-            scalar.boxed(rays, &mut t1, lo, hi, 10.0);
-            detected.boxed(rays, &mut t2, lo, hi, 10.0);
+            scalar.run(|| box_kernel(rays, &mut t1, lo, hi, 10.0));
+            detected.run(|| box_kernel(rays, &mut t2, lo, hi, 10.0));
             assert_eq!(t1, t2, "box, round {round}");
         }
         // Something was hit, so the comparisons are not vacuous.
         assert!(quad_hits > 100, "{quad_hits} quad hits");
         let mut t = vec![f64::INFINITY; n];
-        detected.boxed(rays, &mut t, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], 10.0);
+        detected.run(|| box_kernel(rays, &mut t, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], 10.0));
         assert!(t.iter().filter(|v| v.is_finite()).count() > n / 2);
         let cells = CellLocator {
             o: [3.2, -1.7],
@@ -1132,8 +1062,8 @@ mod tests {
             cols: 40,
         };
         let (mut c1, mut c2) = (vec![0.0; n], vec![0.0; n]);
-        scalar.cells(&t, [&du, &dv], &mut c1, &cells);
-        detected.cells(&t, [&du, &dv], &mut c2, &cells);
+        scalar.run(|| cells_kernel(&t, [&du, &dv], &mut c1, &cells));
+        detected.run(|| cells_kernel(&t, [&du, &dv], &mut c2, &cells));
         assert_eq!(c1, c2);
         for k in 0..n {
             if t[k].is_finite() {
