@@ -61,6 +61,33 @@ impl Activation {
         }
     }
 
+    /// `d[i] = act(s[i] + b)`, or in place (`d[i] = act(d[i] + b)`) without `s`: the same
+    /// values as [`Activation::apply`], with the activation chosen once outside the loop so that
+    /// the loops vectorise.
+    #[inline]
+    pub(crate) fn bias_act<T: Float>(self, d: &mut [T], s: Option<&[T]>, b: T) {
+        #[inline(always)]
+        fn each<T: Float>(d: &mut [T], s: Option<&[T]>, f: impl Fn(T) -> T) {
+            match s {
+                Some(s) => d.iter_mut().zip(s).for_each(|(d, &v)| *d = f(v)),
+                None => d.iter_mut().for_each(|d| *d = f(*d)),
+            }
+        }
+        match self {
+            Activation::None => each(d, s, |v| v + b),
+            Activation::Relu => each(d, s, |v| Activation::Relu.apply(v + b)),
+            Activation::Relu6 => each(d, s, |v| Activation::Relu6.apply(v + b)),
+            Activation::LeakyRelu(slope) => {
+                let slope = T::from_f64(slope as f64);
+                each(d, s, |v| {
+                    let v = v + b;
+                    if v >= T::ZERO { v } else { slope * v }
+                })
+            }
+            Activation::Silu => each(d, s, |v| Activation::Silu.apply(v + b)),
+        }
+    }
+
     /// d act / d z at the pre-activation `z` (PyTorch's choice at the kinks: ReLU and
     /// LeakyReLU take the negative side's slope at 0, ReLU6 is 0 at 0 and at 6).
     #[inline]
@@ -482,9 +509,7 @@ pub(crate) fn forward_with<T: Float>(
                         if bias.is_some() || act != Activation::None {
                             for co in c0..c1 {
                                 for oy in oy0..oy1 {
-                                    for v in out_row(co, oy).iter_mut() {
-                                        *v = act.apply(*v + bias_of(co));
-                                    }
+                                    act.bias_act(out_row(co, oy), None, bias_of(co));
                                 }
                             }
                         }
@@ -511,12 +536,8 @@ pub(crate) fn forward_with<T: Float>(
                         for co in c0..c1 {
                             let run = &tmp[(co - c0) * len..(co - c0 + 1) * len];
                             for oy in oy0..oy1 {
-                                let b = bias_of(co);
-                                for (d, &v) in
-                                    out_row(co, oy).iter_mut().zip(&run[(oy - oy0) * pitch..])
-                                {
-                                    *d = act.apply(v + b);
-                                }
+                                let src = &run[(oy - oy0) * pitch..];
+                                act.bias_act(out_row(co, oy), Some(src), bias_of(co));
                             }
                         }
                     }
