@@ -22,8 +22,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use spf_fuse::{
-    OnlineConfig, OnlineFilter, Oracle, OracleFeed, OracleTruth, StageLatency, SupportNet,
-    SyncedFrame,
+    FilteredFrame, OnlineConfig, OnlineFilter, Oracle, OracleFeed, OracleTruth, StageLatency,
+    SupportNet, SyncedFrame,
 };
 use spf_io::msg::{CompressedImageMsg, DecodedImage, ImageMsg, PointCloud2Msg};
 use spf_io::recording::{OwnedMessage, RecordingOptions};
@@ -85,6 +85,12 @@ pub struct FilterConfig {
     /// Pixels whose true range is at most this enter the range errors of the report, m
     /// (paper: 5 m).
     pub eval_max_range_m: f64,
+    /// Frames processed at once, each by its own network instance on its own thread pool of
+    /// (cores / jobs) threads; outputs are written in stamp order all the same. 1 (default)
+    /// gives the lowest latency per frame; 2 on a 2-core robot keeps both cores busy with one
+    /// frame each, which raises the frame rate where a single frame's kernels do not scale to
+    /// both cores (the `cpu` model: ≈ 105 ms per forward on 2 threads, ≈ 133 ms on one).
+    pub jobs: usize,
     /// Projection and fusion.
     pub online: OnlineConfig,
 }
@@ -100,6 +106,7 @@ impl Default for FilterConfig {
             gt_range_topic: "/gt/range".into(),
             gt_class_topic: "/gt/class".into(),
             eval_max_range_m: 5.0,
+            jobs: 1,
             online: OnlineConfig::default(),
         }
     }
@@ -112,13 +119,24 @@ impl FilterConfig {
     }
 }
 
+/// Makes one network instance; `spf filter` calls it once per parallel frame
+/// ([`FilterConfig::jobs`]).
+pub type NetFactory = Box<dyn FnMut() -> anyhow::Result<Box<dyn SupportNet>>>;
+
 /// The network to run.
 pub enum Model {
     /// The recording's ground truth (`/gt/range`, `/gt/class`) as the prediction: spf-fuse's
     /// [`Oracle`].
     OracleGroundTruth,
-    /// Any network.
-    Net(Box<dyn SupportNet>),
+    /// Any network, one instance per job.
+    Net(NetFactory),
+}
+
+impl Model {
+    /// A network from its factory.
+    pub fn net(f: impl FnMut() -> anyhow::Result<Box<dyn SupportNet>> + 'static) -> Model {
+        Model::Net(Box::new(f))
+    }
 }
 
 impl std::fmt::Debug for Model {
@@ -227,8 +245,13 @@ pub struct FilterReport {
     pub points_non_finite: u64,
     /// Per-stage latency.
     pub latency: Latencies,
-    /// Frames per second of the whole loop (decode to write), 1 / median.
+    /// 1 / the median time of one frame from decoding to writing, Hz: the rate of one job.
     pub loop_hz_median: f64,
+    /// Frames filtered per second of the whole streaming pass (reading and copying every
+    /// message included), with `jobs` frames at once: the rate the filter keeps up with.
+    pub frames_per_s: f64,
+    /// Frames processed at once.
+    pub jobs: usize,
     /// Against the truth, when the recording has it.
     pub range_errors: Option<RangeErrors>,
 }
@@ -381,6 +404,8 @@ pub fn run_filter(
             write: LatencyStats::of(vec![]),
         },
         loop_hz_median: f64::NAN,
+        frames_per_s: f64::NAN,
+        jobs: 1,
         range_errors: None,
     };
     // image index on its topic → plan
@@ -415,15 +440,24 @@ pub fn run_filter(
         );
     }
 
-    let (net, feed): (Box<dyn SupportNet>, Option<OracleFeed>) = match model {
-        Model::OracleGroundTruth => {
-            let (o, f) = Oracle::new();
-            (Box::new(o), Some(f))
-        }
-        Model::Net(n) => (n, None),
-    };
-    let mut filter = OnlineFilter::new(&info0, cfg.online.clone(), net)
-        .with_context(|| format!("{}: camera on {info_topic}", path.display()))?;
+    if cfg.jobs == 0 {
+        anyhow::bail!("[filter] jobs = 0: at least one frame must be processed at a time");
+    }
+    let mut model = model;
+    let mut workers = Vec::with_capacity(cfg.jobs);
+    for _ in 0..cfg.jobs {
+        let (net, feed): (Box<dyn SupportNet>, Option<OracleFeed>) = match &mut model {
+            Model::OracleGroundTruth => {
+                let (o, f) = Oracle::new();
+                (Box::new(o), Some(f))
+            }
+            Model::Net(make) => (make()?, None),
+        };
+        let filter = OnlineFilter::new(&info0, cfg.online.clone(), net)
+            .with_context(|| format!("{}: camera on {info_topic}", path.display()))?;
+        workers.push(Worker { filter, feed });
+    }
+    report.jobs = cfg.jobs;
 
     // The streaming pass.
     let mut writer: Option<McapWriter> = None;
@@ -436,151 +470,151 @@ pub fn run_filter(
     let mut gt_classes: HashMap<usize, OwnedMessage> = HashMap::new();
     let mut acc = Acc::default();
     let mut failure: Option<anyhow::Error> = None;
-    let scan = rec.file().for_each_message(|m| {
-        let mut step = || -> anyhow::Result<()> {
-            let topic = m.channel.topic.as_str();
-            // 1. Copy.
-            if writer.is_none() {
-                version = if m.channel.message_encoding == "ros1" {
-                    RosVersion::Ros1
-                } else {
-                    RosVersion::Ros2
-                };
-                writer = Some(McapWriter::create(
-                    out,
-                    &WriterOptions {
-                        version,
-                        ..Default::default()
-                    },
-                )?);
-            }
-            let w = writer.as_mut().expect("created above");
-            let encoding_ok = match version {
-                RosVersion::Ros1 => m.channel.message_encoding == "ros1",
-                RosVersion::Ros2 => m.channel.message_encoding == "cdr",
-            };
-            if !not_copied.contains_key(topic) {
-                if !encoding_ok {
-                    not_copied.insert(
-                        topic.to_owned(),
-                        format!(
-                            "{topic}: encoding `{}` differs from the output's",
-                            m.channel.message_encoding
-                        ),
-                    );
-                } else {
-                    match w.write_serialized(
-                        topic,
-                        &m.channel.type_name,
-                        m.log_time,
-                        m.publish_time,
-                        m.data,
-                    ) {
-                        Ok(()) => report.copied_messages += 1,
-                        Err(IoError::Encode { reason, .. }) => {
-                            log::warn!("{}: {topic} not copied: {reason}", path.display());
-                            not_copied.insert(
-                                topic.to_owned(),
-                                format!("{topic}: {} ({reason})", m.channel.type_name),
-                            );
-                        }
-                        Err(e) => return Err(e.into()),
-                    }
-                }
-            }
-            // 2. Collect the parts of frames.
-            let idx = m.index_on_topic as usize;
-            let mut ready: Vec<usize> = Vec::new();
-            if topic == info_topic {
-                info = m.decode(&path)?;
-            }
-            if topic == image_topic && plans.contains_key(&idx) {
-                images.insert(idx, owned(m));
-                ready.push(idx);
-            }
-            if topic == points_topic
-                && let Some(users) = cloud_users.get(&idx)
-            {
-                clouds.insert(idx, (owned(m), users.len()));
-                ready.extend(users.iter().copied());
-            }
-            if topic == cfg.gt_range_topic
-                && let Some(&i) = gt_r_user.get(&idx)
-            {
-                gt_ranges.insert(i, owned(m));
-                ready.push(i);
-            }
-            if topic == cfg.gt_class_topic
-                && let Some(&i) = gt_c_user.get(&idx)
-            {
-                gt_classes.insert(i, owned(m));
-                ready.push(i);
-            }
-            // 3. Process the frames that are complete.
-            for i in ready {
-                let plan = &plans[&i];
-                let complete = images.contains_key(&i)
-                    && clouds.contains_key(&plan.cloud)
-                    && plan.gt_range.is_none_or(|_| gt_ranges.contains_key(&i))
-                    && plan.gt_class.is_none_or(|_| gt_classes.contains_key(&i));
-                if !complete {
-                    continue;
-                }
-                let image = images.remove(&i).expect("checked");
-                let cloud = {
-                    let entry = clouds.get_mut(&plan.cloud).expect("checked");
-                    entry.1 -= 1;
-                    if entry.1 == 0 {
-                        clouds.remove(&plan.cloud).expect("present").0
+    let t_scan = Instant::now();
+    std::thread::scope(|sc| -> anyhow::Result<()> {
+        let mut runner = Runner::start(sc, workers);
+        let mut seq = 0usize;
+        let scan = rec.file().for_each_message(|m| {
+            let mut step = || -> anyhow::Result<()> {
+                let topic = m.channel.topic.as_str();
+                // 1. Copy.
+                if writer.is_none() {
+                    version = if m.channel.message_encoding == "ros1" {
+                        RosVersion::Ros1
                     } else {
-                        entry.0.clone()
-                    }
-                };
-                let truth = match (gt_ranges.remove(&i), gt_classes.remove(&i)) {
-                    (Some(r), Some(c)) => Some((r, c)),
-                    _ => None,
-                };
+                        RosVersion::Ros2
+                    };
+                    writer = Some(McapWriter::create(
+                        out,
+                        &WriterOptions {
+                            version,
+                            ..Default::default()
+                        },
+                    )?);
+                }
                 let w = writer.as_mut().expect("created above");
-                let done = process_frame(
-                    &rec,
-                    cfg,
-                    &mut filter,
-                    feed.as_ref(),
-                    w,
-                    &info,
-                    plan,
-                    &image,
-                    &cloud,
-                    truth.as_ref(),
-                    &mut acc,
-                )?;
-                match done {
-                    Some(r) => {
-                        report.frames += 1;
-                        report.points_moved += r.fused_points as u64;
-                        report.points_kept += r.raw_kept_rigid as u64;
-                        report.points_passed_through += r.raw_passed_through as u64;
-                        report.points_replaced += r.raw_replaced as u64;
-                        report.points_non_finite += r.raw_non_finite as u64;
+                let encoding_ok = match version {
+                    RosVersion::Ros1 => m.channel.message_encoding == "ros1",
+                    RosVersion::Ros2 => m.channel.message_encoding == "cdr",
+                };
+                if !not_copied.contains_key(topic) {
+                    if !encoding_ok {
+                        not_copied.insert(
+                            topic.to_owned(),
+                            format!(
+                                "{topic}: encoding `{}` differs from the output's",
+                                m.channel.message_encoding
+                            ),
+                        );
+                    } else {
+                        match w.write_serialized(
+                            topic,
+                            &m.channel.type_name,
+                            m.log_time,
+                            m.publish_time,
+                            m.data,
+                        ) {
+                            Ok(()) => report.copied_messages += 1,
+                            Err(IoError::Encode { reason, .. }) => {
+                                log::warn!("{}: {topic} not copied: {reason}", path.display());
+                                not_copied.insert(
+                                    topic.to_owned(),
+                                    format!("{topic}: {} ({reason})", m.channel.type_name),
+                                );
+                            }
+                            Err(e) => return Err(e.into()),
+                        }
                     }
-                    None => report.rejected_no_transform += 1,
+                }
+                // 2. Collect the parts of frames.
+                let idx = m.index_on_topic as usize;
+                let mut ready: Vec<usize> = Vec::new();
+                if topic == info_topic {
+                    info = m.decode(&path)?;
+                }
+                if topic == image_topic && plans.contains_key(&idx) {
+                    images.insert(idx, owned(m));
+                    ready.push(idx);
+                }
+                if topic == points_topic
+                    && let Some(users) = cloud_users.get(&idx)
+                {
+                    clouds.insert(idx, (owned(m), users.len()));
+                    ready.extend(users.iter().copied());
+                }
+                if topic == cfg.gt_range_topic
+                    && let Some(&i) = gt_r_user.get(&idx)
+                {
+                    gt_ranges.insert(i, owned(m));
+                    ready.push(i);
+                }
+                if topic == cfg.gt_class_topic
+                    && let Some(&i) = gt_c_user.get(&idx)
+                {
+                    gt_classes.insert(i, owned(m));
+                    ready.push(i);
+                }
+                // 3. Process the frames that are complete.
+                for i in ready {
+                    let plan = &plans[&i];
+                    let complete = images.contains_key(&i)
+                        && clouds.contains_key(&plan.cloud)
+                        && plan.gt_range.is_none_or(|_| gt_ranges.contains_key(&i))
+                        && plan.gt_class.is_none_or(|_| gt_classes.contains_key(&i));
+                    if !complete {
+                        continue;
+                    }
+                    let image = images.remove(&i).expect("checked");
+                    let cloud = {
+                        let entry = clouds.get_mut(&plan.cloud).expect("checked");
+                        entry.1 -= 1;
+                        if entry.1 == 0 {
+                            clouds.remove(&plan.cloud).expect("present").0
+                        } else {
+                            entry.0.clone()
+                        }
+                    };
+                    let truth = match (gt_ranges.remove(&i), gt_classes.remove(&i)) {
+                        (Some(r), Some(c)) => Some((r, c)),
+                        _ => None,
+                    };
+                    let Some(mut job) =
+                        prepare_frame(&rec, cfg, &info, plan, &image, &cloud, truth.as_ref())?
+                    else {
+                        report.rejected_no_transform += 1;
+                        continue;
+                    };
+                    job.seq = seq;
+                    seq += 1;
+                    let w = writer.as_mut().expect("created above");
+                    for done in runner.submit(job)? {
+                        write_frame(cfg, w, done, &mut acc, &mut report)?;
+                    }
+                }
+                Ok(())
+            };
+            match step() {
+                Ok(()) => Ok(()),
+                Err(e) => {
+                    failure = Some(e);
+                    // Stop the scan; the real error is `failure`.
+                    Err(IoError::Config("spf filter: frame failed".into()))
                 }
             }
-            Ok(())
-        };
-        match step() {
-            Ok(()) => Ok(()),
-            Err(e) => {
-                failure = Some(e);
-                // Stop the scan; the real error is `failure`.
-                Err(IoError::Config("spf filter: frame failed".into()))
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        scan?;
+        let done = runner.drain()?;
+        if let Some(w) = writer.as_mut() {
+            for d in done {
+                write_frame(cfg, w, d, &mut acc, &mut report)?;
             }
         }
-    });
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    scan?;
+        Ok(())
+    })?;
+    let scan_s = t_scan.elapsed().as_secs_f64();
     // Frames whose parts never all arrived (a truncated file).
     report.rejected_no_cloud += images.len();
     match writer {
@@ -603,6 +637,7 @@ pub fn run_filter(
         write: LatencyStats::of(acc.write.clone()),
     };
     report.loop_hz_median = 1e3 / LatencyStats::of(acc.total.clone()).median_ms;
+    report.frames_per_s = report.frames as f64 / scan_s;
     if acc.n[0] > 0 {
         let rmse = |s: f64, n: u64| {
             if n > 0 {
@@ -634,20 +669,187 @@ pub fn run_filter(
     Ok(report)
 }
 
-/// Decode, filter and write one frame. `Ok(None)`: a transform is outside the TF span.
-fn process_frame(
+/// One frame ready for the network.
+struct Job {
+    /// Position in the output order.
+    seq: usize,
+    frame: SyncedFrame,
+    truth: Option<OracleTruth>,
+    /// The frame's file, stamp and messages, for errors.
+    context: String,
+    t_decode: Duration,
+}
+
+/// A frame through the network.
+struct Done {
+    seq: usize,
+    stamp: Stamp,
+    truth: Option<OracleTruth>,
+    t_decode: Duration,
+    out: anyhow::Result<FilteredFrame>,
+}
+
+/// One online filter and, for the oracle, its truth feed.
+struct Worker {
+    filter: OnlineFilter,
+    feed: Option<OracleFeed>,
+}
+
+impl Worker {
+    fn run(&mut self, job: Job) -> Done {
+        let Job {
+            seq,
+            frame,
+            truth,
+            context,
+            t_decode,
+        } = job;
+        let out = (|| -> anyhow::Result<FilteredFrame> {
+            if let (Some(feed), Some(t)) = (&self.feed, &truth) {
+                feed.push(frame.stamp, t.clone())?;
+            }
+            Ok(self.filter.process(&frame)?)
+        })()
+        .with_context(|| context);
+        Done {
+            seq,
+            stamp: frame.stamp,
+            truth,
+            t_decode,
+            out,
+        }
+    }
+}
+
+/// Runs frames on the caller's thread (one job) or on one thread per job, each with its own
+/// rayon pool, handing back finished frames in submission order.
+enum Runner {
+    Inline(Box<Worker>),
+    Pool {
+        to: Vec<std::sync::mpsc::Sender<Job>>,
+        from: std::sync::mpsc::Receiver<Done>,
+        in_flight: usize,
+        pending: std::collections::BTreeMap<usize, Done>,
+        next: usize,
+    },
+}
+
+impl Runner {
+    fn start<'scope>(
+        sc: &'scope std::thread::Scope<'scope, '_>,
+        mut workers: Vec<Worker>,
+    ) -> Runner {
+        if workers.len() == 1 {
+            return Runner::Inline(Box::new(workers.pop().expect("one")));
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (cores / workers.len()).max(1);
+        let (done_tx, from) = std::sync::mpsc::channel();
+        let to = workers
+            .into_iter()
+            .map(|mut w| {
+                let (tx, rx) = std::sync::mpsc::channel::<Job>();
+                let done_tx = done_tx.clone();
+                sc.spawn(move || {
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
+                    for job in rx {
+                        let done = match &pool {
+                            Ok(p) => p.install(|| w.run(job)),
+                            Err(e) => Done {
+                                seq: job.seq,
+                                stamp: job.frame.stamp,
+                                truth: None,
+                                t_decode: job.t_decode,
+                                out: Err(anyhow::anyhow!("spf filter: a thread pool: {e}")),
+                            },
+                        };
+                        if done_tx.send(done).is_err() {
+                            break;
+                        }
+                    }
+                });
+                tx
+            })
+            .collect();
+        Runner::Pool {
+            to,
+            from,
+            in_flight: 0,
+            pending: Default::default(),
+            next: 0,
+        }
+    }
+
+    /// Hand `job` over; the frames now due, in order. With n jobs, one more frame than n may
+    /// wait in a queue, so that the caller reads the next frame while n are being processed.
+    fn submit(&mut self, job: Job) -> anyhow::Result<Vec<Done>> {
+        match self {
+            Runner::Inline(w) => Ok(vec![w.run(job)]),
+            Runner::Pool { to, in_flight, .. } => {
+                let n = to.len();
+                to[job.seq % n]
+                    .send(job)
+                    .map_err(|_| anyhow::anyhow!("spf filter: a worker thread stopped"))?;
+                *in_flight += 1;
+                let mut due = Vec::new();
+                while self.in_flight() > n {
+                    self.wait_one(&mut due)?;
+                }
+                Ok(due)
+            }
+        }
+    }
+
+    /// Every frame still out, in order.
+    fn drain(&mut self) -> anyhow::Result<Vec<Done>> {
+        let mut due = Vec::new();
+        while self.in_flight() > 0 {
+            self.wait_one(&mut due)?;
+        }
+        Ok(due)
+    }
+
+    fn in_flight(&self) -> usize {
+        match self {
+            Runner::Inline(_) => 0,
+            Runner::Pool { in_flight, .. } => *in_flight,
+        }
+    }
+
+    fn wait_one(&mut self, due: &mut Vec<Done>) -> anyhow::Result<()> {
+        let Runner::Pool {
+            from,
+            in_flight,
+            pending,
+            next,
+            ..
+        } = self
+        else {
+            return Ok(());
+        };
+        let d = from
+            .recv()
+            .map_err(|_| anyhow::anyhow!("spf filter: a worker thread stopped"))?;
+        *in_flight -= 1;
+        pending.insert(d.seq, d);
+        while let Some(d) = pending.remove(next) {
+            due.push(d);
+            *next += 1;
+        }
+        Ok(())
+    }
+}
+
+/// Decode one frame and place it in TF. `Ok(None)`: a transform is outside the TF span.
+fn prepare_frame(
     rec: &Recording,
     cfg: &FilterConfig,
-    filter: &mut OnlineFilter,
-    feed: Option<&OracleFeed>,
-    writer: &mut McapWriter,
     info: &CameraInfo,
     plan: &FramePlan,
     image: &OwnedMessage,
     cloud: &OwnedMessage,
     truth: Option<&(OwnedMessage, OwnedMessage)>,
-    acc: &mut Acc,
-) -> anyhow::Result<Option<spf_fuse::FilteredCloudReport>> {
+) -> anyhow::Result<Option<Job>> {
     let path = rec.path();
     let t0 = Instant::now();
     let rgb: ImageU8 = {
@@ -723,9 +925,6 @@ fn process_frame(
             (cfg.base_frame.clone(), b)
         }
     };
-    if let (Some(feed), Some(t)) = (feed, &truth) {
-        feed.push(plan.stamp, t.clone())?;
-    }
     let frame = SyncedFrame {
         stamp: plan.stamp,
         rgb,
@@ -735,17 +934,40 @@ fn process_frame(
         output_from_camera,
         output_frame_id,
     };
-    let out = filter.process(&frame).with_context(|| {
-        format!(
-            "{}: frame at {} ns ({} message {}, {} message {})",
-            path.display(),
-            plan.stamp.0,
-            image.channel.topic,
-            image.index_on_topic,
-            cloud.channel.topic,
-            cloud.index_on_topic
-        )
-    })?;
+    let context = format!(
+        "{}: frame at {} ns ({} message {}, {} message {})",
+        path.display(),
+        plan.stamp.0,
+        image.channel.topic,
+        image.index_on_topic,
+        cloud.channel.topic,
+        cloud.index_on_topic
+    );
+    Ok(Some(Job {
+        seq: 0,
+        frame,
+        truth,
+        context,
+        t_decode,
+    }))
+}
+
+/// Write one filtered frame and add it to the report.
+fn write_frame(
+    cfg: &FilterConfig,
+    writer: &mut McapWriter,
+    done: Done,
+    acc: &mut Acc,
+    report: &mut FilterReport,
+) -> anyhow::Result<()> {
+    let Done {
+        stamp,
+        truth,
+        t_decode,
+        out,
+        ..
+    } = done;
+    let out = out?;
 
     let t1 = Instant::now();
     let to_io = |topic: &str, e: spf_io::error::FieldError| IoError::Encode {
@@ -755,11 +977,11 @@ fn process_frame(
     };
     let points = PointCloud2Msg::from_point_cloud(&out.cloud, &["class", "in_fov"])
         .map_err(|e| to_io(POINTS_TOPIC, e))?;
-    writer.write(POINTS_TOPIC, plan.stamp, &points)?;
+    writer.write(POINTS_TOPIC, stamp, &points)?;
     let mask = ImageMsg::from_u8(&out.mask).map_err(|e| to_io(MASK_TOPIC, e))?;
-    writer.write(MASK_TOPIC, plan.stamp, &mask)?;
+    writer.write(MASK_TOPIC, stamp, &mask)?;
     let range = ImageMsg::from_f32(&out.range_m).map_err(|e| to_io(RANGE_TOPIC, e))?;
-    writer.write(RANGE_TOPIC, plan.stamp, &range)?;
+    writer.write(RANGE_TOPIC, stamp, &range)?;
     let t_write = t1.elapsed();
 
     if let Some(t) = &truth
@@ -788,5 +1010,12 @@ fn process_frame(
     acc.write.push(ms(t_write));
     acc.total
         .push(ms(t_decode) + ms(out.latency.total()) + ms(t_write));
-    Ok(Some(out.cloud_report))
+    let r = out.cloud_report;
+    report.frames += 1;
+    report.points_moved += r.fused_points as u64;
+    report.points_kept += r.raw_kept_rigid as u64;
+    report.points_passed_through += r.raw_passed_through as u64;
+    report.points_replaced += r.raw_replaced as u64;
+    report.points_non_finite += r.raw_non_finite as u64;
+    Ok(())
 }

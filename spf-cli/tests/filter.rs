@@ -71,7 +71,7 @@ fn run(model: Model, frame: OutputFrame, name: &str) -> (PathBuf, spf_cli::filte
 #[test]
 fn passthrough_output_is_the_raw_cloud() {
     let (out, report) = run(
-        Model::Net(Box::new(PassThrough)),
+        Model::net(|| Ok(Box::new(PassThrough))),
         OutputFrame::Odom,
         "pass.mcap",
     );
@@ -216,6 +216,82 @@ fn output_has_one_message_per_frame_and_copies_every_input() {
     assert_eq!(first.frame_id, "base");
     let names: Vec<&str> = first.channels.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, ["class", "range_std", "raw_range", "in_fov"]);
+}
+
+/// The `/spf/` messages of `path` in file order: (topic, log time, bytes).
+fn spf_messages(path: &Path) -> Vec<(String, Stamp, Vec<u8>)> {
+    let f = McapFile::open(path).unwrap();
+    let mut v = Vec::new();
+    f.for_each_message(|m| {
+        if m.channel.topic.starts_with("/spf/") {
+            v.push((m.channel.topic.clone(), m.log_time, m.data.to_vec()));
+        }
+        Ok(())
+    })
+    .unwrap();
+    v
+}
+
+#[test]
+fn parallel_jobs_write_the_same_frames_in_the_same_order() {
+    let run_jobs = |jobs: usize, name: &str| {
+        let out = recording().with_file_name(name);
+        let cfg = FilterConfig {
+            jobs,
+            ..Default::default()
+        };
+        let r = run_filter(
+            recording(),
+            &out,
+            Model::OracleGroundTruth,
+            &cfg,
+            &Default::default(),
+        )
+        .unwrap();
+        (spf_messages(&out), r)
+    };
+    let (one, r1) = run_jobs(1, "jobs1.mcap");
+    assert_eq!(one.len(), 3 * FRAMES);
+    // Stamp order, each frame's three messages together.
+    assert!(one.windows(2).all(|w| w[0].1 <= w[1].1));
+    for (jobs, name) in [(2, "jobs2.mcap"), (3, "jobs3.mcap")] {
+        let (many, r) = run_jobs(jobs, name);
+        assert!(
+            many == one,
+            "{jobs} jobs wrote other messages or another order"
+        );
+        assert_eq!(r.jobs, jobs);
+        assert_eq!(
+            (
+                r.frames,
+                r.points_moved,
+                r.points_kept,
+                r.points_passed_through
+            ),
+            (
+                r1.frames,
+                r1.points_moved,
+                r1.points_kept,
+                r1.points_passed_through
+            )
+        );
+        assert_eq!(r.range_errors, r1.range_errors);
+        assert!(r.frames_per_s > 0.0);
+    }
+    let cfg = FilterConfig {
+        jobs: 0,
+        ..Default::default()
+    };
+    let out = recording().with_file_name("jobs0.mcap");
+    let err = run_filter(
+        recording(),
+        &out,
+        Model::OracleGroundTruth,
+        &cfg,
+        &Default::default(),
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("jobs = 0"), "{err:#}");
 }
 
 #[test]

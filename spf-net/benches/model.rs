@@ -1,7 +1,8 @@
-//! Timings of the `cpu` SPF model (EfficientNet-Lite0 encoder, decoder 256/128/64/32; random
+//! Timings of the `cpu` SPF model (EfficientNet-Lite0 encoder, decoder 128/64/32/16; random
 //! weights: timing does not depend on them) on the spf kernels: inference forward at the
-//! filter's 1×4×264×352 and one training step (forward, loss of paper eq. 4–5, backward) at the
-//! preset's batch 4 × 176×352 crops and at the standard pipeline's 2 × 264×128 full-row crops.
+//! filter's 1×4×180×240, on 2 threads and on one, and one training step (forward, loss of paper
+//! eq. 4–5, backward) at the preset's batch 4 × 180×160 crops and at the standard pipeline's
+//! batch 2.
 //! Prints one JSON object per line, as the spf-kernels bench (`{"name", "candle_ms", "spf_ms"}`,
 //! medians), for `cargo xtask bench kernels`; candle's built-in convolutions are not run here
 //! (the U-Net probe of spf-kernels' bench compares them).
@@ -63,9 +64,26 @@ fn main() -> R<()> {
             })?,
         );
     }
+    // One frame per core: the filter's `--jobs 2` runs each frame on a one-thread pool.
+    let name = format!("SPF cpu model forward 1x4x{h}x{w} one thread");
+    if wanted(&name) {
+        let x = randu(&[1, 4, h, w], 0.0, 1.0)?;
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        report(
+            &name,
+            pool.install(|| {
+                median_ms(7, || {
+                    let out = net.forward_t(&x, false)?;
+                    out.range_m.sum_all()?.to_scalar::<f32>()?;
+                    Ok(())
+                })
+                .map_err(|e| e.to_string())
+            })?,
+        );
+    }
     let [ch, cw] = cfg.train.crop;
     // The preset's own crops, and the standard pipeline's full-row crops (xtask pipeline.rs).
-    for (n, ch, cw) in [(cfg.train.batch_size, ch, cw), (2, 264, 128)] {
+    for (n, ch, cw) in [(cfg.train.batch_size, ch, cw), (2, ch, cw)] {
         let name = format!("SPF cpu model train step {n}x4x{ch}x{cw}");
         if wanted(&name) {
             report(&name, train_step_ms(&net, &params, &cfg, n, ch, cw)?);

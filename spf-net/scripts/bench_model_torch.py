@@ -1,11 +1,11 @@
 """PyTorch peer of `cargo bench -p spf-net --bench model` (called by `cargo xtask bench
 kernels`): the `cpu` SPF model — EfficientNet-Lite0 (efficientnet-lite-pytorch: ReLU6 as its `_swish`, 4-channel stem,
 dynamic TF SAME padding) tapped at strides 2…32, and the same decoder as spf-net's model.rs
-(bottleneck 1×1 → 256, four stages nearest-upsample + concat + 2 × (conv3×3 + LeakyReLU 0.01)
-with widths 256/128/64/32, head conv3×3 32 → conv1×1 3, nearest resize to the input). 2 threads,
-f32, NCHW. Forward: eval mode, no autograd, 1×4×264×352. Train step: train mode (batch
-statistics), cross-entropy + 0.02 · weighted squared range error, backward, batch 4×4×176×352
-and the standard pipeline's 2×4×264×128.
+(bottleneck 1×1 → 128, four stages nearest-upsample + concat + 2 × (conv3×3 + LeakyReLU 0.01)
+with widths 128/64/32/16, head conv3×3 16 → conv1×1 3, nearest resize to the input). 2 threads,
+f32, NCHW. Forward: eval mode, no autograd, 1×4×180×240. Train step: train mode (batch
+statistics), cross-entropy + 0.02 · weighted squared range error, backward, batch 4×4×180×160
+and the standard pipeline's 2×4×180×160.
 Prints one JSON object per line: {"name", "torch_ms"} (median)."""
 import sys
 from pathlib import Path
@@ -22,7 +22,8 @@ from bench_common import median_ms, report  # noqa: E402
 torch.set_num_threads(2)
 torch.manual_seed(0)
 
-WIDTHS = [256, 128, 64, 32]
+WIDTHS = [128, 64, 32, 16]
+HEAD = 16
 
 
 class Spf(nn.Module):
@@ -46,8 +47,8 @@ class Spf(nn.Module):
                                       nn.Conv2d(w, w, 3, padding=1)]))
             c = w
         self.ups = nn.ModuleList(ups)
-        self.head_conv = nn.Conv2d(c, 32, 3, padding=1)
-        self.head_out = nn.Conv2d(32, 3, 1)
+        self.head_conv = nn.Conv2d(c, HEAD, 3, padding=1)
+        self.head_out = nn.Conv2d(HEAD, 3, 1)
         self.register_buffer("mean", torch.zeros(1, 4, 1, 1))
         self.register_buffer("inv_std", torch.ones(1, 4, 1, 1))
 
@@ -74,12 +75,15 @@ class Spf(nn.Module):
 def main():
     net = Spf()
     net.eval()
-    x = torch.rand(1, 4, 264, 352)
+    x = torch.rand(1, 4, 180, 240)
     with torch.inference_mode():
-        report("SPF cpu model forward 1x4x264x352", median_ms(7, lambda: net(x)))
+        report("SPF cpu model forward 1x4x180x240", median_ms(7, lambda: net(x)))
+        torch.set_num_threads(1)
+        report("SPF cpu model forward 1x4x180x240 one thread", median_ms(7, lambda: net(x)))
+        torch.set_num_threads(2)
     net.train()
     # The preset's crops, and the standard pipeline's full-row crops (as benches/model.rs).
-    for n, h, w in [(4, 176, 352), (2, 264, 128)]:
+    for n, h, w in [(4, 180, 160), (2, 180, 160)]:
         xb = torch.rand(n, 4, h, w)
         target = (torch.rand(n, h, w) > 0.5).long()
         label = 1 + 9 * torch.rand(n, 1, h, w)

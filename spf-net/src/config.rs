@@ -265,7 +265,7 @@ pub struct SpfConfig {
 pub enum Preset {
     /// The paper: B5, 540×720 → 352×704 crops, batch 6, 9000 steps (a GPU job).
     Paper,
-    /// The robot's CPU: pretrained Lite0 on 264×352 frames (see [`Preset::config`]).
+    /// The robot's CPU: pretrained Lite0 on 180×240 frames (see [`Preset::config`]).
     Cpu,
     /// Tiny: a plain encoder on 64×88 frames, 600 steps (≈ 50 s on 2 cores) — tests and CI.
     Quick,
@@ -287,15 +287,26 @@ impl Preset {
 
     /// The configuration.
     ///
-    /// `cpu`: EfficientNet-Lite0 (ImageNet weights, ReLU6, no SE) at 264×352 — the 720×540
-    /// frame downscaled by 2.05, which keeps the aspect ratio and puts a 0.5 m grass tuft 3 m
-    /// ahead at ~15 px. Lite0 costs ≈ 0.39 GFLOP at 224×224, so ≈ 0.72 GFLOP at 264×352, and the
-    /// slimmed decoder (256/128/64/32, head 32) ≈ 0.5 GFLOP: ≈ 1.2 GFLOP per frame. The FLOPs
-    /// alone would fit 10 Hz on 2 cores, but the network is memory- and depthwise-bound:
-    /// measured on this project's 2-core machine (2026-12-16, `cargo bench -p spf-net --bench
-    /// model`) the forward takes ≈ 300 ms with spf-kernels and ≈ 200 ms in PyTorch, so the
-    /// online filter runs at ≈ 3 Hz at this resolution. Training crops 176×352 (the paper's
-    /// 352/540 of the rows, all columns), batch 4.
+    /// `cpu`: EfficientNet-Lite0 (ImageNet weights, ReLU6, no SE) at 180×240 — the standard
+    /// 360×270 camera halved (the 720×540 one divided by 3), which keeps the aspect ratio and
+    /// still puts a 0.5 m grass tuft 3 m ahead at ~10 px — with a decoder of 128/64/32/16
+    /// (bottleneck 128, head 16). Chosen by measuring the forward on this project's 2-core
+    /// machine (2026-12-17, `cargo bench -p spf-net --bench model` and its PyTorch peer):
+    ///
+    /// | input | decoder | spf-kernels | PyTorch |
+    /// |---|---|---|---|
+    /// | 264×352 | 256/128/64/32 | 332 ms | 264 ms |
+    /// | 192×256 | 256/128/64/32 | 191 ms | 112 ms |
+    /// | 192×256 | 128/64/32/16 | 144 ms | 99 ms |
+    /// | 180×240 | 128/64/32/16 | 99–114 ms | 79–98 ms |
+    /// | 144×192 | 128/64/32/16 | 77 ms | 72 ms |
+    ///
+    /// The decoder's 3×3 convolutions at strides 2–16 were 2/3 of the old model's FLOPs; below
+    /// 180×240 the encoder's fixed per-layer costs dominate and the gain is small. On one
+    /// thread the forward takes ≈ 130 ms, so the online filter reaches camera rate by running
+    /// two frames at once, one per core (`spf filter --jobs`). Training crops keep every row
+    /// (180×160; crops that cut rows hide which row is which, and the support range depends
+    /// mostly on the row), batch 4.
     pub fn config(self) -> SpfConfig {
         match self {
             Preset::Paper => SpfConfig::default(),
@@ -305,16 +316,16 @@ impl Preset {
                         variant: "lite0".into(),
                         pretrained: true,
                     },
-                    bottleneck_width: 256,
-                    decoder_widths: vec![256, 128, 64, 32],
-                    head_width: 32,
-                    image_size: [264, 352],
+                    bottleneck_width: 128,
+                    decoder_widths: vec![128, 64, 32, 16],
+                    head_width: 16,
+                    image_size: [180, 240],
                     ..ModelConfig::default()
                 },
                 train: TrainConfig {
                     steps: 1500,
                     batch_size: 4,
-                    crop: [176, 352],
+                    crop: [180, 160],
                     validate_every: 100,
                     checkpoint_every: 50,
                     seg_class_weights: ClassWeights::Balanced,

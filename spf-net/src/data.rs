@@ -2,7 +2,7 @@
 //! train/validation split, augmentation (random crop, horizontal flip, colour jitter) and
 //! batches as tensors (reference notes C1–C2).
 //!
-//! Resampling to another frame size (the `cpu` preset runs at 264×352 on 720×540 recordings):
+//! Resampling to another frame size (the `cpu` preset runs at 180×240 on 360×270 recordings):
 //! RGB is box-averaged over each output pixel's source block; the sparse LiDAR range keeps the
 //! *nearest* return of the block (smallest positive range, as a z-buffer at the coarse
 //! resolution would); labels, variances, classes and ground truth take the block's centre pixel.

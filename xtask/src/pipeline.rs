@@ -56,13 +56,14 @@ const PRESETS: [Preset; 3] = [
         lidar_columns: 1800,
         model: "cpu",
         steps: Some(STANDARD_STEPS),
-        // 3.8 s per step at the cpu preset's batch 4 of 176×352 crops (spf-net's model
-        // bench); batch 2 of 264×128 crops (0.24× the pixels) is what fits four trainings
-        // into the 60-minute budget. The crops keep every row: the support range depends
-        // mostly on the image row, and 128×256 crops (random rows) left the range channel at
-        // 0.80 m RMSE against the truth on meadow (raw 0.75 m), against 0.34 m for 176×352.
+        // The cpu preset's model (180×240 frames) trains at 1.15 s per step at its batch 4 of
+        // 180×160 crops and 0.62 s at batch 2 (spf-net's model bench, 2026-12-17); batch 2 is
+        // what fits four trainings into the 60-minute budget. The crops keep every row: the
+        // support range depends mostly on the image row, and 128×256 crops (random rows) of
+        // the old 264×352 model left the range channel at 0.80 m RMSE against the truth on
+        // meadow (raw 0.75 m), against 0.34 m for full-row crops.
         batch_size: Some(2),
-        crop: Some("264x128"),
+        crop: None,
     },
     Preset {
         name: "paper",
@@ -76,11 +77,14 @@ const PRESETS: [Preset; 3] = [
     },
 ];
 
-/// Training steps of the `standard` preset's models. Measured 2026-12-16 on 2 cores with 40 s
-/// recordings and batch 2 of 176×352 crops: 2.7 s per step (data, step and validation),
-/// 14 min per training, ≈ 90 min for the whole run — over the 60-minute goal (issue 8), hence
-/// 30 s recordings and 264×128 crops.
-const STANDARD_STEPS: usize = 300;
+/// Training steps of the `standard` preset's models. The old 264×352 model took 1.15 s per
+/// step at batch 2 of 264×128 crops, and 300 steps (≈ 420 s per training with data and
+/// validation) fitted the budget; the 180×240 model's 0.62 s per step buys 600 in about the
+/// same time.
+const STANDARD_STEPS: usize = 600;
+
+/// Frames `spf filter` processes at once.
+const FILTER_JOBS: usize = 2;
 
 /// The trainings of the paper's Table I: SPF and its ablations.
 const ABLATIONS: [&str; 4] = ["none", "only-rgb", "only-lidar", "no-hand-label"];
@@ -373,6 +377,10 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &spf_model.to_string_lossy(),
             "--out",
             &fout.to_string_lossy(),
+            // One frame per core: the cpu model's forward gains 1.3× from a second thread,
+            // two frames at once gain 2× (spf-cli's `FilterConfig::jobs`).
+            "--jobs",
+            &FILTER_JOBS.to_string(),
         ]);
         let mkey = out.join("models/none/stage.key");
         let (t_f, _) = stages.run(
@@ -596,15 +604,16 @@ fn markdown(report: &Value) -> String {
         ));
     }
     // Filter.
-    md.push_str("\n## Online filter on the test recordings (SPF, first seed)\n\n| recording | frames | raw vs truth, support pixels (m) | filtered vs truth (m) | loop median (Hz) | filter (s) |\n|---|---|---|---|---|---|\n");
+    md.push_str(&format!("\n## Online filter on the test recordings (SPF, first seed)\n\n| recording | frames | raw vs truth, support pixels (m) | filtered vs truth (m) | one frame, 1 / median (Hz) | frames per s ({FILTER_JOBS} jobs) | filter (s) |\n|---|---|---|---|---|---|---|\n"));
     for (name, fr) in report["filter"].as_object().into_iter().flatten() {
         let r = &fr["report"];
         md.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {:.1} |\n",
+            "| {name} | {} | {} | {} | {} | {} | {:.1} |\n",
             r["frames"],
             f(&r["range_errors"]["raw_support_rmse_m"]),
             f(&r["range_errors"]["filtered_support_rmse_m"]),
             f(&r["loop_hz_median"]),
+            f(&r["frames_per_s"]),
             fr["seconds"].as_f64().unwrap_or(0.0)
         ));
     }

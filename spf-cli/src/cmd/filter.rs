@@ -33,6 +33,10 @@ pub struct Args {
     /// `spf.toml` with `[filter]` and `[io.topics]` sections.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Frames processed at once, each by its own copy of the network on cores / jobs threads
+    /// (wins over `[filter] jobs`; default 1).
+    #[arg(long)]
+    jobs: Option<usize>,
 }
 
 /// The network for a `--model` spec other than `oracle:gt` (which needs the recording's truth
@@ -115,9 +119,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(f) = a.frame {
         cfg.frame = f;
     }
+    if let Some(j) = a.jobs {
+        cfg.jobs = j;
+    }
     let model = match a.model.as_str() {
         "oracle:gt" => Model::OracleGroundTruth,
-        spec => Model::Net(load_model(spec)?),
+        spec => {
+            // Check the spec (and load the first copy) before the recording is opened.
+            let mut first = Some(load_model(spec)?);
+            let spec = spec.to_owned();
+            Model::net(move || match first.take() {
+                Some(n) => Ok(n),
+                None => load_model(&spec),
+            })
+        }
     };
     let report = run_filter(&a.recording, &a.out, model, &cfg, &topics)
         .with_context(|| format!("spf filter {}", a.recording.display()))?;
