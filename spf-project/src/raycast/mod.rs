@@ -201,7 +201,11 @@ pub fn raycast_support_with(
         [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
         [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
     ];
-    let raster = match config.method {
+    // (Zeroed pages: the rasteriser and the walk below write every pixel they own.)
+    let mut range_m = Image::filled(width, height, 1, 0.0f32);
+    let mut variance = Image::filled(width, height, 1, 0.0f32);
+    let mut valid = Image::filled(width, height, 1, 0u8);
+    let drawn = match config.method {
         RaycastMethod::Raster => raster::draw(
             surface,
             rays.bins(),
@@ -209,70 +213,89 @@ pub fn raycast_support_with(
             r_rows,
             config.max_range_m,
             config.max_variance,
+            &mut raster::LabelImages {
+                range_m: &mut range_m.data,
+                variance: &mut variance.data,
+                valid: &mut valid.data,
+            },
         ),
         RaycastMethod::Dda => None,
     };
-    let mut range_m = Image::filled(width, height, 1, 0.0f32);
-    // (Zeroed pages, no fill: every pixel's variance is written below.)
-    let mut variance = Image::filled(width, height, 1, 0.0f32);
-    let mut valid = Image::filled(width, height, 1, 0u8);
-    let report = range_m
-        .data
-        .par_chunks_mut(w)
-        .zip(variance.data.par_chunks_mut(w))
-        .zip(valid.data.par_chunks_mut(w))
-        .zip(rays.rays_cam.par_chunks(w))
-        .enumerate()
-        .map(|(row, (((range_row, var_row), valid_row), ray_row))| {
-            let mut rep = RaycastReport {
-                pixels: w,
-                ..Default::default()
-            };
-            for col in 0..w {
-                if let Some([range, var]) = raster.as_ref().and_then(|r| r.get(row * w + col)) {
-                    // Drawn (and counted) by the rasteriser.
+    // One pixel by the walk: (range, variance, valid) and its outcome.
+    let walk = |pixel: usize| -> ([f32; 2], bool, RaycastReport) {
+        let mut rep = RaycastReport {
+            pixels: 1,
+            ..Default::default()
+        };
+        let Some(d) = rays.rays_cam[pixel] else {
+            rep.no_ray = 1;
+            return ([0.0, f32::NAN], false, rep);
+        };
+        let dir = [
+            r_rows[0][0] * d[0] + r_rows[0][1] * d[1] + r_rows[0][2] * d[2],
+            r_rows[1][0] * d[0] + r_rows[1][1] * d[1] + r_rows[1][2] * d[2],
+            r_rows[2][0] * d[0] + r_rows[2][1] * d[1] + r_rows[2][2] * d[2],
+        ];
+        match surface.cast_ray(origin, dir, config.max_range_m) {
+            RayHit::Hit {
+                range_m,
+                row,
+                col: c,
+            } => {
+                rep.hits = 1;
+                let var = surface.variance[row * surface.cols + c];
+                let ok = f64::from(var) <= tau;
+                if ok {
+                    rep.valid = 1;
+                } else {
+                    rep.above_max_variance = 1;
+                }
+                ([range_m as f32, var], ok, rep)
+            }
+            RayHit::Miss => {
+                rep.misses = 1;
+                ([0.0, f32::NAN], false, rep)
+            }
+            RayHit::Unknown { .. } => {
+                rep.unknown = 1;
+                ([0.0, f32::NAN], false, rep)
+            }
+        }
+    };
+    let report = match drawn {
+        Some(drawn) => {
+            // The rasteriser wrote its rays' pixels; the rest are walked.
+            let unbinned = &rays.bins().unbinned;
+            let walked: Vec<_> = unbinned.par_iter().map(|&p| walk(p as usize)).collect();
+            let mut report = drawn;
+            report.pixels = w * height as usize - unbinned.len();
+            for (&p, ([range, var], ok, rep)) in unbinned.iter().zip(walked) {
+                let p = p as usize;
+                range_m.data[p] = range;
+                variance.data[p] = var;
+                valid.data[p] = u8::from(ok);
+                report = report.add(rep);
+            }
+            report
+        }
+        None => range_m
+            .data
+            .par_chunks_mut(w)
+            .zip(variance.data.par_chunks_mut(w))
+            .zip(valid.data.par_chunks_mut(w))
+            .enumerate()
+            .map(|(row, ((range_row, var_row), valid_row))| {
+                let mut rep = RaycastReport::default();
+                for col in 0..w {
+                    let ([range, var], ok, r) = walk(row * w + col);
                     range_row[col] = range;
                     var_row[col] = var;
-                    valid_row[col] = u8::from(f64::from(var) <= tau);
-                    continue;
+                    valid_row[col] = u8::from(ok);
+                    rep = rep.add(r);
                 }
-                var_row[col] = f32::NAN;
-                let Some(d) = ray_row[col] else {
-                    rep.no_ray += 1;
-                    continue;
-                };
-                let dir = [
-                    r_rows[0][0] * d[0] + r_rows[0][1] * d[1] + r_rows[0][2] * d[2],
-                    r_rows[1][0] * d[0] + r_rows[1][1] * d[1] + r_rows[1][2] * d[2],
-                    r_rows[2][0] * d[0] + r_rows[2][1] * d[1] + r_rows[2][2] * d[2],
-                ];
-                match surface.cast_ray(origin, dir, config.max_range_m) {
-                    RayHit::Hit {
-                        range_m,
-                        row,
-                        col: c,
-                    } => {
-                        rep.hits += 1;
-                        let var = surface.variance[row * surface.cols + c];
-                        range_row[col] = range_m as f32;
-                        var_row[col] = var;
-                        if f64::from(var) <= tau {
-                            valid_row[col] = 1;
-                            rep.valid += 1;
-                        } else {
-                            rep.above_max_variance += 1;
-                        }
-                    }
-                    RayHit::Miss => rep.misses += 1,
-                    RayHit::Unknown { .. } => rep.unknown += 1,
-                }
-            }
-            rep
-        })
-        .reduce(RaycastReport::default, RaycastReport::add);
-    let report = match &raster {
-        Some(raster) => report.add(raster.report),
-        None => report,
+                rep
+            })
+            .reduce(RaycastReport::default, RaycastReport::add),
     };
     range_m.stamp = surface.stamp;
     variance.stamp = surface.stamp;

@@ -48,8 +48,6 @@ const WARP_C: [f64; 5] = [0.0, 0.15, 0.3, 0.6, 1.0];
 const PAD: f64 = 1e-9;
 /// Bin rows per rayon task of the drawing pass.
 const BAND_BIN_ROWS: usize = 4;
-/// No slot.
-const NONE: u32 = u32::MAX;
 
 /// `floor` for the bin arithmetic (a libm call on baseline x86-64; this is two instructions).
 #[inline(always)]
@@ -166,8 +164,13 @@ pub(crate) struct RayBins {
     /// Pinhole `y/z` at the lower edge of each bin row (`nby + 1` values, ±∞ past the warp's
     /// range).
     row_b: Vec<f64>,
-    /// Per pixel: its index in the binned rays, or `NONE` (no ray, or a ray that is not binned).
-    slot: Vec<u32>,
+    /// Per binned ray: its pixel (row-major).
+    pixel: Vec<u32>,
+    /// Pixels of the camera.
+    pixels: usize,
+    /// The pixels without a binned ray (no ray, or one the rasteriser leaves to the walk), in
+    /// pixel order.
+    pub(crate) unbinned: Vec<u32>,
 }
 
 impl RayBins {
@@ -182,7 +185,13 @@ impl RayBins {
                     .then(|| (i as u32, [d[0] / d[2], d[1] / d[2]]))
             })
             .collect();
-        let mut slot = vec![NONE; rays_cam.len()];
+        let mut binned_pixel = vec![false; rays_cam.len()];
+        for (i, _) in &binned {
+            binned_pixel[*i as usize] = true;
+        }
+        let unbinned = (0..rays_cam.len() as u32)
+            .filter(|&i| !binned_pixel[i as usize])
+            .collect();
         if binned.is_empty() {
             return RayBins {
                 grid: Grid::new(0.0, &[[0.0; 2]]),
@@ -191,7 +200,9 @@ impl RayBins {
                 ys: Vec::new(),
                 zs: Vec::new(),
                 row_b: vec![f64::NEG_INFINITY, f64::INFINITY],
-                slot,
+                pixel: Vec::new(),
+                pixels: rays_cam.len(),
+                unbinned,
             };
         }
         let ab: Vec<[f64; 2]> = binned.iter().map(|(_, p)| *p).collect();
@@ -220,13 +231,14 @@ impl RayBins {
         let mut fill = offsets.clone();
         let n = binned.len();
         let (mut xs, mut ys, mut zs) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        for (pixel, p) in &binned {
+        let mut pixel = vec![0u32; n];
+        for (pixel_index, p) in &binned {
             let b = grid.bin_of(*p);
             let k = fill[b] as usize;
             fill[b] += 1;
-            let d = rays_cam[*pixel as usize].expect("binned rays exist");
+            let d = rays_cam[*pixel_index as usize].expect("binned rays exist");
             (xs[k], ys[k], zs[k]) = (d[0], d[1], d[2]);
-            slot[*pixel as usize] = k as u32;
+            pixel[k] = *pixel_index;
         }
         let row_b = (0..=grid.nby)
             .map(|i| unwarp(grid.c, grid.w0[1] + i as f64 * grid.bin))
@@ -238,7 +250,9 @@ impl RayBins {
             ys,
             zs,
             row_b,
-            slot,
+            pixel,
+            pixels: rays_cam.len(),
+            unbinned,
         }
     }
 
@@ -617,38 +631,67 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<[Vec<f64>; 5]> = Default::default();
 }
 
-/// The drawn label of every binned ray.
-#[derive(Debug)]
-pub(crate) struct Raster<'a> {
-    bins: &'a RayBins,
-    /// Per binned ray: range (m, 0 without a hit) and the hit cell's variance (NaN without a
-    /// hit), as the label stores them.
-    label: Vec<[f32; 2]>,
-    /// Outcomes of the binned rays (`pixels` and `no_ray` are the caller's).
-    pub(crate) report: RaycastReport,
+/// The three label images of one camera (row-major, the size of the camera), which [`draw`]
+/// writes at the pixels of the binned rays.
+pub(crate) struct LabelImages<'a> {
+    /// Range, m (0 without a hit).
+    pub(crate) range_m: &'a mut [f32],
+    /// The hit cell's variance (NaN without a hit).
+    pub(crate) variance: &'a mut [f32],
+    /// 1 where the variance is at most the threshold.
+    pub(crate) valid: &'a mut [u8],
 }
 
-impl Raster<'_> {
-    /// Range and variance for `pixel` (row-major), or `None` when it has no binned ray.
-    #[inline]
-    pub(crate) fn get(&self, pixel: usize) -> Option<[f32; 2]> {
-        let k = self.bins.slot[pixel];
-        (k != NONE).then(|| self.label[k as usize])
+/// Raw pointers into [`LabelImages`] for the bands, which write disjoint pixels.
+#[derive(Clone, Copy)]
+struct PixelWriter {
+    range_m: *mut f32,
+    variance: *mut f32,
+    valid: *mut u8,
+}
+
+// SAFETY: the bands write through it only at the pixels of their own rays, and every pixel has
+// at most one ray (`RayBins::pixel` is injective), so no two threads touch the same element.
+unsafe impl Send for PixelWriter {}
+unsafe impl Sync for PixelWriter {}
+
+impl PixelWriter {
+    /// Write one pixel.
+    ///
+    /// # Safety
+    /// `pixel` is inside the images, and no other thread writes it meanwhile.
+    #[inline(always)]
+    unsafe fn write(&self, pixel: usize, range_m: f32, variance: f32, valid: bool) {
+        // SAFETY: the caller's contract.
+        unsafe {
+            *self.range_m.add(pixel) = range_m;
+            *self.variance.add(pixel) = variance;
+            *self.valid.add(pixel) = u8::from(valid);
+        }
     }
 }
 
 /// Draw the surface into the binned rays of one image (`r` = `world_from_cam` rotation,
-/// row-major); hits keep the variance of their cell, valid where it is `≤ max_variance`.
-/// `None` when the image must be cast ray by ray: nothing known, or the camera within `NEAR_M`
-/// of the surface.
-pub(crate) fn draw<'a>(
+/// row-major) and write their pixels of `out` (the others, [`RayBins::unbinned`], are left as
+/// they are); hits keep the variance of their cell, valid where it is `≤ max_variance`.
+/// Returns the outcomes of the binned rays (`pixels` and `no_ray` are the caller's), or `None`,
+/// having written nothing, when the image must be cast ray by ray: nothing known, or the camera
+/// within `NEAR_M` of the surface.
+pub(crate) fn draw(
     surface: &SupportSurface,
-    bins: &'a RayBins,
+    bins: &RayBins,
     origin_m: [f64; 3],
     r: [[f64; 3]; 3],
     max_range_m: f64,
     max_variance: f64,
-) -> Option<Raster<'a>> {
+    out: &mut LabelImages<'_>,
+) -> Option<RaycastReport> {
+    assert!(
+        out.range_m.len() == bins.pixels
+            && out.variance.len() == bins.pixels
+            && out.valid.len() == bins.pixels,
+        "label images of the camera's size"
+    );
     if surface.z_min > surface.z_max {
         return None;
     }
@@ -672,10 +715,12 @@ pub(crate) fn draw<'a>(
         scene.prims()?
     };
     let grid = &bins.grid;
-    let n = bins.xs.len();
-    // (Zeroed pages, no fill: the bands write every entry.)
-    let mut label = vec![[0.0f32; 2]; n];
-    // Bands of bin rows, each with the primitives that reach it and its slice of the labels.
+    let writer = PixelWriter {
+        range_m: out.range_m.as_mut_ptr(),
+        variance: out.variance.as_mut_ptr(),
+        valid: out.valid.as_mut_ptr(),
+    };
+    // Bands of bin rows, each with the primitives that reach it.
     let n_bands = grid.nby.div_ceil(BAND_BIN_ROWS);
     let mut band_prims: Vec<Vec<&Prim>> = vec![Vec::new(); n_bands];
     for prim in prims.iter().flatten() {
@@ -688,25 +733,23 @@ pub(crate) fn draw<'a>(
             band.push(prim);
         }
     }
-    let mut bands = Vec::with_capacity(n_bands);
-    {
-        let mut rest = &mut label[..];
-        for (b, list) in band_prims.iter().enumerate() {
+    let bands: Vec<_> = band_prims
+        .iter()
+        .enumerate()
+        .map(|(b, list)| {
             let y0 = b * BAND_BIN_ROWS;
             let y1 = (y0 + BAND_BIN_ROWS).min(grid.nby);
-            let len = (bins.offsets[y1 * grid.nbx] - bins.offsets[y0 * grid.nbx]) as usize;
-            let (band, tail) = std::mem::take(&mut rest).split_at_mut(len);
-            bands.push((y0, y1, list, band));
-            rest = tail;
-        }
-    }
+            (y0, y1, list)
+        })
+        .collect();
     let kernels = Kernels::detect();
     let report = bands
         .into_par_iter()
-        .map(|(y0, y1, list, label)| {
+        .map(|(y0, y1, list)| {
             SCRATCH.with_borrow_mut(|scratch| {
                 let base = bins.offsets[y0 * grid.nbx] as usize;
-                let m = label.len();
+                let m = bins.offsets[y1 * grid.nbx] as usize - base;
+                let pixels = &bins.pixel[base..base + m];
                 // (Grown, never cleared: every entry used is written below.)
                 for v in scratch.iter_mut() {
                     if v.len() < m {
@@ -761,27 +804,27 @@ pub(crate) fn draw<'a>(
                     let unknown = t.to_bits() & 1 == 1;
                     rep.misses += usize::from(!drawn);
                     rep.unknown += usize::from(drawn & unknown);
-                    label[k] = [0.0, f32::NAN];
-                    if drawn & !unknown {
+                    let (range, var, valid) = if drawn & !unknown {
                         // The integer `cell[k]` (< 2⁵²) is the low mantissa of `cell + 2⁵²`.
                         let index = (cell[k] + TWO_52).to_bits() & ((1 << 52) - 1);
                         let var = surface.variance[index as usize];
-                        label[k] = [t as f32, var];
                         let valid = f64::from(var) <= max_variance;
                         rep.valid += usize::from(valid);
                         rep.above_max_variance += usize::from(!valid);
-                    }
+                        (t as f32, var, valid)
+                    } else {
+                        (0.0, f32::NAN, false)
+                    };
+                    // SAFETY: `pixels[k] < bins.pixels` (the images' length, asserted above),
+                    // and ray `k` is this band's alone (see `PixelWriter`).
+                    unsafe { writer.write(pixels[k] as usize, range, var, valid) };
                 }
                 rep.hits = rep.valid + rep.above_max_variance;
                 rep
             })
         })
         .reduce(RaycastReport::default, RaycastReport::add);
-    Some(Raster {
-        bins,
-        label,
-        report,
-    })
+    Some(report)
 }
 
 /// `t` marked as a hit: lowest mantissa bit 0 (1 ulp, far below the `f32` of the output).
