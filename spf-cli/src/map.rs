@@ -1,4 +1,4 @@
-//! `spf map REC.mcap --out DIR`: elevation maps of a recording's point clouds (spf-map, the
+//! `spf map REC.mcap --out DIR|OUT.mcap`: elevation maps of a recording's point clouds (spf-map, the
 //! CPU elevation mapper) with the paper's baselines, and their errors against the simulator's
 //! true support surface (paper IV-D, Fig. 7).
 //!
@@ -94,13 +94,27 @@ pub struct MapReport {
     pub update_ms_median: f64,
 }
 
-/// Run `spf map`.
+/// Run `spf map`. `out` is a folder (PNGs, `report.json`, `maps.mcap`) or an `.mcap` file:
+/// then the maps go there and the PNGs and the report into the folder of the same name without
+/// the extension (`run.mcap` → `run/`).
 pub fn run_map(
     recording: &Path,
     out: &Path,
     cfg: &MapRunConfig,
     topics: &TopicConfig,
 ) -> anyhow::Result<MapReport> {
+    let (out, mcap_path) = if out.extension().is_some_and(|e| e == "mcap") {
+        if cfg.mcap_every == 0 {
+            anyhow::bail!(
+                "--out {}: an MCAP file, but [map] mcap_every = 0 writes no maps",
+                out.display()
+            );
+        }
+        (out.with_extension(""), out.to_owned())
+    } else {
+        (out.to_owned(), out.join("maps.mcap"))
+    };
+    let out = out.as_path();
     let mut topics = topics.clone();
     if cfg.points_topic.is_some() {
         topics.points = cfg.points_topic.clone();
@@ -145,10 +159,7 @@ pub fn run_map(
         .map(|l| MapErrorAccumulator::new(n, n, cfg.elevation.resolution_m).map(|a| (l, a)))
         .collect::<Result<_, _>>()?;
     let mut writer = if cfg.mcap_every > 0 {
-        Some(McapWriter::create(
-            out.join("maps.mcap"),
-            &WriterOptions::default(),
-        )?)
+        Some(McapWriter::create(&mcap_path, &WriterOptions::default())?)
     } else {
         None
     };

@@ -362,4 +362,25 @@ fn spf_map_reads_the_filtered_cloud() {
     assert_eq!(report.points_topic, "/spf/points");
     assert_eq!(report.updates, FRAMES);
     assert!(report.errors.is_some());
+    // `--out OUT.mcap`: the maps there (every 5th update), the rest in `OUT/`.
+    let mcap = out.with_file_name("maps_here.mcap");
+    let cfg = spf_cli::map::MapRunConfig {
+        points_topic: Some("/spf/points".into()),
+        mcap_every: 5,
+        ..Default::default()
+    };
+    spf_cli::map::run_map(&out, &mcap, &cfg, &Default::default()).unwrap();
+    let maps = open(&mcap);
+    let (ty, n) = &maps.topics.values().next().expect("a map topic");
+    assert_eq!(
+        (ty.as_str(), *n),
+        ("grid_map_msgs/GridMap", FRAMES.div_ceil(5) as u64)
+    );
+    assert!(mcap.with_extension("").join("report.json").is_file());
+    let cfg = spf_cli::map::MapRunConfig {
+        mcap_every: 0,
+        ..cfg
+    };
+    let err = spf_cli::map::run_map(&out, &mcap, &cfg, &Default::default()).unwrap_err();
+    assert!(format!("{err:#}").contains("mcap_every = 0"), "{err:#}");
 }

@@ -3,14 +3,15 @@ use std::path::PathBuf;
 use anyhow::Context;
 use spf_cli::map::{MapRunConfig, run_map};
 
-/// `spf map REC.mcap [--points-topic /spf/points] --out DIR`: elevation maps (Raw or SPF, plus
+/// `spf map REC.mcap [--points-topic /spf/points] --out DIR|OUT.mcap`: elevation maps (Raw or SPF, plus
 /// the Smooth and Foothold baselines), their errors against `/gt/support` accumulated in the
 /// robot frame, PNGs, and `maps.mcap` with `grid_map_msgs/GridMap` layers.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The recording.
     recording: PathBuf,
-    /// Output folder.
+    /// Output folder, or an `.mcap` file for the maps (the PNGs and the report then go into
+    /// the folder of its name without the extension).
     #[arg(long)]
     out: PathBuf,
     /// Point-cloud topic to map (default: the recording's LiDAR).
