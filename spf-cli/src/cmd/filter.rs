@@ -101,6 +101,12 @@ fn print_summary(r: &FilterReport) {
         eprintln!("  {name:<14} {:>9.2} {:>9.2}", s.median_ms, s.p95_ms);
     }
     eprintln!(
+        "  rate: {:.2} frames/s end to end with {} job(s); one frame takes {:.1} ms (median, decode to write)",
+        r.frames_per_s,
+        r.jobs,
+        1e3 / r.loop_hz_median
+    );
+    eprintln!(
         "  points: {} moved (replacing {} raw), {} kept rigid, {} passed through, {} non-finite dropped",
         r.points_moved,
         r.points_replaced,
