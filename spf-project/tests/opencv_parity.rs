@@ -4,7 +4,7 @@
 
 use serde::Deserialize;
 use spf_project::{CameraModel, ProjectionReject, camera_from_info};
-use spf_types::{CameraInfo, DistortionModel, Stamp};
+use spf_types::{CameraInfo, DistortionModel};
 
 #[derive(Deserialize)]
 struct Fixture {
@@ -34,20 +34,18 @@ fn info(f: &Fixture, case: &ModelCase) -> CameraInfo {
     } else {
         DistortionModel::from_ros_name(&case.distortion_model)
     };
+    let k: [f64; 9] = f.k.clone().try_into().expect("9 entries");
+    // The fixture's K as it is (any skew); R, P, binning and ROI are not used here.
     CameraInfo {
-        stamp: Stamp::default(),
-        frame_id: "cam".into(),
-        width: f.width,
-        height: f.height,
-        distortion_model: model,
-        d: case.d.clone(),
-        k: f.k.clone().try_into().expect("9 entries"),
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [0.0; 12],
-        binning_x: 0,
-        binning_y: 0,
-        roi: [0; 4],
-        roi_do_rectify: false,
+        k,
+        ..CameraInfo::new(
+            "cam",
+            f.width,
+            f.height,
+            model,
+            [k[0], k[4], k[2], k[5]],
+            case.d.clone(),
+        )
     }
 }
 

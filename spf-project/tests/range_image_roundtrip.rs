@@ -8,22 +8,15 @@ use spf_project::{
 use spf_types::{CameraInfo, DistortionModel, Isometry, PointCloud, Stamp};
 
 fn fisheye() -> Camera {
-    camera_from_info(&CameraInfo {
-        stamp: Stamp::default(),
-        frame_id: "cam".into(),
-        width: 720,
-        height: 540,
-        distortion_model: DistortionModel::Equidistant,
+    camera_from_info(&CameraInfo::new(
+        "cam",
+        720,
+        540,
+        DistortionModel::Equidistant,
+        [351.37, 349.14, 356.82, 262.61],
         // Coefficients of tests/fixtures/make_opencv_projections.py.
-        d: vec![-0.01274, 0.00415, -0.00291, 0.00047],
-        k: [351.37, 0.0, 356.82, 0.0, 349.14, 262.61, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [0.0; 12],
-        binning_x: 0,
-        binning_y: 0,
-        roi: [0; 4],
-        roi_do_rectify: false,
-    })
+        vec![-0.01274, 0.00415, -0.00291, 0.00047],
+    ))
     .unwrap()
 }
 

@@ -8,7 +8,7 @@ use spf_project::{
     Camera, PixelRays, RaycastConfig, RaycastMethod, SupportLabel, SupportSurface,
     camera_from_info, raycast_support_with,
 };
-use spf_types::{CameraInfo, DistortionModel, GridMap, Isometry, Stamp};
+use spf_types::{CameraInfo, DistortionModel, GridMap, Isometry};
 
 mod common;
 
@@ -48,31 +48,15 @@ fn terrain(seed: u64, n: usize) -> GridMap {
 }
 
 fn camera(model: DistortionModel, width: u32, height: u32, f: f64, d: Vec<f64>) -> Camera {
-    camera_from_info(&CameraInfo {
-        stamp: Stamp::default(),
-        frame_id: "cam".into(),
+    let (cx, cy) = (f64::from(width) / 2.0 - 3.2, f64::from(height) / 2.0 + 1.7);
+    camera_from_info(&CameraInfo::new(
+        "cam",
         width,
         height,
-        distortion_model: model,
+        model,
+        [f, f * 0.995, cx, cy],
         d,
-        k: [
-            f,
-            0.0,
-            f64::from(width) / 2.0 - 3.2,
-            0.0,
-            f * 0.995,
-            f64::from(height) / 2.0 + 1.7,
-            0.0,
-            0.0,
-            1.0,
-        ],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [0.0; 12],
-        binning_x: 0,
-        binning_y: 0,
-        roi: [0; 4],
-        roi_do_rectify: false,
-    })
+    ))
     .expect("valid camera")
 }
 

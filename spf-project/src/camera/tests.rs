@@ -1,24 +1,10 @@
 use proptest::prelude::*;
-use spf_types::{CameraInfo, DistortionModel, Stamp};
+use spf_types::{CameraInfo, DistortionModel};
 
 use super::*;
 
 fn info(model: DistortionModel, d: Vec<f64>) -> CameraInfo {
-    CameraInfo {
-        stamp: Stamp::default(),
-        frame_id: "cam".into(),
-        width: 720,
-        height: 540,
-        distortion_model: model,
-        d,
-        k: [351.37, 0.0, 356.82, 0.0, 349.14, 262.61, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [0.0; 12],
-        binning_x: 0,
-        binning_y: 0,
-        roi: [0; 4],
-        roi_do_rectify: false,
-    }
+    CameraInfo::new("cam", 720, 540, model, [351.37, 349.14, 356.82, 262.61], d)
 }
 
 /// The four models with the coefficients of `tests/fixtures/make_opencv_projections.py`.

@@ -1,5 +1,5 @@
 use nalgebra::{Rotation3, Translation3, UnitQuaternion, Vector3};
-use spf_types::{CameraInfo, DistortionModel, GridMap, Isometry, Stamp};
+use spf_types::{CameraInfo, DistortionModel, GridMap, Isometry};
 
 use super::*;
 use crate::camera::{CameraModel, camera_from_info};
@@ -132,21 +132,14 @@ fn variance_comes_from_the_cell_containing_the_hit() {
 }
 
 fn pinhole(width: u32, height: u32) -> Camera {
-    camera_from_info(&CameraInfo {
-        stamp: Stamp::default(),
-        frame_id: "cam".into(),
+    camera_from_info(&CameraInfo::new(
+        "cam",
         width,
         height,
-        distortion_model: DistortionModel::Other(String::new()),
-        d: vec![],
-        k: [60.0, 0.0, 39.5, 0.0, 60.0, 29.5, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [0.0; 12],
-        binning_x: 0,
-        binning_y: 0,
-        roi: [0; 4],
-        roi_do_rectify: false,
-    })
+        DistortionModel::Other(String::new()),
+        [60.0, 60.0, 39.5, 29.5],
+        vec![],
+    ))
     .unwrap()
 }
 
