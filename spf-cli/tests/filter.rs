@@ -234,22 +234,22 @@ fn spf_messages(path: &Path) -> Vec<(String, Stamp, Vec<u8>)> {
 
 #[test]
 fn parallel_jobs_write_the_same_frames_in_the_same_order() {
-    let run_jobs = |jobs: usize, name: &str| {
+    let try_jobs = |jobs: usize, name: &str| {
         let out = recording().with_file_name(name);
         let cfg = FilterConfig {
             jobs,
             ..Default::default()
         };
-        let r = run_filter(
+        run_filter(
             recording(),
             &out,
             Model::OracleGroundTruth,
             &cfg,
             &Default::default(),
         )
-        .unwrap();
-        (spf_messages(&out), r)
+        .map(|r| (spf_messages(&out), r))
     };
+    let run_jobs = |jobs: usize, name: &str| try_jobs(jobs, name).unwrap();
     let (one, r1) = run_jobs(1, "jobs1.mcap");
     assert_eq!(one.len(), 3 * FRAMES);
     // Stamp order, each frame's three messages together.
@@ -278,19 +278,7 @@ fn parallel_jobs_write_the_same_frames_in_the_same_order() {
         assert_eq!(r.range_errors, r1.range_errors);
         assert!(r.frames_per_s > 0.0);
     }
-    let cfg = FilterConfig {
-        jobs: 0,
-        ..Default::default()
-    };
-    let out = recording().with_file_name("jobs0.mcap");
-    let err = run_filter(
-        recording(),
-        &out,
-        Model::OracleGroundTruth,
-        &cfg,
-        &Default::default(),
-    )
-    .unwrap_err();
+    let err = try_jobs(0, "jobs0.mcap").unwrap_err();
     assert!(format!("{err:#}").contains("jobs = 0"), "{err:#}");
 }
 
