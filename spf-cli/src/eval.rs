@@ -38,6 +38,9 @@ pub struct EvalConfig {
     pub fuse: FuseConfig,
     /// Which weights of each model folder.
     pub weights: Weights,
+    /// Environments scored on their own but left out of `All` (the paper's All pools its
+    /// three training environments; the urban Hönggerberg data is a domain-shift check).
+    pub domain_shift: Vec<String>,
 }
 
 impl Default for EvalConfig {
@@ -47,6 +50,7 @@ impl Default for EvalConfig {
             max_variance_m2: 0.03,
             fuse: FuseConfig::default(),
             weights: Weights::Best,
+            domain_shift: Vec::new(),
         }
     }
 }
@@ -153,13 +157,32 @@ pub fn evaluate_model(
     if out.is_empty() {
         bail!("the datasets hold no frames");
     }
-    // "All": pool the environments.
+    pool_all(&mut out, &cfg.domain_shift)?;
+    Ok(out)
+}
+
+/// Add the `All` row: every environment's errors pooled, the `domain_shift` ones left out.
+///
+/// # Errors
+/// When nothing is left to pool.
+pub fn pool_all(
+    out: &mut BTreeMap<String, EnvErrors>,
+    domain_shift: &[String],
+) -> anyhow::Result<()> {
     let mut all = EnvErrors::default();
-    for e in out.values() {
+    let mut pooled = 0;
+    for (_, e) in out.iter().filter(|(env, _)| !domain_shift.contains(env)) {
         merge(&mut all, e);
+        pooled += 1;
+    }
+    if pooled == 0 {
+        bail!(
+            "every environment of the datasets ({:?}) is a domain-shift one: All would be empty",
+            out.keys().collect::<Vec<_>>()
+        );
     }
     out.insert("All".into(), all);
-    Ok(out)
+    Ok(())
 }
 
 fn merge(into: &mut EnvErrors, e: &EnvErrors) {
@@ -451,4 +474,46 @@ pub fn box_plot(path: &Path, e: &Triple) -> anyhow::Result<()> {
     }
     img.save(path)
         .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env_with(truth: f32, pred: f32, n: usize) -> EnvErrors {
+        let mut e = EnvErrors::default();
+        let (t, p, sel) = (vec![truth; n], vec![pred; n], vec![true; n]);
+        e.gt.raw.add_selected(&t, &p, &sel).unwrap();
+        e.frames = 1;
+        e
+    }
+
+    /// `All` pools the pixels of the environments not named as domain shift: two environments
+    /// with errors 1 m (3 px) and 2 m (1 px) pool to √((3·1 + 1·4)/4) m; the urban one (10 m)
+    /// is scored on its own but not pooled.
+    #[test]
+    fn all_leaves_out_the_domain_shift_environments() {
+        let mut out = BTreeMap::new();
+        out.insert("meadow".to_string(), env_with(2.0, 3.0, 3));
+        out.insert("forest".to_string(), env_with(2.0, 4.0, 1));
+        out.insert("urban".to_string(), env_with(1.0, 11.0, 5));
+        pool_all(&mut out, &["urban".to_string()]).unwrap();
+        let all = &out["All"].gt.raw;
+        assert_eq!(all.pixels(), 4);
+        let rmse = all.rmse_m().unwrap();
+        assert!((rmse - (7.0f64 / 4.0).sqrt()).abs() < 1e-6, "{rmse}");
+        assert_eq!(out["urban"].gt.raw.pixels(), 5);
+        assert_eq!(out["All"].frames, 2);
+
+        // Without domain shift the urban pixels are pooled too.
+        let mut out2: BTreeMap<String, EnvErrors> =
+            out.into_iter().filter(|(k, _)| k != "All").collect();
+        pool_all(&mut out2, &[]).unwrap();
+        assert_eq!(out2["All"].gt.raw.pixels(), 9);
+
+        // Nothing left to pool is an error, not an empty row.
+        let mut only = BTreeMap::new();
+        only.insert("urban".to_string(), env_with(1.0, 2.0, 1));
+        assert!(pool_all(&mut only, &["urban".to_string()]).is_err());
+    }
 }

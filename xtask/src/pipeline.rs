@@ -91,6 +91,10 @@ const ABLATIONS: [&str; 4] = ["none", "only-rgb", "only-lidar", "no-hand-label"]
 
 const TRAIN_ENVS: [&str; 3] = ["meadow", "hillside", "forest"];
 
+/// Test environments never trained on: scored on their own, left out of `All` (the paper's All
+/// pools Grassland, Hillside and Forest; its Hönggerberg data is a qualitative domain shift).
+const DOMAIN_SHIFT_ENVS: [&str; 1] = ["urban"];
+
 struct Args {
     preset: &'static Preset,
     out: PathBuf,
@@ -203,7 +207,9 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         runs.push((env.into(), "train".into(), 100));
         runs.push((env.into(), "test".into(), 200));
     }
-    runs.push(("urban".into(), "test".into(), 200));
+    for env in DOMAIN_SHIFT_ENVS {
+        runs.push((env.into(), "test".into(), 200));
+    }
     let mut rows = Vec::new();
     for (env, split, seed) in &runs {
         let name = format!("{env}_{split}_{seed}");
@@ -342,6 +348,9 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
                 .map(|(_, d, _)| d.to_string_lossy().to_string()),
         );
         eargs.extend(strings(&["--out", &edir.to_string_lossy()]));
+        for env in DOMAIN_SHIFT_ENVS {
+            eargs.extend(strings(&["--domain-shift", env]));
+        }
         let test_keys: Vec<PathBuf> = test_sets
             .iter()
             .map(|(_, d, _)| key(d))
@@ -539,9 +548,11 @@ fn markdown(report: &Value) -> String {
         ),
     ] {
         md.push_str(&format!(
-            "\n## Table I: support-surface range error {title}\n\nPixels with a LiDAR return and a {} within 5 m{}. RMSE (m) / REL; mean ± std over seeds. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel, `SPF + free space` the fused output with the free-space clamp (a support pixel's range raised to the LiDAR return where it falls short of it; not in the paper).\n\n| environment | pixels | raw | SPF | SPF range | SPF + free space | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|---|\n",
+            "\n## Table I: support-surface range error {title}\n\nPixels with a LiDAR return and a {} within 5 m{}. RMSE (m) / REL; mean ± std over seeds. `All` pools {}; {} (domain shift) is scored on its own. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel, `SPF + free space` the fused output with the free-space clamp (a support pixel's range raised to the LiDAR return where it falls short of it; not in the paper).\n\n| environment | pixels | raw | SPF | SPF range | SPF + free space | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|---|\n",
             if proto == "gt" { "true support-surface pixel" } else { "label" },
             if proto == "gt" { "" } else { " (variance ≤ 0.03 m²)" },
+            TRAIN_ENVS.join(", "),
+            DOMAIN_SHIFT_ENVS.join(", "),
         ));
         for env in &envs {
             let get = |abl: &str| report["eval"][abl]["environments"][env][proto].clone();
@@ -563,7 +574,7 @@ fn markdown(report: &Value) -> String {
             ));
         }
     }
-    md.push_str("\n## Table II: mask mIoU (%)\n\n| environment | SPF vs labels | SPF vs truth | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|\n");
+    md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I.\n\n| environment | SPF vs labels | SPF vs truth | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
     for env in &envs {
         let g = |abl: &str, k: &str| {
             let e = &report["eval"][abl]["environments"][env];

@@ -30,6 +30,10 @@ pub struct Args {
     /// Use the weights after the last step instead of the best validation step.
     #[arg(long)]
     pub last: bool,
+    /// An environment to score on its own but leave out of `All` (repeatable; the paper's All
+    /// pools its training environments, e.g. `--domain-shift urban`).
+    #[arg(long = "domain-shift", value_name = "ENV")]
+    pub domain_shift: Vec<String>,
     /// cpu | cuda | cuda:N.
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -46,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             Weights::Best
         },
+        domain_shift: args.domain_shift.clone(),
         ..EvalConfig::default()
     };
     let models = model_dirs(&args.model)?;
@@ -54,8 +59,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|m| evaluate_model(m, &args.datasets, &cfg, &device))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let sc = scores(&per_seed);
-    let md = markdown(&sc, models.len());
-    let js = json(&sc, &models);
+    let mut md = markdown(&sc, models.len());
+    let mut js = json(&sc, &models);
+    if !args.domain_shift.is_empty() {
+        md = format!(
+            "`All` leaves out the domain-shift environment(s) {}.\n{md}",
+            args.domain_shift.join(", ")
+        );
+    }
+    js["domain_shift"] = serde_json::json!(args.domain_shift);
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         std::fs::write(dir.join("eval.md"), &md)?;
