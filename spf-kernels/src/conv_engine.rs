@@ -7,10 +7,46 @@
 //! `j·sw + p` is stored at phase `p`, index `j`. Output column `ox` of tap `kx` then reads phase
 //! `(kx·dw) mod sw` at index `ox + ⌊kx·dw / sw⌋`: contiguous in `ox` for every stride.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
-use crate::float::{Float, SyncPtr};
+use crate::float::{Float, SyncPtr, assume_init, uninit};
 use crate::simd::Level;
+
+/// `$body` with `$f` bound to `v ↦ act(v + b)`, one copy of the body per activation (so that
+/// each loop is compiled, and vectorised, with its activation inlined).
+macro_rules! with_act {
+    ($act:expr, $b:expr, $f:ident, $body:expr) => {{
+        let b = $b;
+        match $act {
+            Activation::None => {
+                let $f = |v| v + b;
+                $body
+            }
+            Activation::Relu => {
+                let $f = |v| Activation::Relu.apply(v + b);
+                $body
+            }
+            Activation::Relu6 => {
+                let $f = |v| Activation::Relu6.apply(v + b);
+                $body
+            }
+            Activation::LeakyRelu(slope) => {
+                let slope = T::from_f64(slope as f64);
+                let $f = |v| {
+                    let v = v + b;
+                    if v >= T::ZERO { v } else { slope * v }
+                };
+                $body
+            }
+            Activation::Silu => {
+                let $f = |v| Activation::Silu.apply(v + b);
+                $body
+            }
+        }
+    }};
+}
 
 /// Activation applied in the fused epilogue.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,31 +97,24 @@ impl Activation {
         }
     }
 
-    /// `d[i] = act(s[i] + b)`, or in place (`d[i] = act(d[i] + b)`) without `s`: the same
-    /// values as [`Activation::apply`], with the activation chosen once outside the loop so that
-    /// the loops vectorise.
+    /// In place: `d[i] = act(d[i] + b)`, the same values as [`Activation::apply`], with the
+    /// activation chosen once outside the loop so that the loop vectorises.
     #[inline]
-    pub(crate) fn bias_act<T: Float>(self, d: &mut [T], s: Option<&[T]>, b: T) {
-        #[inline(always)]
-        fn each<T: Float>(d: &mut [T], s: Option<&[T]>, f: impl Fn(T) -> T) {
-            match s {
-                Some(s) => d.iter_mut().zip(s).for_each(|(d, &v)| *d = f(v)),
-                None => d.iter_mut().for_each(|d| *d = f(*d)),
-            }
-        }
-        match self {
-            Activation::None => each(d, s, |v| v + b),
-            Activation::Relu => each(d, s, |v| Activation::Relu.apply(v + b)),
-            Activation::Relu6 => each(d, s, |v| Activation::Relu6.apply(v + b)),
-            Activation::LeakyRelu(slope) => {
-                let slope = T::from_f64(slope as f64);
-                each(d, s, |v| {
-                    let v = v + b;
-                    if v >= T::ZERO { v } else { slope * v }
-                })
-            }
-            Activation::Silu => each(d, s, |v| Activation::Silu.apply(v + b)),
-        }
+    pub(crate) fn bias_act<T: Float>(self, d: &mut [T], b: T) {
+        with_act!(self, b, f, d.iter_mut().for_each(|d| *d = f(*d)));
+    }
+
+    /// `d[i] = act(s[i] + b)` into a row not written yet, as [`Activation::bias_act`].
+    #[inline]
+    pub(crate) fn bias_act_into<T: Float>(self, d: &mut [MaybeUninit<T>], s: &[T], b: T) {
+        with_act!(
+            self,
+            b,
+            f,
+            d.iter_mut().zip(s).for_each(|(d, &v)| {
+                d.write(f(v));
+            })
+        );
     }
 
     /// d act / d z at the pre-activation `z` (PyTorch's choice at the kinks: ReLU and
@@ -240,8 +269,10 @@ impl SrcGeom {
     /// that vector loads past a row's end stay inside the buffer.
     fn build<T: Float>(&self, data: &[T], slack: usize) -> Vec<T> {
         let plane = self.plane();
-        let mut buf = vec![T::ZERO; self.c * plane + slack];
-        let cols: Vec<Option<usize>> = (0..self.rowlen())
+        let rowlen = self.rowlen();
+        // Every slot is written below: padding and slack with zeros, the rest from `data`.
+        let mut buf = uninit::<T>(self.c * plane + slack);
+        let cols: Vec<Option<usize>> = (0..rowlen)
             .map(|q| {
                 let (p, j) = (q / self.wq, q % self.wq);
                 let col = j * self.sw + p;
@@ -254,34 +285,42 @@ impl SrcGeom {
             .collect();
         // Runs of consecutive input columns (the common case: stride 1, no zero insertion).
         let contiguous = self.sw == 1 && self.up[1] == 1;
-        buf[..self.c * plane]
+        let zero = |d: &mut [MaybeUninit<T>]| {
+            d.iter_mut().for_each(|d| {
+                d.write(T::ZERO);
+            })
+        };
+        let (planes, tail) = buf.split_at_mut(self.c * plane);
+        zero(tail);
+        planes
             .par_chunks_mut(plane)
             .zip(data.par_chunks(self.hin * self.win))
             .for_each(|(dst, src)| {
                 for r in 0..self.hp {
+                    let drow = &mut dst[r * rowlen..(r + 1) * rowlen];
                     let Some(iy) = SrcGeom::map(r, self.pt, self.up[0], self.hin) else {
+                        zero(drow);
                         continue;
                     };
                     let srow = &src[iy * self.win..(iy + 1) * self.win];
-                    let drow = &mut dst[r * self.rowlen()..(r + 1) * self.rowlen()];
                     if contiguous {
-                        let d0 = self.pl.max(0) as usize;
+                        let d0 = (self.pl.max(0) as usize).min(rowlen);
                         let s0 = (-self.pl).max(0) as usize;
-                        let len = (self.win - s0.min(self.win))
-                            .min(self.rowlen() - d0.min(self.rowlen()));
-                        if len > 0 {
-                            drow[d0..d0 + len].copy_from_slice(&srow[s0..s0 + len]);
+                        let len = (self.win - s0.min(self.win)).min(rowlen - d0);
+                        zero(&mut drow[..d0]);
+                        for (d, &v) in drow[d0..d0 + len].iter_mut().zip(&srow[s0..s0 + len]) {
+                            d.write(v);
                         }
+                        zero(&mut drow[d0 + len..]);
                     } else {
                         for (d, c) in drow.iter_mut().zip(&cols) {
-                            if let Some(ix) = c {
-                                *d = srow[*ix];
-                            }
+                            d.write(c.map_or(T::ZERO, |ix| srow[ix]));
                         }
                     }
                 }
             });
-        buf
+        // SAFETY: every row of every plane and the slack were written above.
+        unsafe { assume_init(buf) }
     }
 }
 
@@ -451,7 +490,8 @@ pub(crate) fn forward_with<T: Float>(
     let offs = g.offsets(&s);
     let (kg, cout_g) = (g.kg(), g.cout_g());
     let wp = pack_weights(w, g.groups, cout_g, kg);
-    let mut y = vec![T::ZERO; g.n * g.cout * oh * ow];
+    // Every output value is written once, by a microkernel or by the epilogue.
+    let mut y = uninit::<T>(g.n * g.cout * oh * ow);
     let (rows, cchunk) = match layout {
         RowLayout::Rows => (rows_per_task(cout_g * kg * ow, oh, g.groups), cout_g),
         RowLayout::Flat(run) => {
@@ -468,7 +508,7 @@ pub(crate) fn forward_with<T: Float>(
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
             slack(ow),
         );
-        let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr());
+        let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr().cast::<T>());
         let srcp = SyncPtr(src.as_ptr() as *mut T);
         (0..g.groups * cchunks * runs)
             .into_par_iter()
@@ -479,11 +519,16 @@ pub(crate) fn forward_with<T: Float>(
                 let (oy0, oy1) = (r * rows, ((r + 1) * rows).min(oh));
                 // Output channel co of the task, row oy.
                 // SAFETY: rows oy0..oy1 of channels c0..c1 of group gi belong to this task alone.
+                let out_ptr = |co: usize, oy: usize| unsafe {
+                    yimg.get().add((gi * cout_g + co) * oh * ow + oy * ow)
+                };
+                // SAFETY: as `out_ptr`; the row has been written (by the microkernel).
                 let out_row = |co: usize, oy: usize| unsafe {
-                    std::slice::from_raw_parts_mut(
-                        yimg.get().add((gi * cout_g + co) * oh * ow + oy * ow),
-                        ow,
-                    )
+                    std::slice::from_raw_parts_mut(out_ptr(co, oy), ow)
+                };
+                // SAFETY: as `out_ptr`; the row is not written yet.
+                let out_row_uninit = |co: usize, oy: usize| unsafe {
+                    std::slice::from_raw_parts_mut(out_ptr(co, oy).cast::<MaybeUninit<T>>(), ow)
                 };
                 let bias_of = |co: usize| bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
                 // Chunks start at multiples of 4: their packing is the group's, shifted.
@@ -500,7 +545,7 @@ pub(crate) fn forward_with<T: Float>(
                             offs: &offs,
                             row_step: g.stride[0] * pitch,
                             ow,
-                            y: out_row(c0, 0).as_mut_ptr(),
+                            y: out_ptr(c0, 0),
                             y_cstride: oh * ow,
                             oy0,
                             oy1,
@@ -509,14 +554,15 @@ pub(crate) fn forward_with<T: Float>(
                         if bias.is_some() || act != Activation::None {
                             for co in c0..c1 {
                                 for oy in oy0..oy1 {
-                                    act.bias_act(out_row(co, oy), None, bias_of(co));
+                                    act.bias_act(out_row(co, oy), bias_of(co));
                                 }
                             }
                         }
                     }
                     RowLayout::Flat(_) => {
                         let len = (oy1 - oy0 - 1) * pitch + ow;
-                        let mut tmp = vec![T::ZERO; (c1 - c0) * len];
+                        // Written completely by the microkernel.
+                        let mut tmp = uninit::<T>((c1 - c0) * len);
                         let task = FwdTask {
                             kg,
                             cout_g: c1 - c0,
@@ -527,24 +573,27 @@ pub(crate) fn forward_with<T: Float>(
                             offs: &offs,
                             row_step: 0,
                             ow: len,
-                            y: tmp.as_mut_ptr(),
+                            y: tmp.as_mut_ptr().cast::<T>(),
                             y_cstride: len,
                             oy0: 0,
                             oy1: 1,
                         };
                         T::fwd_task(level, &task);
+                        // SAFETY: the microkernel wrote all `len` columns of every channel.
+                        let tmp = unsafe { assume_init(tmp) };
                         for co in c0..c1 {
                             let run = &tmp[(co - c0) * len..(co - c0 + 1) * len];
                             for oy in oy0..oy1 {
                                 let src = &run[(oy - oy0) * pitch..];
-                                act.bias_act(out_row(co, oy), Some(src), bias_of(co));
+                                act.bias_act_into(out_row_uninit(co, oy), src, bias_of(co));
                             }
                         }
                     }
                 }
             });
     }
-    y
+    // SAFETY: the tasks cover every (image, channel, row); each writes its rows completely.
+    unsafe { assume_init(y) }
 }
 
 /// Weight gradient: Σ over images and output pixels of dy·x → [cout][cin/groups][kh][kw].

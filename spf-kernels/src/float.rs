@@ -100,3 +100,26 @@ impl<T> SyncPtr<T> {
         self.0
     }
 }
+
+/// `n` slots not written yet (no zero fill): for buffers that are written completely before
+/// they are read; [`assume_init`] turns them into values once they are. Debug builds fill the
+/// slots with NaN, so that a slot left unwritten shows in the tests' outputs.
+pub(crate) fn uninit<T: Float>(n: usize) -> Vec<std::mem::MaybeUninit<T>> {
+    if cfg!(debug_assertions) {
+        return vec![std::mem::MaybeUninit::new(T::from_f64(f64::NAN)); n];
+    }
+    let mut v = Vec::with_capacity(n);
+    // SAFETY: `MaybeUninit` slots need no initialisation; the capacity is `n`.
+    unsafe { v.set_len(n) };
+    v
+}
+
+/// The values of `v`.
+///
+/// # Safety
+/// Every slot of `v` has been written.
+pub(crate) unsafe fn assume_init<T>(v: Vec<std::mem::MaybeUninit<T>>) -> Vec<T> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: `MaybeUninit<T>` has `T`'s layout; the caller vouches for the contents.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<T>(), v.len(), v.capacity()) }
+}
