@@ -205,6 +205,11 @@ pub struct TrainConfig {
     pub flip_probability: f64,
     /// Colour jitter (gamma, brightness, per-channel gain, each U(0.9, 1.1)) with p = 0.5.
     pub colour_jitter: bool,
+    /// Modality dropout (not in the paper; [0, 0] = off): the probabilities that a training
+    /// sample's camera image is blanked (RGB 0) or its LiDAR image (range 0: no returns). A
+    /// sample loses at most one of the two; the labels stay. It keeps the network from leaning
+    /// on one modality where the other carries the signal. The single-modal ablations ignore it.
+    pub modality_dropout: [f64; 2],
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
     /// Write the resumable checkpoint every this many steps.
@@ -241,6 +246,7 @@ impl Default for TrainConfig {
             seg_frames_per_batch: 0,
             flip_probability: 0.5,
             colour_jitter: true,
+            modality_dropout: [0.0, 0.0],
             validate_every: 100,
             checkpoint_every: 100,
             seed: 0,
@@ -438,6 +444,13 @@ impl SpfConfig {
         }
         if t.variance_floor_m2.is_nan() || t.variance_floor_m2 <= 0.0 {
             return bad("train.variance_floor_m2", "must be positive".into());
+        }
+        let [p_rgb, p_lidar] = t.modality_dropout;
+        if !(p_rgb >= 0.0 && p_lidar >= 0.0 && p_rgb + p_lidar <= 1.0) {
+            return bad(
+                "train.modality_dropout",
+                format!("{:?}: each ≥ 0, their sum ≤ 1", t.modality_dropout),
+            );
         }
         if !(0.0..1.0).contains(&t.validation_fraction) {
             return bad(

@@ -227,6 +227,8 @@ pub struct View {
     pub flip: bool,
     /// Colour jitter: gamma, brightness, per-channel gain (all 1 = none).
     pub jitter: [f32; 5],
+    /// Blank the camera image (RGB 0) / the LiDAR image (range 0): modality dropout.
+    pub blank: [bool; 2],
 }
 
 impl View {
@@ -235,6 +237,7 @@ impl View {
         origin: [0, 0],
         flip: false,
         jitter: [1.0; 5],
+        blank: [false; 2],
     };
 
     /// A random view of a `size` frame cropped to `crop` (seeded by `rng`).
@@ -250,10 +253,22 @@ impl View {
                 *j = rng.range(0.9, 1.1) as f32;
             }
         }
+        // Drawn only when on, so that runs without it keep their random streams; the
+        // single-modal ablations see one modality only and have nothing to drop.
+        let mut blank = [false; 2];
+        let [p_rgb, p_lidar] = match t.ablation {
+            Ablation::None | Ablation::NoHandLabel => t.modality_dropout,
+            Ablation::OnlyRgb | Ablation::OnlyLidar => [0.0; 2],
+        };
+        if p_rgb + p_lidar > 0.0 {
+            let u = rng.uniform();
+            blank = [u < p_rgb, u >= p_rgb && u < p_rgb + p_lidar];
+        }
         View {
             origin,
             flip,
             jitter,
+            blank,
         }
     }
 }
@@ -298,14 +313,16 @@ pub fn make_batch(
                 let o = r * w + c;
                 for k in 0..3 {
                     let x = f.rgb[k * fnp + i];
-                    let x = if v.jitter == [1.0; 5] {
+                    let x = if v.blank[0] {
+                        0.0
+                    } else if v.jitter == [1.0; 5] {
                         x
                     } else {
                         (x.powf(gamma) * bright * gains[k]).clamp(0.0, 1.0)
                     };
                     input[(b * 4 + k) * np + o] = x;
                 }
-                input[(b * 4 + 3) * np + o] = f.lidar_range_m[i];
+                input[(b * 4 + 3) * np + o] = if v.blank[1] { 0.0 } else { f.lidar_range_m[i] };
                 let (y, var) = (f.label_range_m[i], f.label_variance_m2[i]);
                 let valid = label_valid(y, var, t);
                 if valid {
@@ -352,6 +369,73 @@ mod tests {
         // Same size: an exact copy.
         let g = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
         assert_eq!(g.lidar_range_m, s.lidar_range_m.data);
+    }
+
+    /// Modality dropout blanks one modality of a sample and keeps its labels; the draw
+    /// frequencies follow the configured probabilities; without it the random stream is the
+    /// one of a run without the option.
+    #[test]
+    fn modality_dropout_blanks_one_modality_and_keeps_the_labels() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        let t = TrainConfig::default();
+        let full =
+            make_batch(&[&f], &[View::IDENTITY], [6, 8], &t, [1.0; 2], &Device::Cpu).unwrap();
+        for (blank, zeroed) in [([true, false], 0..3), ([false, true], 3..4)] {
+            let v = View {
+                blank,
+                ..View::IDENTITY
+            };
+            let b = make_batch(&[&f], &[v], [6, 8], &t, [1.0; 2], &Device::Cpu).unwrap();
+            let x = b.input.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let x0 = full.input.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            for c in 0..4 {
+                let (got, was) = (&x[c * 48..(c + 1) * 48], &x0[c * 48..(c + 1) * 48]);
+                if zeroed.contains(&c) {
+                    assert!(got.iter().all(|&v| v == 0.0), "channel {c} not blanked");
+                    assert!(
+                        was.iter().any(|&v| v != 0.0),
+                        "channel {c} was blank already"
+                    );
+                } else {
+                    assert_eq!(got, was, "channel {c} changed");
+                }
+            }
+            assert_eq!(b.range_pixels, full.range_pixels);
+            assert_eq!(b.seg_pixels, full.seg_pixels);
+        }
+        // Frequencies: 4000 draws at (0.2, 0.3); binomial std ≤ √(4000·0.25) ≈ 32 → ±5σ = 160.
+        let mut t2 = t.clone();
+        t2.modality_dropout = [0.2, 0.3];
+        let mut rng = Rng::new(7);
+        let mut n = [0usize; 2];
+        for _ in 0..4000 {
+            let v = View::random(&mut rng, [6, 8], [6, 8], &t2);
+            assert!(!(v.blank[0] && v.blank[1]), "both modalities blanked");
+            n[0] += v.blank[0] as usize;
+            n[1] += v.blank[1] as usize;
+        }
+        assert!((n[0] as f64 - 800.0).abs() < 160.0, "{n:?}");
+        assert!((n[1] as f64 - 1200.0).abs() < 160.0, "{n:?}");
+        // The single-modal ablations drop nothing.
+        t2.ablation = Ablation::OnlyLidar;
+        assert!((0..100).all(|_| View::random(&mut rng, [6, 8], [6, 8], &t2).blank == [false; 2]));
+        // Off: the same draws as before the option existed — crop row, crop column, flip (no
+        // colour jitter here), and no fourth random number.
+        let t_off = TrainConfig {
+            colour_jitter: false,
+            ..t.clone()
+        };
+        let (mut a, mut b) = (Rng::new(3), Rng::new(3));
+        let _ = View::random(&mut a, [6, 8], [6, 8], &t_off);
+        for _ in 0..3 {
+            b.uniform();
+        }
+        assert_eq!(a.state(), b.state());
+        // Sum above 1 is a configuration error.
+        let mut c = crate::config::Preset::Quick.config();
+        c.train.modality_dropout = [0.6, 0.5];
+        assert!(c.validate().is_err());
     }
 
     #[test]

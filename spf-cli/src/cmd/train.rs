@@ -50,6 +50,10 @@ pub struct Args {
     /// shuffle, the paper).
     #[arg(long)]
     pub seg_per_batch: Option<usize>,
+    /// Override the preset's modality dropout `P_RGB,P_LIDAR`: the probabilities that a
+    /// training sample's camera or LiDAR image is blanked (not in the paper; 0,0 = off).
+    #[arg(long)]
+    pub modality_dropout: Option<String>,
     /// Continue the run(s) in `--out` from their last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -92,6 +96,17 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     }
     if let Some(m) = args.seg_per_batch {
         cfg.train.seg_frames_per_batch = m;
+    }
+    if let Some(d) = &args.modality_dropout {
+        let p: Vec<f64> = d
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("--modality-dropout `{d}`: expected P_RGB,P_LIDAR"))?;
+        let [p_rgb, p_lidar] = p[..] else {
+            anyhow::bail!("--modality-dropout `{d}`: expected two numbers, P_RGB,P_LIDAR");
+        };
+        cfg.train.modality_dropout = [p_rgb, p_lidar];
     }
     cfg.validate()?;
     Ok(cfg)
