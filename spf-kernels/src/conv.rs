@@ -457,6 +457,46 @@ mod tests {
         Ok(())
     }
 
+    /// The weight gradient is the same bits whatever the thread count (1, 2, 3, 5 threads) and
+    /// on repeated runs: its summation order depends on the shapes only.
+    #[test]
+    fn weight_gradient_is_bitwise_reproducible_across_thread_counts() -> Result<()> {
+        let dev = Device::Cpu;
+        // 40 output rows: several chunks and all 8 partial sums.
+        let spec = Conv2dSpec {
+            padding: [1; 4],
+            ..Default::default()
+        };
+        let x = Tensor::randn(0f32, 1.0, (2, 16, 40, 24), &dev)?;
+        let w = Tensor::randn(0f32, 1.0, (24, 16, 3, 3), &dev)?;
+        let g = check("test", &x, &w, &spec)?;
+        let [oh, ow] = g.out_hw().unwrap();
+        let xs = x.flatten_all()?.to_vec1::<f32>()?;
+        let dy: Vec<f32> = (0..2 * 24 * oh * ow)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0)
+            .collect();
+        for level in Level::available() {
+            let run = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| conv_engine::weight_grad_rows(level, &g, &xs, &dy))
+            };
+            let first = run(1);
+            for threads in [2, 3, 5, 2] {
+                let dw = run(threads);
+                assert!(
+                    dw.iter()
+                        .zip(&first)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{level:?}: {threads} threads give other bits than 1"
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// Naive direct convolution (f64), the definition: y[n][co][oy][ox] = Σ w·x over the taps
     /// that land on input pixels.
     fn direct(g: &conv_engine::ConvGeom, x: &[f64], w: &[f64]) -> Vec<f64> {

@@ -620,8 +620,10 @@ fn pitched<T: Float>(dy: &[T], [c, oh, ow]: [usize; 3], pitch: usize, cstride: u
     out
 }
 
-/// Weight gradient row by row: tasks are chunks of output rows, each summing every (output
-/// channel, tap) into its own accumulator, reduced at the end.
+/// Weight gradient row by row: tasks are chunks of output rows, summed into one of a fixed
+/// number of partial sums in chunk order, the partials then added in order. Neither the chunks
+/// nor the partials depend on the thread count or on which thread runs what, so the gradient
+/// is the same bits on every run (training runs repeat exactly).
 pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     let s = g.src();
@@ -629,8 +631,9 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
     let (kg, cout_g) = (g.kg(), g.cout_g());
     let owr = ow.next_multiple_of(16);
     let mut total = vec![T::ZERO; g.cout * kg];
-    let rows = rows_per_task(g.cout * kg * ow, oh, 1).min(8);
+    let rows = wgrad_rows_per_chunk(g.cout * kg * ow, oh);
     let chunks = oh.div_ceil(rows);
+    let partials = chunks.min(WGRAD_PARTIALS);
     for n in 0..g.n {
         let src = s.build(
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
@@ -640,11 +643,11 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
         let dyp = pitched(dy_img, [g.cout, oh, ow], owr, oh * owr);
         let srcp = SyncPtr(src.as_ptr() as *mut T);
         let dyp_p = SyncPtr(dyp.as_ptr() as *mut T);
-        let part = (0..chunks)
+        let parts: Vec<Vec<T>> = (0..partials)
             .into_par_iter()
-            .fold(
-                || vec![T::ZERO; g.cout * kg],
-                |mut acc, c| {
+            .map(|p| {
+                let mut acc = vec![T::ZERO; g.cout * kg];
+                for c in p * chunks / partials..(p + 1) * chunks / partials {
                     let task = WgradTask {
                         groups: g.groups,
                         kg,
@@ -661,23 +664,29 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
                         oy1: ((c + 1) * rows).min(oh),
                     };
                     T::wgrad_task(level, &task, &mut acc);
-                    acc
-                },
-            )
-            .reduce(
-                || vec![T::ZERO; g.cout * kg],
-                |mut a, b| {
-                    for (x, y) in a.iter_mut().zip(b) {
-                        *x += y;
-                    }
-                    a
-                },
-            );
-        for (t, p) in total.iter_mut().zip(part) {
-            *t += p;
+                }
+                acc
+            })
+            .collect();
+        for part in parts {
+            for (t, p) in total.iter_mut().zip(part) {
+                *t += p;
+            }
         }
     }
     total
+}
+
+/// Partial sums of [`weight_grad_rows`] (its parallelism; a constant, so that the summation
+/// order is the same on every machine).
+const WGRAD_PARTIALS: usize = 8;
+
+/// Output rows per weight-gradient chunk: about 2¹⁸ multiply-adds, at most 8 rows, and at
+/// least [`WGRAD_PARTIALS`] chunks where the rows allow — from the shapes alone.
+fn wgrad_rows_per_chunk(work_per_row: usize, rows: usize) -> usize {
+    let by_work = (1usize << 18).div_ceil(work_per_row.max(1));
+    let by_count = rows.div_ceil(WGRAD_PARTIALS);
+    by_work.min(by_count).clamp(1, 8)
 }
 
 /// Weight gradient over each image as one flattened run (see [`flat_rows`]): the output
