@@ -397,17 +397,20 @@ fn slack(ow: usize) -> usize {
     ow.next_multiple_of(16) + 128
 }
 
-/// Rows per task so that a task holds roughly 2¹⁸ multiply-adds, with at least a few tasks per
-/// thread when the problem allows.
-fn rows_per_task(work_per_row: usize, rows: usize, other_tasks: usize) -> usize {
+/// Rows per task so that a task holds roughly 2¹⁸ multiply-adds, with at least `want_tasks`
+/// tasks in all (times `other_tasks` per row chunk) when the problem allows.
+fn rows_per_task(work_per_row: usize, rows: usize, other_tasks: usize, want_tasks: usize) -> usize {
     let by_work = (1usize << 18).div_ceil(work_per_row.max(1));
-    let threads = rayon::current_num_threads().max(1);
-    let want_tasks = 4 * threads;
     let by_count = (rows * other_tasks)
-        .div_ceil(want_tasks)
+        .div_ceil(want_tasks.max(1))
         .div_ceil(other_tasks)
         .max(1);
     by_work.min(by_count).clamp(1, rows.max(1))
+}
+
+/// A few tasks per thread of the current pool.
+fn tasks_for_threads() -> usize {
+    4 * rayon::current_num_threads().max(1)
 }
 
 /// Vector lanes that the row-length heuristics count in (the widest SIMD level's).
@@ -436,8 +439,7 @@ pub(crate) fn flat_rows(g: &ConvGeom, ow: usize, rows: usize) -> bool {
 /// `other_tasks` (groups × row runs), there are about four tasks per thread, none below 2¹⁶
 /// multiply-adds (`work_per_channel` per channel). Returns the chunk length.
 fn channel_chunk(cout_g: usize, work_per_channel: usize, other_tasks: usize) -> usize {
-    let threads = rayon::current_num_threads().max(1);
-    let want = (4 * threads).div_ceil(other_tasks.max(1));
+    let want = tasks_for_threads().div_ceil(other_tasks.max(1));
     let by_work = (cout_g * work_per_channel) / (1usize << 16);
     let chunks = want.min(by_work).min(cout_g / 4).max(1);
     cout_g.div_ceil(chunks).next_multiple_of(4).min(cout_g)
@@ -493,7 +495,10 @@ pub(crate) fn forward_with<T: Float>(
     // Every output value is written once, by a microkernel or by the epilogue.
     let mut y = uninit::<T>(g.n * g.cout * oh * ow);
     let (rows, cchunk) = match layout {
-        RowLayout::Rows => (rows_per_task(cout_g * kg * ow, oh, g.groups), cout_g),
+        RowLayout::Rows => (
+            rows_per_task(cout_g * kg * ow, oh, g.groups, tasks_for_threads()),
+            cout_g,
+        ),
         RowLayout::Flat(run) => {
             let runs = oh.div_ceil(run);
             (
@@ -631,7 +636,8 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
     let (kg, cout_g) = (g.kg(), g.cout_g());
     let owr = ow.next_multiple_of(16);
     let mut total = vec![T::ZERO; g.cout * kg];
-    let rows = wgrad_rows_per_chunk(g.cout * kg * ow, oh);
+    // At most 8 rows, and at least WGRAD_PARTIALS chunks where the rows allow.
+    let rows = rows_per_task(g.cout * kg * ow, oh, 1, WGRAD_PARTIALS).min(8);
     let chunks = oh.div_ceil(rows);
     let partials = chunks.min(WGRAD_PARTIALS);
     for n in 0..g.n {
@@ -680,14 +686,6 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
 /// Partial sums of [`weight_grad_rows`] (its parallelism; a constant, so that the summation
 /// order is the same on every machine).
 const WGRAD_PARTIALS: usize = 8;
-
-/// Output rows per weight-gradient chunk: about 2¹⁸ multiply-adds, at most 8 rows, and at
-/// least [`WGRAD_PARTIALS`] chunks where the rows allow — from the shapes alone.
-fn wgrad_rows_per_chunk(work_per_row: usize, rows: usize) -> usize {
-    let by_work = (1usize << 18).div_ceil(work_per_row.max(1));
-    let by_count = rows.div_ceil(WGRAD_PARTIALS);
-    by_work.min(by_count).clamp(1, 8)
-}
 
 /// Weight gradient over each image as one flattened run (see [`flat_rows`]): the output
 /// gradient is laid out with the source's row pitch (zeros in the dropped columns, so they add
