@@ -2,23 +2,16 @@
 
 use nalgebra::{Translation3, UnitQuaternion};
 use spf_project::{
-    Camera, CameraModel, PixelRays, RangeImageConfig, camera_from_info,
-    points_and_pixels_from_range_image, points_from_range_image, range_image_from_cloud,
+    CameraModel, PixelRays, RangeImageConfig, points_and_pixels_from_range_image,
+    points_from_range_image, range_image_from_cloud,
 };
-use spf_types::{CameraInfo, DistortionModel, Isometry, PointCloud, Stamp};
+use spf_types::{Isometry, PointCloud, Stamp};
 
-fn fisheye() -> Camera {
-    camera_from_info(&CameraInfo::new(
-        "cam",
-        720,
-        540,
-        DistortionModel::Equidistant,
-        [351.37, 349.14, 356.82, 262.61],
-        // Coefficients of tests/fixtures/make_opencv_projections.py.
-        vec![-0.01274, 0.00415, -0.00291, 0.00047],
-    ))
-    .unwrap()
-}
+// The bench fixtures' 720×540 equidistant camera (coefficients of
+// tests/fixtures/make_opencv_projections.py).
+#[path = "../benches/common.rs"]
+mod common;
+use common::fisheye;
 
 fn lidar_from_cam() -> Isometry {
     Isometry::from_parts(
