@@ -1,18 +1,29 @@
-//! Timings of the `cpu` SPF model (EfficientNet-Lite0 encoder, decoder 128/64/32/16; random
-//! weights: timing does not depend on them) on the spf kernels: inference forward at the
-//! filter's 1×4×180×240, on 2 threads and on one, and one training step (forward, loss of paper
-//! eq. 4–5, backward) at the preset's batch 4 × 180×160 crops and at the standard pipeline's
-//! batch 2.
+//! Timings of the SPF model on the spf kernels (random weights: timing does not depend on
+//! them), for the `cpu` preset (EfficientNet-Lite0 encoder, decoder 128/64/32/16) and the
+//! `paper` preset (EfficientNet-B5 encoder, bottleneck 2048, decoder 1024/512/256/128, head 64):
+//! - `cpu`: inference forward at the filter's 1×4×180×240, on the bench's threads and on one, and
+//!   one training step (forward, loss of paper eq. 4–5, backward) at the preset's batch 4 ×
+//!   180×160 crops and at the standard pipeline's batch 2 (medians of 7 and 3 runs);
+//! - `paper`: inference forward at the preset's 1×4×540×720 frame and one training step at
+//!   batch 2 × 352×704 crops (the paper's crop; it trains at batch 6 on a GPU); seconds each on
+//!   2 cores, so medians of 3 runs. The network is only built when one of them is selected.
+//!
+//! Threads: `SPF_BENCH_THREADS` (default 2) sizes rayon's global pool, which the spf kernels
+//! run on; the PyTorch peer `spf-net/scripts/bench_model_torch.py` reads the same variable for
+//! `torch.set_num_threads`. The parameter count of each model built is printed on stderr, as
+//! the peer does, to check that the two are the same architecture.
+//!
 //! Prints one JSON object per line, as the spf-kernels bench (`{"name", "candle_ms", "spf_ms"}`,
 //! medians), for `cargo xtask bench kernels`; candle's built-in convolutions are not run here
 //! (the U-Net probe of spf-kernels' bench compares them).
 //!
-//! `cargo bench -p spf-net --bench model [-- FILTER]`
+//! `cargo bench -p spf-net --bench model [-- FILTER]`: only the timings whose name contains
+//! FILTER (`cpu` skips the slow paper ones, `paper` runs only them).
 
 use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
-use spf_net::config::{Ablation, Preset};
+use spf_net::config::{Ablation, Preset, SpfConfig};
 use spf_net::data::Batch;
 use spf_net::model::SpfNet;
 use spf_net::params::ParamStore;
@@ -46,57 +57,110 @@ fn randu(shape: &[usize], lo: f32, hi: f32) -> R<Tensor> {
     Ok(Tensor::rand(lo, hi, shape, &Device::Cpu)?)
 }
 
+/// `SPF_BENCH_THREADS`, else 2.
+fn bench_threads() -> R<usize> {
+    match std::env::var("SPF_BENCH_THREADS") {
+        Ok(s) => Ok(s
+            .parse::<usize>()
+            .ok()
+            .filter(|&n| n > 0)
+            .ok_or(format!("SPF_BENCH_THREADS={s:?} is not a positive integer"))?),
+        Err(_) => Ok(2),
+    }
+}
+
 fn main() -> R<()> {
-    let dev = Device::Cpu;
-    let cfg = Preset::Cpu.config();
+    let threads = bench_threads()?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()?;
+    eprintln!(
+        "spf-net model bench: {} rayon threads (SPF_BENCH_THREADS)",
+        rayon::current_num_threads()
+    );
+    cpu_model()?;
+    paper_model()
+}
+
+/// Build the network of `cfg` with seeded random weights; prints its parameter count.
+fn build(preset: &str, cfg: &SpfConfig) -> R<(SpfNet, ParamStore)> {
     let params = ParamStore::new(7);
-    let net = SpfNet::new(&cfg.model, Ablation::None, &params, &dev)?;
+    let net = SpfNet::new(&cfg.model, Ablation::None, &params, &Device::Cpu)?;
+    eprintln!(
+        "spf {preset} model: {} parameters",
+        params.parameter_count()
+    );
+    Ok((net, params))
+}
+
+fn forward_ms(net: &SpfNet, runs: usize, h: usize, w: usize) -> R<f64> {
+    let x = randu(&[1, 4, h, w], 0.0, 1.0)?;
+    median_ms(runs, || {
+        let out = net.forward_t(&x, false)?;
+        out.range_m.sum_all()?.to_scalar::<f32>()?;
+        Ok(())
+    })
+}
+
+fn cpu_model() -> R<()> {
+    let cfg = Preset::Cpu.config();
     let [h, w] = cfg.model.image_size;
-    let name = format!("SPF cpu model forward 1x4x{h}x{w}");
-    if wanted(&name) {
-        let x = randu(&[1, 4, h, w], 0.0, 1.0)?;
-        report(
-            &name,
-            median_ms(7, || {
-                let out = net.forward_t(&x, false)?;
-                out.range_m.sum_all()?.to_scalar::<f32>()?;
-                Ok(())
-            })?,
-        );
+    let [ch, cw] = cfg.train.crop;
+    let fwd = format!("SPF cpu model forward 1x4x{h}x{w}");
+    let fwd1 = format!("{fwd} one thread");
+    // The preset's own crops, and the standard pipeline's full-row crops (xtask pipeline.rs).
+    let steps: Vec<_> = [cfg.train.batch_size, 2]
+        .into_iter()
+        .map(|n| (n, format!("SPF cpu model train step {n}x4x{ch}x{cw}")))
+        .collect();
+    if !(wanted(&fwd) || wanted(&fwd1) || steps.iter().any(|(_, s)| wanted(s))) {
+        return Ok(());
+    }
+    let (net, params) = build("cpu", &cfg)?;
+    if wanted(&fwd) {
+        report(&fwd, forward_ms(&net, 7, h, w)?);
     }
     // One frame per core: the filter's `--jobs 2` runs each frame on a one-thread pool.
-    let name = format!("SPF cpu model forward 1x4x{h}x{w} one thread");
-    if wanted(&name) {
-        let x = randu(&[1, 4, h, w], 0.0, 1.0)?;
+    if wanted(&fwd1) {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
         report(
-            &name,
-            pool.install(|| {
-                median_ms(7, || {
-                    let out = net.forward_t(&x, false)?;
-                    out.range_m.sum_all()?.to_scalar::<f32>()?;
-                    Ok(())
-                })
-                .map_err(|e| e.to_string())
-            })?,
+            &fwd1,
+            pool.install(|| forward_ms(&net, 7, h, w).map_err(|e| e.to_string()))?,
         );
     }
-    let [ch, cw] = cfg.train.crop;
-    // The preset's own crops, and the standard pipeline's full-row crops (xtask pipeline.rs).
-    for (n, ch, cw) in [(cfg.train.batch_size, ch, cw), (2, ch, cw)] {
-        let name = format!("SPF cpu model train step {n}x4x{ch}x{cw}");
-        if wanted(&name) {
-            report(&name, train_step_ms(&net, &params, &cfg, n, ch, cw)?);
+    for (n, name) in &steps {
+        if wanted(name) {
+            report(name, train_step_ms(&net, &params, &cfg, 3, *n, ch, cw)?);
         }
     }
     Ok(())
 }
 
-/// Median time of one training step (forward, loss, backward) on random `n`×4×`ch`×`cw` inputs.
+fn paper_model() -> R<()> {
+    let cfg = Preset::Paper.config();
+    let [h, w] = cfg.model.image_size;
+    let [ch, cw] = cfg.train.crop;
+    let fwd = format!("SPF paper model forward 1x4x{h}x{w}");
+    let step = format!("SPF paper model train step 2x4x{ch}x{cw}");
+    if !(wanted(&fwd) || wanted(&step)) {
+        return Ok(());
+    }
+    let (net, params) = build("paper", &cfg)?;
+    if wanted(&fwd) {
+        report(&fwd, forward_ms(&net, 3, h, w)?);
+    }
+    if wanted(&step) {
+        report(&step, train_step_ms(&net, &params, &cfg, 3, 2, ch, cw)?);
+    }
+    Ok(())
+}
+
+/// Median of `runs` training steps (forward, loss, backward) on random `n`×4×`ch`×`cw` inputs.
 fn train_step_ms(
     net: &SpfNet,
     params: &ParamStore,
-    cfg: &spf_net::config::SpfConfig,
+    cfg: &SpfConfig,
+    runs: usize,
     n: usize,
     ch: usize,
     cw: usize,
@@ -117,7 +181,7 @@ fn train_step_ms(
         range_pixels: n * ch * cw,
     };
     let vars: Vec<_> = params.trainable().into_iter().map(|(_, v)| v).collect();
-    median_ms(3, || {
+    median_ms(runs, || {
         let out = net.forward_t(&batch.input, true)?;
         let loss = spf_net::loss::loss(&out, &batch, cfg.train.range_loss_weight)?;
         let grads = loss.total.backward()?;

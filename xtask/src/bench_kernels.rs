@@ -1,10 +1,11 @@
 //! `cargo xtask bench kernels [--python PY]`: spf-kernels against candle's built-ins and PyTorch
 //! in one run. Runs `cargo bench -p spf-kernels --bench kernels` (per op and the U-Net probe:
-//! candle and spf times, JSON lines) and `cargo bench -p spf-net --bench model` (the `cpu` SPF
-//! model: inference forward and training step), then their PyTorch peers
-//! `spf-kernels/scripts/bench_torch.py` and `spf-net/scripts/bench_model_torch.py` (2 threads)
-//! with `--python`, `$SPF_PYTHON` or `python3`, and prints one table with the ratios spf/torch
-//! and candle/spf.
+//! candle and spf times, JSON lines) and `cargo bench -p spf-net --bench model` (the `cpu` and
+//! `paper` SPF models: inference forward and training step; the paper ones take seconds each),
+//! then their PyTorch peers `spf-kernels/scripts/bench_torch.py` (2 threads) and
+//! `spf-net/scripts/bench_model_torch.py` (`$SPF_BENCH_THREADS` threads, default 2, as the model
+//! bench; needs `spf-net/scripts/requirements-bench.txt`) with `--python`, `$SPF_PYTHON` or
+//! `python3`, and prints one table with the ratios spf/torch and candle/spf.
 
 use std::collections::BTreeMap;
 use std::path::Path;
