@@ -4,7 +4,7 @@
 //! `L_de = (1/N) Σ σ⁻² (ŷ_de − y_de)²` over the N pixels with a valid range label, σ² the
 //! label's GP variance with a floor ([`crate::config::TrainConfig::variance_floor_m2`]).
 
-use candle_core::Tensor;
+use candle_core::{DType, Tensor};
 
 use crate::data::Batch;
 use crate::error::{CandleContext, Result};
@@ -35,9 +35,11 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
         .and_then(|x| x.affine(1.0 / batch.range_pixels.max(1) as f64, 0.0))
         .ctx(ctx)?;
     let total = (&seg + range.affine(w, 0.0).ctx(ctx)?).ctx(ctx)?;
+    // Read in f64 whatever the dtype (f32 in training, f64 in gradient checks).
+    let value = |t: &Tensor| t.to_dtype(DType::F64).and_then(|t| t.to_scalar::<f64>());
     Ok(Loss {
-        seg: seg.to_scalar::<f32>().ctx(ctx)? as f64,
-        range: range.to_scalar::<f32>().ctx(ctx)? as f64,
+        seg: value(&seg).ctx(ctx)?,
+        range: value(&range).ctx(ctx)?,
         total,
     })
 }

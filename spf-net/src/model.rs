@@ -190,18 +190,19 @@ impl SpfNet {
         }
         let decoder = Decoder::new(vb.pp("decoder"), &taps, cfg)?;
         let ctx = "normalisation";
-        let mean = Tensor::from_slice(&cfg.input_mean, (1, 4, 1, 1), device).ctx(ctx)?;
+        // In the parameters' dtype (f32, or f64 in gradient checks).
+        let constant = |v: &[f32]| {
+            Tensor::from_slice(v, (1, 4, 1, 1), device).and_then(|t| t.to_dtype(params.dtype()))
+        };
+        let mean = constant(&cfg.input_mean).ctx(ctx)?;
         let inv: Vec<f32> = cfg.input_std.iter().map(|s| 1.0 / s).collect();
-        let inv_std = Tensor::from_slice(&inv, (1, 4, 1, 1), device).ctx(ctx)?;
+        let inv_std = constant(&inv).ctx(ctx)?;
         let keep = match ablation {
             Ablation::OnlyRgb => Some([1f32, 1.0, 1.0, 0.0]),
             Ablation::OnlyLidar => Some([0f32, 0.0, 0.0, 1.0]),
             Ablation::None | Ablation::NoHandLabel => None,
         };
-        let channel_keep = keep
-            .map(|k| Tensor::from_slice(&k, (1, 4, 1, 1), device))
-            .transpose()
-            .ctx(ctx)?;
+        let channel_keep = keep.map(|k| constant(&k)).transpose().ctx(ctx)?;
         Ok(SpfNet {
             config: cfg.clone(),
             ablation,

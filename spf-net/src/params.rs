@@ -26,6 +26,7 @@ pub struct ParamStore {
     vars: Arc<Mutex<BTreeMap<String, Var>>>,
     initial: Arc<HashMap<String, Tensor>>,
     seed: u64,
+    dtype: DType,
 }
 
 /// A tensor of `shape` drawn from `init` with a stream seeded by `seed`.
@@ -79,6 +80,7 @@ impl ParamStore {
             vars: Arc::default(),
             initial: Arc::default(),
             seed,
+            dtype: DType::F32,
         }
     }
 
@@ -89,12 +91,26 @@ impl ParamStore {
             vars: Arc::default(),
             initial: Arc::new(initial),
             seed,
+            dtype: DType::F32,
         }
     }
 
-    /// A `VarBuilder` (f32) over this store.
+    /// The same (empty) store creating its variables in `dtype` instead of f32: f64 models
+    /// for finite-difference gradient checks. The seeded values are drawn in f32 either way,
+    /// so a model's initial weights do not depend on the dtype.
+    pub fn with_dtype(mut self, dtype: DType) -> Self {
+        self.dtype = dtype;
+        self
+    }
+
+    /// The dtype of new variables (f32 unless [`ParamStore::with_dtype`]).
+    pub fn dtype(&self) -> DType {
+        self.dtype
+    }
+
+    /// A `VarBuilder` (f32, or the store's [`ParamStore::dtype`]) over this store.
     pub fn var_builder(&self, device: &Device) -> VarBuilder<'static> {
-        VarBuilder::from_backend(Box::new(self.clone()), DType::F32, device.clone())
+        VarBuilder::from_backend(Box::new(self.clone()), self.dtype, device.clone())
     }
 
     /// All variables, sorted by name.
