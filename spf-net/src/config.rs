@@ -203,7 +203,10 @@ pub struct TrainConfig {
     pub seg_frames_per_batch: usize,
     /// Horizontal flip probability.
     pub flip_probability: f64,
-    /// Colour jitter (gamma, brightness, per-channel gain, each U(0.9, 1.1)) with p = 0.5.
+    /// Colour jitter with p = 0.5 per training sample: x' = clamp(x^γ · b · g_c, 0, 1) on the
+    /// R, G, B channels with γ, b, g_R, g_G, g_B each U(0.9, 1.1); the LiDAR channel and the
+    /// labels are untouched. On by default; `false` turns it off (in `spf train --config FILE`:
+    /// `{"train": {"colour_jitter": false}}`).
     pub colour_jitter: bool,
     /// Modality dropout (not in the paper; [0, 0] = off): the probabilities that a training
     /// sample's camera image is blanked (RGB 0) or its LiDAR image (range 0: no returns). A

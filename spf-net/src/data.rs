@@ -438,6 +438,92 @@ mod tests {
         assert!(c.validate().is_err());
     }
 
+    /// Colour jitter (`TrainConfig::colour_jitter`): with p = 0.5 a view scales the colours by
+    /// x' = clamp(x^γ · b · g_c, 0, 1), γ, b, g_R, g_G, g_B each U(0.9, 1.1); the LiDAR channel
+    /// and the targets stay; the draws are a function of the seed; off, nothing changes.
+    #[test]
+    fn colour_jitter_changes_only_rgb_within_range_seeded_and_can_be_off() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        // No flip and a crop of the whole frame: only the jitter differs between views.
+        let t = TrainConfig {
+            flip_probability: 0.0,
+            ..TrainConfig::default()
+        };
+        assert!(t.colour_jitter, "on by default (the paper's augmentation)");
+        let flat = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let batch = |v: View, t: &TrainConfig| {
+            make_batch(&[&f], &[v], [6, 8], t, [1.0; 2], &Device::Cpu).unwrap()
+        };
+        let plain = batch(View::IDENTITY, &t);
+        let x0 = flat(&plain.input);
+        // Example RGB byte of pixel p, channel c is (7·(3p + c)) mod 256: 255 at 3p + c = 73
+        // (7·73 = 511 = 255 + 256), i.e. pixel 24, green: x = 1.0, which the clamp must keep.
+        assert_eq!(x0[48 + 24], 1.0);
+        let draw = |seed: u64, t: &TrainConfig| -> Vec<View> {
+            let mut rng = Rng::new(seed);
+            (0..400)
+                .map(|_| View::random(&mut rng, [6, 8], [6, 8], t))
+                .collect()
+        };
+        let views = draw(11, &t);
+        let jittered: Vec<&View> = views.iter().filter(|v| v.jitter != [1.0; 5]).collect();
+        // p = 0.5 of 400 draws: binomial σ = √(400·0.25) = 10 → 200 ± 5σ.
+        assert!(
+            (jittered.len() as f64 - 200.0).abs() < 50.0,
+            "{}",
+            jittered.len()
+        );
+        let (mut clamped, mut below) = (0, 0);
+        for v in &jittered {
+            assert!(v.jitter.iter().all(|j| (0.9..=1.1).contains(j)), "{v:?}");
+            let b = batch(**v, &t);
+            let x = flat(&b.input);
+            let [gamma, bright, gains @ ..] = v.jitter;
+            for c in 0..3 {
+                for p in 0..48 {
+                    let (got, was) = (x[c * 48 + p], x0[c * 48 + p]);
+                    assert!((0.0..=1.0).contains(&got), "channel {c} pixel {p}: {got}");
+                    let want = (was.powf(gamma) * bright * gains[c]).clamp(0.0, 1.0);
+                    assert_eq!(got, want, "channel {c} pixel {p}");
+                }
+            }
+            assert_ne!(&x[..3 * 48], &x0[..3 * 48], "RGB unchanged by {v:?}");
+            // The white pixel: 1^γ·b·g_G is clamped to 1 when b·g_G > 1.
+            if bright * gains[1] > 1.0 {
+                assert_eq!(x[48 + 24], 1.0);
+                clamped += 1;
+            } else {
+                assert!(x[48 + 24] < 1.0);
+                below += 1;
+            }
+            assert_eq!(&x[3 * 48..], &x0[3 * 48..], "LiDAR channel changed");
+            assert_eq!(flat(&b.range_label_m), flat(&plain.range_label_m));
+            assert_eq!(flat(&b.range_weight), flat(&plain.range_weight));
+            assert_eq!(flat(&b.seg_onehot), flat(&plain.seg_onehot));
+        }
+        assert!(clamped > 0 && below > 0, "{clamped} clamped, {below} not");
+        // Seeded: the same seed draws the same views and batches, another seed others.
+        let again = draw(11, &t);
+        for (a, b) in views.iter().zip(&again).take(20) {
+            assert_eq!(a.jitter, b.jitter);
+            assert_eq!(flat(&batch(*a, &t).input), flat(&batch(*b, &t).input));
+        }
+        let other = draw(12, &t);
+        assert!(views.iter().zip(&other).any(|(a, b)| a.jitter != b.jitter));
+        // Off (`colour_jitter = false`, as a configuration file sets it): no view is jittered
+        // and RGB is the frame's.
+        let file: crate::config::SpfConfig =
+            serde_json::from_str(r#"{"train": {"colour_jitter": false, "flip_probability": 0.0}}"#)
+                .unwrap();
+        let off = file.train;
+        assert!(!off.colour_jitter);
+        for v in draw(11, &off) {
+            assert_eq!(v.jitter, [1.0; 5]);
+            assert_eq!(flat(&batch(v, &off).input), x0);
+        }
+    }
+
     #[test]
     fn batches_flip_and_mask_as_configured() {
         let s = Sample::example(8, 6);
