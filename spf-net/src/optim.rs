@@ -163,6 +163,64 @@ mod tests {
         assert!(one_cycle(&t, 150).0 > lr0 && one_cycle(&t, 600).0 < lr1);
     }
 
+    /// Global-norm clipping: above the clip value c every gradient is scaled by c/‖g‖ (‖g‖ the
+    /// L2 norm over all tensors together), below it nothing changes. Adam's first step is
+    /// scale-invariant, so the clipped gradient is read from the first moment after one step,
+    /// m = (1 − β1)·g.
+    #[test]
+    fn clipping_rescales_the_global_norm_to_the_clip_value_and_only_above_it() {
+        let dev = Device::Cpu;
+        // Two tensors with gradients (3, −4) and (12): ‖g‖ = √(9 + 16 + 144) = 13 (the
+        // per-tensor norms are 5 and 12, so per-tensor clipping would give other values).
+        let g = [3f32, -4.0, 12.0];
+        let first_moments = |clip: f64| -> (Vec<f32>, StepReport, f64) {
+            let a = Var::from_slice(&[0.5f32, 0.25], 2, &dev).unwrap();
+            let b = Var::from_slice(&[1f32], 1, &dev).unwrap();
+            let loss = ((a.as_tensor() * &Tensor::new(&g[..2], &dev).unwrap())
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                + (b.as_tensor() * &Tensor::new(&g[2..], &dev).unwrap())
+                    .unwrap()
+                    .sum_all()
+                    .unwrap())
+            .unwrap();
+            let grads = loss.backward().unwrap();
+            let t = TrainConfig {
+                steps: 10,
+                clip_grad_norm: clip,
+                ..TrainConfig::default()
+            };
+            let mut opt = AdamW::new(vec![("a".into(), a), ("b".into(), b)]).unwrap();
+            let rep = opt.step(&grads, &t).unwrap();
+            let m: Vec<f32> = opt
+                .state()
+                .iter()
+                .filter(|(k, _)| k.ends_with(".adam_m"))
+                .flat_map(|(_, m)| m.to_vec1::<f32>().unwrap())
+                .collect();
+            // β1 of step 0: OneCycle starts at beta1_max.
+            (m, rep, 1.0 - one_cycle(&t, 0).1)
+        };
+        let norm = |v: &[f32]| v.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
+        // Above: c = 1.3 → g · 1.3/13 = (0.3, −0.4, 1.2), global norm 1.3.
+        let (m, rep, k) = first_moments(1.3);
+        assert!((rep.grad_norm - 13.0).abs() < 1e-5, "{}", rep.grad_norm);
+        let clipped: Vec<f32> = m.iter().map(|m| m / k as f32).collect();
+        for (c, want) in clipped.iter().zip([0.3, -0.4, 1.2]) {
+            assert!((c - want).abs() < 1e-5, "{clipped:?}");
+        }
+        assert!((norm(&clipped) - 1.3).abs() < 1e-5, "{}", norm(&clipped));
+        // Below (c = 20 > 13) and off (c = 0): the gradient itself.
+        for clip in [20.0, 0.0] {
+            let (m, rep, k) = first_moments(clip);
+            assert!((rep.grad_norm - 13.0).abs() < 1e-5);
+            for (m, want) in m.iter().zip(g) {
+                assert!((m / k as f32 - want).abs() < 1e-5, "clip {clip}: {m}");
+            }
+        }
+    }
+
     #[test]
     fn adamw_first_step_moves_by_lr_against_the_gradient_sign() {
         // Adam's first step is −lr·sign(g) (m̂ = g, v̂ = g²), plus the decay −lr·wd·x.
