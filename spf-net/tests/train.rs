@@ -1,5 +1,6 @@
-//! Training end to end on a tiny synthetic dataset: the loss falls, runs are reproducible, and
-//! a killed run resumed from its checkpoint ends bit-identical to an uninterrupted one.
+//! Training end to end on a tiny synthetic dataset: the loss falls, best.safetensors follows the
+//! lowest validation RMSE and is what `Weights::Best` loads, runs are reproducible, and a killed
+//! run resumed from its checkpoint ends bit-identical to an uninterrupted one.
 
 use std::path::{Path, PathBuf};
 
@@ -101,9 +102,17 @@ fn loss_falls_and_the_model_loads_back() {
     let tmp = tempfile::tempdir().unwrap();
     let data: PathBuf = tmp.path().join("data");
     write_dataset(&data, 10);
-    let cfg = quick(40);
+    let mut cfg = quick(40);
+    // Validate at every step (one 64×88 frame: cheap), so that the best step is a real choice.
+    cfg.train.validate_every = 1;
     let dir = tmp.path().join("m");
+    let best_path = dir.join("best.safetensors");
     let mut losses = Vec::new();
+    // After every step best.safetensors holds the step of the lowest validation RMSE so far
+    // (the first of equal ones), and none before a validation had pixels to score (the paper's
+    // filter keeps predictions in (0, 5] m; the untrained range head starts near 0 m).
+    let mut best_so_far: Option<(f64, usize)> = None;
+    let mut kept = 0;
     let r = TrainRun {
         config: cfg.clone(),
         datasets: vec![data.clone()],
@@ -112,7 +121,25 @@ fn loss_falls_and_the_model_loads_back() {
         weights: None,
         stop_after: None,
     };
-    let s = train(&r, &Device::Cpu, &mut |l| losses.push(l.loss)).unwrap();
+    let s = train(&r, &Device::Cpu, &mut |l| {
+        losses.push(l.loss);
+        if let Some(rmse) = l.validation.as_ref().and_then(|v| v.rmse_m) {
+            if best_so_far.is_none_or(|(b, _)| rmse < b) {
+                best_so_far = Some((rmse, l.step));
+            } else {
+                kept += 1;
+            }
+        }
+        match best_so_far {
+            None => assert!(!best_path.exists(), "step {}", l.step),
+            Some((rmse, step)) => {
+                let (_, meta) = checkpoint::load(&best_path, &Device::Cpu).unwrap();
+                assert_eq!(meta["step"], step.to_string(), "after step {}", l.step);
+                assert_eq!(meta["val_rmse_m"], rmse.to_string());
+            }
+        }
+    })
+    .unwrap();
     assert_eq!(s.steps, 40);
     let head: f64 = losses[..5].iter().sum::<f64>() / 5.0;
     let tail: f64 = losses[35..].iter().sum::<f64>() / 5.0;
@@ -123,7 +150,31 @@ fn loss_falls_and_the_model_loads_back() {
     assert_eq!(log.lines().count(), 41);
     let m = checkpoint::load_model(&dir, Weights::Last, &Device::Cpu).unwrap();
     assert_eq!(m.step, 40);
-    assert!(checkpoint::load_model(&dir, Weights::Best, &Device::Cpu).is_ok());
+    assert_eq!(m.weights_path, dir.join("model.safetensors"));
+
+    // Validations worse than an earlier one left best.safetensors alone.
+    assert!(kept > 0, "the validation RMSE fell at every step");
+    let (best_rmse, best_step) = best_so_far.expect("a validation with pixels");
+    assert_eq!(s.best, Some((best_rmse, best_step)));
+    let b = checkpoint::load_model(&dir, Weights::Best, &Device::Cpu).unwrap();
+    assert_eq!(b.weights_path, best_path);
+    assert_eq!(b.step, best_step);
+    // It holds the weights of its step: those of model.safetensors exactly when that is 40.
+    let head_out = |path: &Path| {
+        let (t, _) = checkpoint::load(path, &Device::Cpu).unwrap();
+        let w = t["decoder.head_out.weight"].flatten_all().unwrap();
+        w.to_vec1::<f32>().unwrap()
+    };
+    let same = head_out(&best_path) == head_out(&dir.join("model.safetensors"));
+    assert_eq!(same, best_step == 40, "best step {best_step}");
+    // A broken best.safetensors is an error, not a silent fall-back to model.safetensors …
+    std::fs::write(&best_path, b"not safetensors").unwrap();
+    assert!(checkpoint::load_model(&dir, Weights::Best, &Device::Cpu).is_err());
+    // … which Best loads only when there is no best.safetensors (a run without validation).
+    std::fs::remove_file(&best_path).unwrap();
+    let fallback = checkpoint::load_model(&dir, Weights::Best, &Device::Cpu).unwrap();
+    assert_eq!(fallback.weights_path, dir.join("model.safetensors"));
+    assert_eq!(fallback.step, 40);
 }
 
 #[test]
