@@ -5,8 +5,9 @@
 //!   one training step (forward, loss of paper eq. 4–5, backward) at the preset's batch 4 ×
 //!   180×160 crops and at the standard pipeline's batch 2 (medians of 7 and 3 runs);
 //! - `paper`: inference forward at the preset's 1×4×540×720 frame and one training step at
-//!   batch 2 × 352×704 crops (the paper's crop; it trains at batch 6 on a GPU); seconds each on
-//!   2 cores, so medians of 3 runs. The network is only built when one of them is selected.
+//!   batch 2 × 352×704 crops (the paper's crop; it trains at batch 6 on a GPU); tens of seconds
+//!   and minutes each on 2 cores, so medians of 3 runs (with the warm-up, ≈ 10 min in all).
+//!   The network is only built when one of them is selected.
 //!
 //! Threads: `SPF_BENCH_THREADS` (default 2) sizes rayon's global pool, which the spf kernels
 //! run on; the PyTorch peer `spf-net/scripts/bench_model_torch.py` reads the same variable for
