@@ -1,12 +1,12 @@
 //! Model folders and checkpoints (safetensors, written atomically: temporary file + rename).
 //!
-//! A model folder holds `config.json` ([`SpfConfig`]), `checkpoint.safetensors` (weights,
-//! batch-norm statistics, AdamW moments `NAME.adam_m`/`NAME.adam_v`; metadata `step`, `seed`,
-//! `config`), `best.safetensors` (weights of the best validation step; metadata `step`,
-//! `val_rmse_m`), `model.safetensors` (weights after the last step), `train_log.csv` and
-//! `summary.json`. The random stream needs no saving: every batch's sample order and
-//! augmentation are derived from (seed, step), so a resumed run draws exactly what the
-//! uninterrupted one would have.
+//! A model folder holds `config.json` ([`crate::config::SpfConfig`]),
+//! `checkpoint.safetensors` (weights, batch-norm statistics, AdamW moments
+//! `NAME.adam_m`/`NAME.adam_v`; metadata `step`, `seed`, `config`), `best.safetensors` (weights
+//! of the best validation step; metadata `step`, `val_rmse_m`), `model.safetensors` (weights
+//! after the last step), `train_log.csv` and `summary.json`. The random stream needs no saving:
+//! every batch's sample order and augmentation are derived from (seed, step), so a resumed run
+//! draws exactly what the uninterrupted one would have.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

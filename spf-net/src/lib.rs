@@ -1,13 +1,47 @@
-//! The SPF network and its evaluation (paper III-C, IV).
+//! The SPF network, its training and its evaluation (paper III-C, IV; issue 5).
 //!
-//! So far this crate holds the evaluation metrics of the paper (Sec. IV-C; reference notes C5),
-//! which the training loop and `spf eval` report: support-surface range RMSE and REL over the
-//! pooled pixels of an environment, absolute error binned by distance (Fig. 5), and the
-//! two-class mIoU of the rigid/support mask (Table II). The U-Net and training (issue 5) come
-//! next.
+//! - **The U-Net** ([`model::SpfNet`], paper III-C, Fig. 3): an encoder tapped at strides 2…32
+//!   ([`efficientnet`]: EfficientNet-B0…B7 and -Lite0…Lite4 with the PyTorch packages' weight
+//!   names and ImageNet weights for Lite0, the 4-channel stem of paper IV-B; [`encoder`]: the
+//!   plain test encoder), a decoder with a skip at every tap, and a head giving two mask logits
+//!   (rigid / support) and the support-surface range. Input: R, G, B in [0, 1] and the LiDAR
+//!   range image in m, normalised inside the model; the ablations `only-rgb` / `only-lidar`
+//!   zero a modality there. Convolutions, resampling and batch norm run on `spf-kernels` on the
+//!   CPU ([`ops`]), candle's built-ins elsewhere (`--features cuda`).
+//! - **Training** ([`train::train`], paper IV-B): the loss L = L_seg + w·L_de of eq. 4–5
+//!   ([`loss`]), AdamW with the OneCycle schedule and global gradient-norm clipping ([`optim`]),
+//!   random crops, flips and colour jitter, optional modality dropout ([`data`]); seeded
+//!   ([`params`]: every variable from a stream of the seed and its name), validated every
+//!   `validate_every` steps with the best weights kept, and resumable bit for bit from its
+//!   checkpoint. The presets `paper`, `cpu` and `quick` are in [`config`].
+//! - **Model folders** ([`checkpoint`]): `config.json`, the resumable `checkpoint.safetensors`,
+//!   `best.safetensors`, `model.safetensors`, `train_log.csv`, `summary.json`; loading back for
+//!   inference ([`checkpoint::load_model`], [`model::SpfNet::predict`]).
+//! - **Metrics** ([`metrics`], Sec. IV-C; reference notes C5), which validation and `spf eval`
+//!   report: support-surface range RMSE and REL over the pooled pixels of an environment,
+//!   absolute error binned by distance (Fig. 5), and the two-class mIoU of the rigid/support
+//!   mask (Table II).
 //!
 //! Units: ranges in metres along the pixel ray; masks 0 = rigid obstacle, 1 = support surface,
 //! 255 = unknown (ignored).
+//!
+//! A `quick` network (random weights) on one 64×88 frame:
+//!
+//! ```
+//! use spf_net::config::{Ablation, Preset};
+//! use spf_net::{Device, model::SpfNet, params::ParamStore};
+//! let cfg = Preset::Quick.config().model; // plain encoder, 64×88 frames
+//! let net = SpfNet::new(&cfg, Ablation::None, &ParamStore::new(0), &Device::Cpu)?;
+//! let [h, w] = cfg.image_size;
+//! let rgb = vec![0.5; 3 * h * w];            // planar R, G, B in [0, 1]
+//! let lidar = vec![0.0; h * w];              // no returns
+//! let p = net.predict(&rgb, &lidar, [h, w], &Device::Cpu)?;
+//! assert_eq!(p.range_m.len(), h * w);        // support-surface range, m
+//! assert!(p.support_probability.iter().all(|q| (0.0..=1.0).contains(q)));
+//! # Ok::<(), spf_net::NetError>(())
+//! ```
+//!
+//! The metrics:
 //!
 //! ```
 //! use spf_net::metrics::{RangeErrors, RangeFilter};

@@ -75,7 +75,8 @@ fn kernel_ctx<T>(r: spf_kernels::Result<T>, ctx: &str) -> Result<T> {
     r.map_err(candle_core::Error::from).ctx(ctx)
 }
 
-/// `x` [N, Cin, H, W] ⊛ `weight` [Cout, Cin/groups, kh, kw] (+ `bias` [Cout]), differentiable.
+/// `x` \[N, Cin, H, W\] ⊛ `weight` \[Cout, Cin/groups, kh, kw\] (+ `bias` \[Cout\]),
+/// differentiable.
 pub fn conv2d(
     x: &Tensor,
     weight: &Tensor,
