@@ -301,32 +301,55 @@ mod tests {
         assert!(net.forward_t(&bad, false).is_err());
     }
 
+    /// `only-rgb` zeroes the LiDAR channel and `only-lidar` the RGB channels after the
+    /// normalisation (paper IV-C; `Ablation`'s doc): inputs that differ only there give the
+    /// same output, bit for bit, while the kept channels still change it.
     #[test]
     fn ablations_remove_their_channels() {
         let cfg = Preset::Quick.config().model;
         let dev = Device::Cpu;
-        let params = ParamStore::new(1);
-        let net = SpfNet::new(&cfg, Ablation::OnlyRgb, &params, &dev).unwrap();
-        // Two inputs that differ only in the LiDAR channel give the same output.
         let a = Tensor::rand(0f32, 1.0, (1, 4, 64, 64), &dev).unwrap();
-        let lidar_other = Tensor::cat(
-            &[
-                a.narrow(1, 0, 3).unwrap(),
-                (a.narrow(1, 3, 1).unwrap() * 7.0).unwrap(),
-            ],
-            1,
-        )
-        .unwrap();
-        let ya = net.forward_t(&a, false).unwrap().range_m;
-        let yb = net.forward_t(&lidar_other, false).unwrap().range_m;
-        let d = (ya - yb)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        assert_eq!(d, 0.0);
+        // `a` with channels `range` multiplied by 7 (U(0, 1) values: none stays the same).
+        let scaled = |range: std::ops::Range<usize>| {
+            let parts: Vec<Tensor> = (0..4)
+                .map(|c| {
+                    let x = a.narrow(1, c, 1).unwrap();
+                    if range.contains(&c) {
+                        (x * 7.0).unwrap()
+                    } else {
+                        x
+                    }
+                })
+                .collect();
+            Tensor::cat(&parts, 1).unwrap()
+        };
+        let max_diff = |x: &Tensor, y: &Tensor| {
+            (x - y)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        for (ablation, removed, kept) in [
+            (Ablation::OnlyRgb, 3..4, 0..3),
+            (Ablation::OnlyLidar, 0..3, 3..4),
+        ] {
+            let params = ParamStore::new(1);
+            let net = SpfNet::new(&cfg, ablation, &params, &dev).unwrap();
+            let n = net.normalise(&scaled(removed.clone())).unwrap();
+            for c in removed.clone() {
+                let zero = n.narrow(1, c, 1).unwrap().abs().unwrap().max_all().unwrap();
+                assert_eq!(zero.to_scalar::<f32>().unwrap(), 0.0, "{ablation:?} {c}");
+            }
+            let ya = net.forward_t(&a, false).unwrap();
+            let yb = net.forward_t(&scaled(removed.clone()), false).unwrap();
+            assert_eq!(max_diff(&ya.range_m, &yb.range_m), 0.0, "{ablation:?}");
+            assert_eq!(max_diff(&ya.logits, &yb.logits), 0.0, "{ablation:?}");
+            let yc = net.forward_t(&scaled(kept), false).unwrap();
+            assert!(max_diff(&ya.range_m, &yc.range_m) > 0.0, "{ablation:?}");
+        }
     }
 }
