@@ -33,7 +33,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = EfficientNetConfig::new(variant);
     let weights = default_weights_path()?;
     let (_vars, enc) = if variant == EfficientNetVariant::Lite0 && weights.exists() {
-        EfficientNetEncoder::from_pretrained(&weights, &config, dims[1], 0, &dev)?
+        EfficientNetEncoder::from_pretrained(
+            &weights,
+            &config,
+            dims[1],
+            Default::default(),
+            0,
+            &dev,
+        )?
     } else {
         EfficientNetEncoder::seeded(&config, dims[1], 0, &dev)?
     };

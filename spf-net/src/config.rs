@@ -48,6 +48,26 @@ pub struct ModelConfig {
     pub input_std: [f32; 4],
     /// Frame size the network sees, [rows, cols] px; recordings of another size are resampled.
     pub image_size: [usize; 2],
+    /// Initial stem filters of the LiDAR channel when the encoder starts from an RGB
+    /// checkpoint (paper: Glorot).
+    pub lidar_stem_init: LidarStemInit,
+}
+
+/// How the stem filters of the LiDAR channel start when the rest of the stem is a pretrained
+/// RGB stem.
+///
+/// ImageNet stems are far larger than a Glorot draw: Lite0's RGB filters have a standard
+/// deviation of 0.76, a Glorot-uniform 4→32 3×3 stem 0.077. The stem's batch norm then sees
+/// the LiDAR channel at about a tenth of the RGB channels' scale, and AdamW's steps (≈ `lr`
+/// per step) barely change that over a CPU-sized training run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LidarStemInit {
+    /// Glorot (Xavier) uniform over the new stem's fans (paper IV-B).
+    #[default]
+    Glorot,
+    /// The same Glorot draw rescaled to the standard deviation of the pretrained RGB filters.
+    MatchRgb,
 }
 
 impl Default for ModelConfig {
@@ -64,6 +84,7 @@ impl Default for ModelConfig {
             input_mean: [0.404, 0.394, 0.387, 0.120],
             input_std: [0.300, 0.320, 0.322, 1.17],
             image_size: [540, 720],
+            lidar_stem_init: LidarStemInit::Glorot,
         }
     }
 }

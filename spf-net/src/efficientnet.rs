@@ -52,6 +52,7 @@ use candle_nn::{VarBuilder, VarMap};
 use spf_types::rng::{Rng, fnv1a};
 
 use crate::NetError;
+use crate::config::LidarStemInit;
 use crate::encoder::{Encoder, Features};
 use crate::error::{CandleContext, Result};
 use crate::layers::{Conv2d, Padding};
@@ -206,11 +207,14 @@ impl EfficientNetEncoder {
     /// A trainable encoder initialised from the RGB checkpoint at `path` (safetensors with the
     /// checkpoint names, e.g. [`default_weights_path`]). With `in_channels > 3` the stem's RGB
     /// filters are kept and the extra channels' filters are Glorot-uniform from `seed` (module
-    /// documentation). Errors: missing file, missing tensor, wrong shape, `in_channels < 3`.
+    /// documentation), rescaled to the RGB filters' standard deviation with
+    /// [`LidarStemInit::MatchRgb`]. Errors: missing file, missing tensor, wrong shape,
+    /// `in_channels < 3`.
     pub fn from_pretrained(
         path: &Path,
         config: &EfficientNetConfig,
         in_channels: usize,
+        extra_init: LidarStemInit,
         seed: u64,
         device: &Device,
     ) -> Result<(VarMap, Self)> {
@@ -249,12 +253,31 @@ impl EfficientNetEncoder {
                 let fan_in = (in_channels * kh * kw) as f64;
                 let fan_out = (c_out * kh * kw) as f64;
                 let bound = (6.0 / (fan_in + fan_out)).sqrt();
-                let extra = uniform(
+                let mut extra = uniform(
                     &mut Rng::from_state(seed ^ fnv1a(&name)),
                     &[c_out, in_channels - 3, kh, kw],
                     bound,
                     device,
                 )?;
+                if extra_init == LidarStemInit::MatchRgb {
+                    let std = |t: &Tensor| -> Result<f64> {
+                        let v = t
+                            .flatten_all()
+                            .and_then(|t| t.to_vec1::<f32>())
+                            .ctx("stem")?;
+                        let n = v.len() as f64;
+                        let mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+                        let var = v
+                            .iter()
+                            .map(|&x| (f64::from(x) - mean).powi(2))
+                            .sum::<f64>();
+                        Ok((var / n).sqrt())
+                    };
+                    let (rgb, new) = (std(&src)?, std(&extra)?);
+                    if new > 0.0 {
+                        extra = (extra * (rgb / new)).ctx("stem rescale")?;
+                    }
+                }
                 Tensor::cat(&[&src, &extra], 1).ctx("4-channel stem")?
             } else {
                 src

@@ -162,8 +162,14 @@ pub fn pretrained_initial(
             ),
         });
     }
-    let (varmap, _) =
-        EfficientNetEncoder::from_pretrained(&path, &EfficientNetConfig::new(v), 4, seed, device)?;
+    let (varmap, _) = EfficientNetEncoder::from_pretrained(
+        &path,
+        &EfficientNetConfig::new(v),
+        4,
+        cfg.lidar_stem_init,
+        seed,
+        device,
+    )?;
     let map = varmap.data().lock().expect("varmap lock");
     Ok(map
         .iter()

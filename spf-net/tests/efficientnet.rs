@@ -17,6 +17,7 @@ use std::path::PathBuf;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use spf_net::config::LidarStemInit;
 use spf_net::efficientnet::{
     self, EfficientNetConfig, EfficientNetEncoder, EfficientNetVariant, MbConv, Stem,
 };
@@ -93,8 +94,15 @@ fn lite0_encoder_matches_pytorch() {
     let path = cached_weights();
     let taps = load("efficientnet_lite0_taps.safetensors");
     let config = EfficientNetConfig::new(EfficientNetVariant::Lite0);
-    let (_vars, enc) =
-        EfficientNetEncoder::from_pretrained(&path, &config, 3, 0, &Device::Cpu).unwrap();
+    let (_vars, enc) = EfficientNetEncoder::from_pretrained(
+        &path,
+        &config,
+        3,
+        LidarStemInit::Glorot,
+        0,
+        &Device::Cpu,
+    )
+    .unwrap();
     assert_eq!(enc.tap_channels(), [16, 24, 40, 112, 1280]);
     let f = enc.forward_t(&taps["input"], false).unwrap();
     assert_eq!(f.taps.len(), 5);
@@ -109,7 +117,9 @@ fn four_channel_stem_keeps_rgb_and_glorot_initialises_lidar() {
     let dev = Device::Cpu;
     let config = EfficientNetConfig::new(EfficientNetVariant::Lite0);
     let file = efficientnet::read_weights(&path).unwrap();
-    let (vars, enc) = EfficientNetEncoder::from_pretrained(&path, &config, 4, 11, &dev).unwrap();
+    let (vars, enc) =
+        EfficientNetEncoder::from_pretrained(&path, &config, 4, LidarStemInit::Glorot, 11, &dev)
+            .unwrap();
     let stem = |vars: &VarMap| {
         vars.data().lock().unwrap()["_conv_stem.weight"]
             .as_tensor()
@@ -138,10 +148,41 @@ fn four_channel_stem_keeps_rgb_and_glorot_initialises_lidar() {
         mean_abs / bound
     );
     // Same seed → same filters; another seed → others.
-    let (again, _) = EfficientNetEncoder::from_pretrained(&path, &config, 4, 11, &dev).unwrap();
+    let (again, _) =
+        EfficientNetEncoder::from_pretrained(&path, &config, 4, LidarStemInit::Glorot, 11, &dev)
+            .unwrap();
     assert_eq!(max_err(&stem(&again), &w).0, 0.0);
-    let (other, _) = EfficientNetEncoder::from_pretrained(&path, &config, 4, 12, &dev).unwrap();
+    let (other, _) =
+        EfficientNetEncoder::from_pretrained(&path, &config, 4, LidarStemInit::Glorot, 12, &dev)
+            .unwrap();
     assert!(max_err(&stem(&other), &w).0 > 0.0);
+    // MatchRgb: the same draw, scaled so that its standard deviation is the RGB filters'
+    // (population std over all 32·3·9 resp. 32·9 weights).
+    let (matched, _) =
+        EfficientNetEncoder::from_pretrained(&path, &config, 4, LidarStemInit::MatchRgb, 11, &dev)
+            .unwrap();
+    let m = stem(&matched);
+    assert_eq!(max_err(&m.narrow(1, 0, 3).unwrap(), &rgb).0, 0.0);
+    let std = |t: &Tensor| {
+        let v: Vec<f64> = t
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .map(|&x| f64::from(x))
+            .collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let m_lidar = m.narrow(1, 3, 1).unwrap();
+    let (s_rgb, s_new) = (std(&rgb), std(&m_lidar));
+    assert!((s_new / s_rgb - 1.0).abs() < 1e-5, "{s_new} vs {s_rgb}");
+    // Lite0's ImageNet stem is ≈ 10× the Glorot scale (0.76 vs 0.077, measured on this file).
+    let gain = s_rgb / std(&w.narrow(1, 3, 1).unwrap());
+    assert!((5.0..20.0).contains(&gain), "gain {gain}");
+    let scaled = (w.narrow(1, 3, 1).unwrap() * gain).unwrap();
+    assert!(max_err(&m_lidar, &scaled).0 < 1e-5 * s_rgb as f32);
 
     // A zero LiDAR channel gives the RGB network's taps (same weights otherwise).
     let taps = load("efficientnet_lite0_taps.safetensors");
@@ -161,13 +202,14 @@ fn pretrained_loading_rejects_bad_files() {
     let config = EfficientNetConfig::new(EfficientNetVariant::Lite0);
     let missing = PathBuf::from("/nonexistent/efficientnet_lite0.safetensors");
     assert!(matches!(
-        EfficientNetEncoder::from_pretrained(&missing, &config, 4, 0, &dev),
+        EfficientNetEncoder::from_pretrained(&missing, &config, 4, LidarStemInit::Glorot, 0, &dev),
         Err(spf_net::NetError::File { .. })
     ));
     // The truncated fixture lacks `_blocks.3` onwards (the first missing name in sorted order
     // is reported).
     let partial = fixture("efficientnet_lite0_stem_stage1.safetensors");
-    match EfficientNetEncoder::from_pretrained(&partial, &config, 4, 0, &dev) {
+    match EfficientNetEncoder::from_pretrained(&partial, &config, 4, LidarStemInit::Glorot, 0, &dev)
+    {
         Err(spf_net::NetError::BadCheckpoint { reason, .. }) => {
             assert!(reason.contains("missing tensor `_blocks.1"), "{reason}")
         }
@@ -176,8 +218,14 @@ fn pretrained_loading_rejects_bad_files() {
     }
     // B0 has squeeze-excite and other shapes: not loadable from Lite0 weights.
     let b0 = EfficientNetConfig::new(EfficientNetVariant::B0);
-    assert!(EfficientNetEncoder::from_pretrained(&partial, &b0, 3, 0, &dev).is_err());
-    assert!(EfficientNetEncoder::from_pretrained(&partial, &config, 2, 0, &dev).is_err());
+    assert!(
+        EfficientNetEncoder::from_pretrained(&partial, &b0, 3, LidarStemInit::Glorot, 0, &dev)
+            .is_err()
+    );
+    assert!(
+        EfficientNetEncoder::from_pretrained(&partial, &config, 2, LidarStemInit::Glorot, 0, &dev)
+            .is_err()
+    );
 }
 
 #[test]
