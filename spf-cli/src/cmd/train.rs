@@ -1,9 +1,10 @@
 //! `spf train DATASET... --out MODEL_DIR`: train the SPF U-Net (paper IV-B).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use spf_net::checkpoint::read_config;
 use spf_net::config::{Ablation, ClassWeights, Preset, SpfConfig};
 use spf_net::train::{TrainRun, select_device, train};
 
@@ -54,7 +55,8 @@ pub struct Args {
     /// training sample's camera or LiDAR image is blanked (not in the paper; 0,0 = off).
     #[arg(long)]
     pub modality_dropout: Option<String>,
-    /// Continue the run(s) in `--out` from their last checkpoint.
+    /// Continue the run(s) in `--out` from their last checkpoint, as configured when they
+    /// started (their `config.json`; `--steps` and the other overrides must agree with it).
     #[arg(long)]
     pub resume: bool,
     /// cpu | cuda | cuda:N.
@@ -98,18 +100,87 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
         cfg.train.seg_frames_per_batch = m;
     }
     if let Some(d) = &args.modality_dropout {
-        let p: Vec<f64> = d
-            .split(',')
-            .map(|v| v.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .with_context(|| format!("--modality-dropout `{d}`: expected P_RGB,P_LIDAR"))?;
-        let [p_rgb, p_lidar] = p[..] else {
-            anyhow::bail!("--modality-dropout `{d}`: expected two numbers, P_RGB,P_LIDAR");
-        };
-        cfg.train.modality_dropout = [p_rgb, p_lidar];
+        cfg.train.modality_dropout = parse_dropout(d)?;
     }
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// `P_RGB,P_LIDAR` → [p_rgb, p_lidar].
+fn parse_dropout(d: &str) -> anyhow::Result<[f64; 2]> {
+    let p: Vec<f64> = d
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--modality-dropout `{d}`: expected P_RGB,P_LIDAR"))?;
+    let [p_rgb, p_lidar] = p[..] else {
+        anyhow::bail!("--modality-dropout `{d}`: expected two numbers, P_RGB,P_LIDAR");
+    };
+    Ok([p_rgb, p_lidar])
+}
+
+/// With `--resume` the run continues as its `config.json` in `dir` says (spf-net's `train`
+/// reads it), so an explicit override that disagrees with it is an error rather than silently
+/// ignored.
+fn check_resume(args: &Args, dir: &Path) -> anyhow::Result<()> {
+    let run = read_config(dir)
+        .with_context(|| format!("--resume: no run to continue in {}", dir.display()))?;
+    let t = &run.train;
+    let mut differ = Vec::new();
+    let mut check = |flag: &str, given: String, same: bool, run: String| {
+        if !same {
+            differ.push(format!("{flag} {given} (the run's: {run})"));
+        }
+    };
+    if let Some(s) = args.steps {
+        check("--steps", s.to_string(), s == t.steps, t.steps.to_string());
+    }
+    if let Some(b) = args.batch_size {
+        let run = t.batch_size;
+        check("--batch-size", b.to_string(), b == run, run.to_string());
+    }
+    if let Some(lr) = args.max_lr {
+        check(
+            "--max-lr",
+            lr.to_string(),
+            lr == t.max_lr,
+            t.max_lr.to_string(),
+        );
+    }
+    if let Some(c) = &args.crop {
+        let run = format!("{}x{}", t.crop[0], t.crop[1]);
+        check("--crop", c.clone(), parse_crop(c)? == t.crop, run);
+    }
+    if let Some(w) = &args.class_weights {
+        let same = ClassWeights::parse(w)? == t.seg_class_weights;
+        check(
+            "--class-weights",
+            w.clone(),
+            same,
+            format!("{:?}", t.seg_class_weights),
+        );
+    }
+    if let Some(m) = args.seg_per_batch {
+        let run = t.seg_frames_per_batch;
+        check("--seg-per-batch", m.to_string(), m == run, run.to_string());
+    }
+    if let Some(d) = &args.modality_dropout {
+        let [a, b] = t.modality_dropout;
+        check(
+            "--modality-dropout",
+            d.clone(),
+            parse_dropout(d)? == t.modality_dropout,
+            format!("{a},{b}"),
+        );
+    }
+    if !differ.is_empty() {
+        bail!(
+            "--resume continues the run in {} as its config.json says; {} disagree(s) with it",
+            dir.display(),
+            differ.join(", ")
+        );
+    }
+    Ok(())
 }
 
 /// `ROWSxCOLS` → [rows, cols].
@@ -137,6 +208,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.join(format!("seed_{seed}"))
         };
         let cfg = config(&args, seed)?;
+        if args.resume {
+            check_resume(&args, &out)?;
+        }
         let bar = if args.quiet {
             ProgressBar::hidden()
         } else {
