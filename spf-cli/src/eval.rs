@@ -77,8 +77,11 @@ pub struct EnvErrors {
     pub gt: Triple,
     /// Mask vs segmentation labels.
     pub miou: MeanIou,
-    /// Mask vs true classes.
+    /// Mask vs true classes as the paper scores its hand labels: every pixel is support or not
+    /// (rigid obstacles and pixels whose ray meets no surface, the sky, are both "not support").
     pub miou_gt: MeanIou,
+    /// Mask vs true classes on the surfaces only: rigid vs support, the sky ignored.
+    pub miou_gt_rigid: MeanIou,
     /// Frames evaluated.
     pub frames: usize,
 }
@@ -151,7 +154,9 @@ pub fn evaluate_model(
                 .map(|i| lidar_ok[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
                 .collect();
             score(&mut e.gt, gr, &sel)?;
-            e.miou_gt.add(&mask, gc)?;
+            let binary: Vec<u8> = gc.iter().map(|&c| u8::from(c == 1)).collect();
+            e.miou_gt.add(&mask, &binary)?;
+            e.miou_gt_rigid.add(&mask, gc)?;
         }
     }
     if out.is_empty() {
@@ -196,6 +201,7 @@ fn merge(into: &mut EnvErrors, e: &EnvErrors) {
     m(&mut into.gt, &e.gt);
     into.miou.merge(&e.miou);
     into.miou_gt.merge(&e.miou_gt);
+    into.miou_gt_rigid.merge(&e.miou_gt_rigid);
     into.frames += e.frames;
 }
 
@@ -238,8 +244,10 @@ pub struct Scores {
     pub miou: Option<f64>,
     /// Its std over seeds.
     pub miou_std: Option<f64>,
-    /// mIoU vs true classes, %.
+    /// mIoU vs true classes, %: support vs everything else (the paper's protocol).
     pub miou_gt: Option<f64>,
+    /// mIoU vs true classes on the surfaces only (rigid vs support, the sky ignored), %.
+    pub miou_gt_rigid: Option<f64>,
     /// Label-protocol pixels.
     pub pixels: u64,
     /// Frames.
@@ -298,6 +306,11 @@ pub fn scores(per_seed: &[BTreeMap<String, EnvErrors>]) -> BTreeMap<String, Scor
                 .filter_map(|e| e.miou_gt.miou_percent())
                 .collect::<Vec<_>>(),
         );
+        let (miou_gt_rigid, _) = mean_std(
+            &es.iter()
+                .filter_map(|e| e.miou_gt_rigid.miou_percent())
+                .collect::<Vec<_>>(),
+        );
         out.insert(
             env.clone(),
             Scores {
@@ -306,6 +319,7 @@ pub fn scores(per_seed: &[BTreeMap<String, EnvErrors>]) -> BTreeMap<String, Scor
                 miou,
                 miou_std,
                 miou_gt,
+                miou_gt_rigid,
                 pixels: es[0].label.raw.pixels(),
                 frames: es[0].frames,
             },
@@ -376,7 +390,12 @@ pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
         "Against ground truth (true support surface)",
         &|sc| sc.gt.clone(),
     );
-    s.push_str("\n### Mask mIoU (paper Table II)\n\n| environment | frames | mIoU vs labels (%) | mIoU vs truth (%) |\n|---|---|---|---|\n");
+    s.push_str(
+        "\n### Mask mIoU (paper Table II)\n\nSupport vs not support over every labelled pixel, \
+         as the paper scores its hand labels; `surfaces only` scores rigid vs support on the \
+         pixels whose ray meets a surface (the sky ignored).\n\n| environment | frames | mIoU \
+         vs labels (%) | mIoU vs truth (%) | mIoU vs truth, surfaces only (%) |\n|---|---|---|---|---|\n",
+    );
     for (env, sc) in scores {
         let m = match (sc.miou, sc.miou_std) {
             (Some(v), Some(s)) => format!("{v:.1} ± {s:.1}"),
@@ -384,7 +403,8 @@ pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
             _ => "–".into(),
         };
         let g = sc.miou_gt.map_or("–".into(), |v| format!("{v:.1}"));
-        s.push_str(&format!("| {env} | {} | {m} | {g} |\n", sc.frames));
+        let r = sc.miou_gt_rigid.map_or("–".into(), |v| format!("{v:.1}"));
+        s.push_str(&format!("| {env} | {} | {m} | {g} | {r} |\n", sc.frames));
     }
     s
 }

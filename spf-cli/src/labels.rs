@@ -56,6 +56,9 @@ pub struct LabelsConfig {
     pub gt_range_topic: String,
     /// True class mask topic.
     pub gt_class_topic: String,
+    /// Segmentation label, from the true class mask, of the pixels whose ray meets no surface
+    /// (the sky, `255` in `/gt/class`).
+    pub no_surface_seg: NoSurfaceSeg,
     /// True foot contacts topic.
     pub gt_contact_topic: String,
     /// True support surface topic.
@@ -88,6 +91,29 @@ pub struct LabelsConfig {
     pub range_image: RangeImageConfig,
 }
 
+/// How a label taken from the true class mask treats pixels without a surface (the sky).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoSurfaceSeg {
+    /// Class 0, "not support surface": the paper's hand labels mark every pixel support (1) or
+    /// obstacle (0), and its mask loss and IoU have no ignored class (reference notes A8, C2,
+    /// C5), so the sky counts as obstacle.
+    #[default]
+    NotSupport,
+    /// 255, ignored by the loss and the mIoU: the mask then only learns rigid vs support.
+    Ignore,
+}
+
+impl NoSurfaceSeg {
+    /// The segmentation label of a pixel of true class `c` (0 rigid, 1 support, 255 none).
+    pub fn label(self, c: u8) -> u8 {
+        match (self, c) {
+            (NoSurfaceSeg::NotSupport, 255) => 0,
+            _ => c,
+        }
+    }
+}
+
 impl Default for LabelsConfig {
     fn default() -> Self {
         LabelsConfig {
@@ -101,6 +127,7 @@ impl Default for LabelsConfig {
             batch: 48,
             gt_range_topic: "/gt/range".into(),
             gt_class_topic: "/gt/class".into(),
+            no_surface_seg: NoSurfaceSeg::NotSupport,
             gt_contact_topic: "/gt/contact".into(),
             gt_support_topic: "/gt/support".into(),
             foot_source: FootSource::Kinematics,
@@ -616,7 +643,13 @@ pub fn run_labels(
                     (Some(r), Some(c))
                 };
                 let seg_label = match seg_source {
-                    SegSource::GroundTruth if f.seg => gt_class.clone(),
+                    SegSource::GroundTruth if f.seg => gt_class.as_ref().map(|c| {
+                        let mut seg = c.clone();
+                        seg.data
+                            .iter_mut()
+                            .for_each(|v| *v = cfg.no_surface_seg.label(*v));
+                        seg
+                    }),
                     SegSource::Folder(dir) => {
                         let p = dir.join(format!("{}.png", f.stamp.0));
                         if p.exists() {

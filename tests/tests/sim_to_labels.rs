@@ -106,6 +106,17 @@ fn simulated_recording_reads_back_and_yields_accurate_labels() {
     assert_eq!((sample.rgb.width, sample.rgb.height), (96, 72));
     assert!(sample.gt_range_m.is_some() && sample.gt_class.is_some());
     assert!(sample.lidar_range_m.data.iter().any(|&r| r > 0.0));
+    // A hand-labelled sample's segmentation label is the true class with the sky (255, no
+    // surface) as "not support" (0), as the paper's binary hand labels: no ignored pixel.
+    let first = spf_dataset::read_sample(&out.join(&manifest.samples[0].file)).unwrap();
+    let (seg, class) = (
+        first.seg_label.as_ref().unwrap(),
+        first.gt_class.as_ref().unwrap(),
+    );
+    assert!(class.data.contains(&255), "the tiny camera sees sky");
+    for (&s, &c) in seg.data.iter().zip(&class.data) {
+        assert_eq!(s, if c == 255 { 0 } else { c });
+    }
 
     // The recording's foot TF frames (foot-sphere centres) as the trajectory source give the
     // same footholds as leg kinematics: both describe the same feet (FK(IK) < 1 µm).

@@ -574,7 +574,7 @@ fn markdown(report: &Value) -> String {
             ));
         }
     }
-    md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I.\n\n| environment | SPF vs labels | SPF vs truth | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
+    md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I. Support vs not support over every labelled pixel, as the paper scores its hand labels (the sky is \"not support\"; `spf labels`' `no_surface_seg`). `surfaces only`: rigid vs support on the pixels whose ray meets a surface, the sky ignored.\n\n| environment | SPF vs labels | SPF vs truth | SPF vs truth, surfaces only | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
     for env in &envs {
         let g = |abl: &str, k: &str| {
             let e = &report["eval"][abl]["environments"][env];
@@ -585,9 +585,10 @@ fn markdown(report: &Value) -> String {
             }
         };
         md.push_str(&format!(
-            "| {env} | {} | {} | {} | {} | {} |\n",
+            "| {env} | {} | {} | {} | {} | {} | {} |\n",
             g("none", "miou"),
             g("none", "miou_gt"),
+            g("none", "miou_gt_rigid"),
             g("only-rgb", "miou"),
             g("only-lidar", "miou"),
             g("no-hand-label", "miou")
