@@ -378,7 +378,10 @@ impl Preset {
                 train: TrainConfig {
                     steps: 600,
                     batch_size: 4,
-                    crop: [48, 88],
+                    // Every row, as the `cpu` preset: the support range depends mostly on
+                    // the row (48×88 crops, which cut rows, left the range channel behind the
+                    // raw LiDAR on meadow once the sky was labelled: 0.87 vs 0.75 m).
+                    crop: [64, 64],
                     // A short run needs a higher peak to get anywhere.
                     max_lr: 3e-3,
                     validate_every: 100,

@@ -44,7 +44,8 @@ const PRESETS: [Preset; 3] = [
         lidar_columns: 450,
         model: "quick",
         // 150 steps left SPF behind the raw cloud against ground truth on meadow (0.86 vs
-        // 0.73 m); 600 steps put it ahead (0.65 vs 0.73 m) at ≈ 50 s per training.
+        // 0.73 m); 600 steps of full-row crops put it well ahead (filtered cloud 0.51 vs raw
+        // 0.73 m, 2026-12-17) at ≈ 30 s per training.
         steps: Some(600),
         batch_size: None,
         crop: None,
