@@ -10,7 +10,7 @@
 //! | `lidar_range_m` | F32 | H×W | sparse LiDAR range image x_d, m (0 = no return) |
 //! | `label_range_m` | F32 | H×W | support-surface range label y_de, m (0 = no label) |
 //! | `label_variance_m2` | F32 | H×W | GP variance of the label's hit cell, m² (NaN = no hit) |
-//! | `seg_label` | U8 | H×W | 0 rigid, 1 support, 255 unknown (optional) |
+//! | `seg_label` | U8 | H×W | 0 not support (rigid, and the sky unless labelled 255), 1 support, 255 unknown (optional) |
 //! | `gt_range_m` | F32 | H×W | true range to support surface / rigid obstacle, m (NaN = none; optional) |
 //! | `gt_class` | U8 | H×W | true class, 0 rigid, 1 support, 255 none (optional) |
 //!

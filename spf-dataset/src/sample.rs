@@ -20,7 +20,8 @@ pub struct Sample {
     pub label_range_m: ImageF32,
     /// GP variance of the label, m² (NaN = no hit).
     pub label_variance_m2: ImageF32,
-    /// Segmentation label: 0 rigid, 1 support, 255 unknown.
+    /// Segmentation label: 0 not support (rigid obstacles; `spf labels` also gives the sky 0 by
+    /// default, as the paper's binary hand labels do), 1 support, 255 unknown.
     pub seg_label: Option<ImageU8>,
     /// True range, m (NaN = none).
     pub gt_range_m: Option<ImageF32>,
