@@ -1,17 +1,17 @@
 //! `spf filter` on a tiny simulated meadow (96 × 72 px camera, 360-column LiDAR, 1.5 s at
 //! 10 Hz: 16 camera frames), checked against the recording itself and its ground truth.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use spf_cli::filter::{FilterConfig, Model, OutputFrame, run_filter};
-use spf_cli::record::{RecordConfig, record};
 use spf_fuse::PassThrough;
 use spf_io::msg::PointCloud2Msg;
 use spf_io::recording::RecordingOptions;
 use spf_io::{IoError, McapFile, McapWriter, Recording, WriterOptions};
-use spf_sim::{SimConfig, Simulation, World, WorldDesc};
 use spf_types::{GridMap, PointCloud, Stamp};
 
 const FRAMES: usize = 16;
@@ -21,21 +21,8 @@ fn recording() -> &'static Path {
     static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     &DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let desc = WorldDesc::load("meadow").unwrap();
-        let mut cfg = SimConfig {
-            seed: 5,
-            ..SimConfig::default()
-        };
-        cfg.camera.width = 96;
-        cfg.camera.height = 72;
-        cfg.lidar.columns = 360;
-        let sim = Simulation::new(World::build(&desc).unwrap(), cfg).unwrap();
         let path = dir.path().join("meadow.mcap");
-        let rc = RecordConfig {
-            seconds: 1.5,
-            ..Default::default()
-        };
-        let r = record(&sim, &rc, &path, |_| {}).unwrap();
+        let r = common::record_tiny_meadow(5, 1.5, &path);
         assert_eq!(r.camera_frames, FRAMES); // 10 Hz over [0, 1.5] s inclusive
         (dir, path)
     })

@@ -3,17 +3,17 @@
 //! ground truth, segmentation labels once a second), with the `quick` preset (64 × 88 frames;
 //! the 72 × 96 samples are resampled by `spf_net::data`) and a few steps.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use spf_cli::labels::{LabelsConfig, SegSource, run_labels};
-use spf_cli::record::{RecordConfig, record};
 use spf_net::Device;
 use spf_net::checkpoint;
 use spf_net::config::Preset;
 use spf_net::train::{TrainRun, train};
-use spf_sim::{SimConfig, Simulation, World, WorldDesc};
 
 /// `spf labels` on a 3 s recording at its default 2 Hz: samples at 0, 0.5, …, 3 s.
 const SAMPLES: usize = 7;
@@ -24,21 +24,8 @@ fn dataset() -> &'static Path {
     static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     &DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let desc = WorldDesc::load("meadow").unwrap();
-        let mut cfg = SimConfig {
-            seed: 3,
-            ..SimConfig::default()
-        };
-        cfg.camera.width = 96;
-        cfg.camera.height = 72;
-        cfg.lidar.columns = 360;
-        let sim = Simulation::new(World::build(&desc).unwrap(), cfg).unwrap();
         let rec = dir.path().join("meadow.mcap");
-        let rc = RecordConfig {
-            seconds: 3.0,
-            ..Default::default()
-        };
-        record(&sim, &rc, &rec, |_| {}).unwrap();
+        common::record_tiny_meadow(3, 3.0, &rec);
         let ds = dir.path().join("ds");
         let lc = LabelsConfig {
             seg_label_every_s: 1.0,
