@@ -51,6 +51,26 @@ pub struct ModelConfig {
     /// Initial stem filters of the LiDAR channel when the encoder starts from an RGB
     /// checkpoint (paper: Glorot).
     pub lidar_stem_init: LidarStemInit,
+    /// How the decoder's stride-2 output is brought to the input size (reference: nearest).
+    pub output_upsample: OutputUpsample,
+}
+
+/// Resampling of the decoder's stride-2 output (logits and range) to the input size.
+///
+/// The reference decoder ends at stride 2 and resizes by nearest neighbour (reference notes B2),
+/// so the range image is constant over 2×2 blocks. Near the horizon the true range changes fast
+/// from row to row (≈ d²/h per radian: ≈ 0.5 m per row at 5 m for a camera 0.6 m up on a
+/// 180-row fisheye), so those blocks cost accuracy where the range is largest; bilinear
+/// interpolation (PyTorch `align_corners = false`) follows a smooth range field between the
+/// samples at no cost in parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputUpsample {
+    /// Nearest neighbour (reference code).
+    #[default]
+    Nearest,
+    /// Bilinear, `align_corners = false` (CPU kernels only).
+    Bilinear,
 }
 
 /// How the stem filters of the LiDAR channel start when the rest of the stem is a pretrained
@@ -85,6 +105,7 @@ impl Default for ModelConfig {
             input_std: [0.300, 0.320, 0.322, 1.17],
             image_size: [540, 720],
             lidar_stem_init: LidarStemInit::Glorot,
+            output_upsample: OutputUpsample::Nearest,
         }
     }
 }

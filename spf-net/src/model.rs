@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use candle_core::{D, Device, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::config::{Ablation, EncoderConfig, ModelConfig};
+use crate::config::{Ablation, EncoderConfig, ModelConfig, OutputUpsample};
 use crate::efficientnet::{EfficientNetConfig, EfficientNetEncoder, EfficientNetVariant};
 use crate::encoder::{Encoder, PlainEncoder};
 use crate::error::{CandleContext, NetError, Result};
@@ -254,7 +254,10 @@ impl SpfNet {
         }
         let feats = self.encoder.forward_t(&self.normalise(x)?, train)?;
         let y = self.decoder.forward(&feats.taps, train)?;
-        let y = ops::resize_nearest(&y, h, w)?;
+        let y = match self.config.output_upsample {
+            OutputUpsample::Nearest => ops::resize_nearest(&y, h, w)?,
+            OutputUpsample::Bilinear => ops::resize_bilinear(&y, h, w, false)?,
+        };
         let ctx = "network head";
         Ok(NetForward {
             logits: y.narrow(1, 0, 2).ctx(ctx)?,
@@ -281,6 +284,56 @@ impl NetForward {
 mod tests {
     use super::*;
     use crate::config::Preset;
+
+    /// `Nearest` repeats each stride-2 output over a 2×2 block (the reference); `Bilinear`
+    /// interpolates between the same samples: same weights, same block means in the interior
+    /// up to the interpolation, but no constant blocks.
+    #[test]
+    fn output_upsample_nearest_repeats_blocks_and_bilinear_interpolates() {
+        let dev = Device::Cpu;
+        let mut cfg = Preset::Quick.config().model;
+        let params = ParamStore::new(5);
+        let (h, w) = (64, 88);
+        let x = Tensor::rand(0f32, 1f32, (1, 4, h, w), &dev).unwrap();
+        let mut range = |up| {
+            cfg.output_upsample = up;
+            let net = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
+            let out = net.forward_t(&x, false).unwrap();
+            assert_eq!(out.range_m.dims(), &[1, 1, h, w]);
+            out.range_m.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        let (near, bil) = (
+            range(OutputUpsample::Nearest),
+            range(OutputUpsample::Bilinear),
+        );
+        // Largest difference inside the 2×2 blocks of the output.
+        let block_spread = |r: &[f32]| {
+            let mut s = 0f32;
+            for i in (0..h).step_by(2) {
+                for j in (0..w).step_by(2) {
+                    let v = [
+                        r[i * w + j],
+                        r[i * w + j + 1],
+                        r[(i + 1) * w + j],
+                        r[(i + 1) * w + j + 1],
+                    ];
+                    let (lo, hi) = v
+                        .iter()
+                        .fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                    s = s.max(hi - lo);
+                }
+            }
+            s
+        };
+        assert_eq!(block_spread(&near), 0.0);
+        assert!(block_spread(&bil) > 1e-6, "bilinear output is blocky");
+        // A bilinear sample with weights (3/4, 1/4) per axis lies within the range of the
+        // stride-2 samples, i.e. of the nearest output: same extremes or inside them.
+        let (nl, nh) = near
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!(bil.iter().all(|&v| v >= nl - 1e-5 && v <= nh + 1e-5));
+    }
 
     #[test]
     fn quick_model_maps_any_input_size_to_the_same_output_size() {
