@@ -1,7 +1,8 @@
 //! Foothold extraction on a 10-minute, 400 Hz, four-foot synthetic trot (240 000 samples per
-//! foot): the paper rule (windows in seconds) and the reference-compatible mode. The Python
-//! peer `bench/reference_footholds.py` runs the authors' algorithm on the same trajectory
-//! (exported by `examples/export_bench_trot.rs`); see `bench/README.md`.
+//! foot): the paper rule (windows in seconds; also on stamps with 0.1 ms of jitter) and the
+//! reference-compatible mode. The Python peer `bench/reference_footholds.py` runs the authors'
+//! algorithm on the same trajectory (exported by `examples/export_bench_trot.rs`); see
+//! `bench/README.md`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use spf_footholds::synthetic::{SyntheticTrotConfig, synthetic_trot};
@@ -45,6 +46,23 @@ fn bench(c: &mut Criterion) {
     group.bench_function("paper_rule_indices", |b| {
         b.iter(|| {
             for (f, buf) in feet.iter().zip(&mut buffers) {
+                foothold_indices_into(f, &paper, buf).expect("valid");
+            }
+            buffers.iter().map(Vec::len).sum::<usize>()
+        })
+    });
+    // The same trot with 0.1 ms of uniform stamp jitter, as a real robot's joint states have:
+    // with windows a whole number of periods wide, whether an edge moves then depends on the
+    // sign of a jitter difference (see `src/edges.rs`).
+    let jittered = synthetic_trot(&SyntheticTrotConfig {
+        duration_s: 600.0,
+        stamp_jitter_s: 1e-4,
+        ..Default::default()
+    })
+    .expect("valid synthetic config");
+    group.bench_function("paper_rule_indices_jitter_0.1ms", |b| {
+        b.iter(|| {
+            for (f, buf) in jittered.feet.feet.iter().zip(&mut buffers) {
                 foothold_indices_into(f, &paper, buf).expect("valid");
             }
             buffers.iter().map(Vec::len).sum::<usize>()

@@ -31,16 +31,20 @@
 //!
 //! Windows are durations, so the result does not depend on the joint-state rate, and irregular
 //! stamps or dropped samples are handled. Cost: O(N) per foot (one prefix sum of the heights for
-//! `mean_S` and the centred `mean_B`, one pairwise sum per block for block `mean_B`, a two-stack
-//! sliding-extrema queue for the range, fed only where the mean test passes). Long trajectories
-//! are scanned in parallel runs of samples fixed by the trajectory, not by the thread count
-//! (`chunks.rs`), so the output is the same on any machine.
+//! `mean_S` and the centred `mean_B`, one pairwise sum per block for block `mean_B`, window
+//! edges found without data-dependent branches and the range from sparse min/max tables, see
+//! `edges.rs`; a two-stack sliding-extrema queue takes the rare windows of another length).
+//! Long trajectories are scanned in parallel runs of samples fixed by the trajectory, not by
+//! the thread count (`chunks.rs`), so the output is the same on any machine.
 //!
 //! Paper values (Sec. IV-A): `t_B = 1.5 s`, `t_S = 0.07 s`, `r_t = 0.015 m`.
 
 use serde::{Deserialize, Serialize};
 use spf_types::Stamp;
 
+use crate::edges::{
+    ASK_QUEUE, BigMean, CHUNK, FOOTHOLD, PaddedStamps, SparseExtrema, classify, edges_into,
+};
 use crate::window::{SlidingExtrema, numpy_mean_z};
 use crate::{FootTrajectory, FootholdError, Leg, Result};
 
@@ -225,22 +229,18 @@ fn scan_paper<T: Send>(
     })
 }
 
-/// First index whose stamp is ≥ `t_ns`, searching forward from `from` (stamps are sorted).
-#[inline(always)]
-fn first_at_or_after(stamps: &[Stamp], mut from: usize, t_ns: i64) -> usize {
-    while from < stamps.len() && stamps[from].ns() < t_ns {
-        from += 1;
-    }
-    from
-}
-
 /// The paper rule over the samples `run`; calls `emit(i)` for every foothold in order.
 /// `blocks` are the [`big_window_blocks`] for [`BigWindow::Blocks`] (unused when centred).
 ///
-/// Window sums are differences of one prefix sum of `z − z₀` over the run's span (`z₀` the
-/// span's first height, so the sums stay small): one dependent addition per sample for both
-/// windows. The range is only needed where the cheaper tests pass, so the sliding extrema catch
-/// up lazily and restart after a gap — each sample is still pushed and popped at most once.
+/// The run works on its span (every sample a window of the run reaches), chunk by chunk:
+/// - the window edges of a chunk's samples come from [`edges_into`] (no data-dependent
+///   branches, so jittered stamps cost what regular ones do);
+/// - window sums are differences of one prefix sum of `z − z₀` over the span (`z₀` the span's
+///   first height, so the sums stay small);
+/// - the range comes from [`SparseExtrema`] at the level of the run's nominal short window, and
+///   only where the mean test passes; windows of other lengths (gaps, bursts) fall back to a
+///   two-stack queue that catches up lazily, so each sample is still pushed and popped at most
+///   once.
 fn scan_paper_run(
     trajectory: &FootTrajectory,
     config: &FootholdConfig,
@@ -271,56 +271,96 @@ fn scan_paper_run(
         )
     };
     let (t_a, t_b) = (stamps[run.start].ns(), stamps[run.end - 1].ns());
-    let ((mut lo, mut next), (mut big_lo, mut big_next)) =
-        (window(t_a, half), window(t_a, half_big.max(0)));
-    let span_start = lo.min(big_lo);
+    let ((lo0, next0), (big_lo0, big_next0)) = (window(t_a, half), window(t_a, half_big.max(0)));
+    let span_start = lo0.min(big_lo0);
     let span_end = window(t_b, half).1.max(window(t_b, half_big.max(0)).1);
-    let z0 = points[span_start][2];
-    // prefix[k] = Σ (z − z₀) over samples span_start .. span_start + k.
-    let mut prefix = Vec::with_capacity(span_end - span_start + 1);
+    let span = &points[span_start..span_end];
+    let z0 = span[0][2];
+    let ts = PaddedStamps::new(stamps[span_start..span_end].iter().map(|s| s.ns()));
+    // prefix[k] = Σ (z − z₀) over the span's first k samples.
+    let mut prefix = Vec::with_capacity(span.len() + 1);
+    prefix.push(0.0);
     let mut acc = 0.0;
-    prefix.push(acc);
-    for p in &points[span_start..span_end] {
+    prefix.extend(span.iter().map(|p| {
         acc += p[2] - z0;
-        prefix.push(acc);
-    }
-    let sum = |lo: usize, next: usize| prefix[next - span_start] - prefix[lo - span_start];
-    let mut extrema = SlidingExtrema::starting_at(lo);
+        acc
+    }));
+    // Level of the sparse extrema: the short window of the run's middle sample (at the
+    // recording's ends the windows are cut short).
+    let nominal = {
+        let (a, b) = window(stamps[(run.start + run.end) / 2].ns(), half);
+        b - a
+    };
+    let mut sparse = SparseExtrema::new(SparseExtrema::level_for(nominal));
+    let mut queue = SlidingExtrema::starting_at(lo0 - span_start);
+    // Each edge's previous value (span indices): at most the next sample's edge.
+    let mut prev = [lo0, next0, big_lo0, big_next0].map(|e| (e - span_start).saturating_sub(1));
+    let offsets = [-half, half + 1, -half_big, half_big + 1];
+    let n_edges = if centred { 4 } else { 2 };
+    let mut edge = [[0usize; CHUNK]; 4];
+    let mut flags = [0u8; CHUNK];
+    let mut block_mean = [0f64; CHUNK];
     let mut block = 0;
-    for i in run {
-        let t = stamps[i].ns();
-        lo = first_at_or_after(stamps, lo, t - half);
-        next = first_at_or_after(stamps, next, t + half + 1);
-        if t - half < t_first || t + half > t_last {
-            continue;
+    // Evaluated samples: short window inside the recording, t − h ≥ t_first and t + h ≤ t_last.
+    let t_range = [t_first.saturating_add(half), t_last.saturating_sub(half)];
+    let run_stamps = &stamps[run.clone()];
+    for (c, chunk) in run_stamps.chunks(CHUNK).enumerate() {
+        let m = chunk.len();
+        let first = run.start + c * CHUNK - span_start;
+        for e in 0..n_edges {
+            edges_into(&ts, first, offsets[e], prev[e], &mut edge[e][..m]);
+            prev[e] = edge[e][m - 1];
         }
-        // Window counts fit i64; `i64 as f64` is one instruction, `usize as f64` several.
-        let count = (next - lo) as i64 as f64;
-        // mean_S ≤ mean_B, multiplied out (both counts are positive).
-        let mean_ok = if centred {
-            big_lo = first_at_or_after(stamps, big_lo, t - half_big);
-            big_next = first_at_or_after(stamps, big_next, t + half_big + 1);
-            sum(lo, next) * (big_next - big_lo) as i64 as f64 <= sum(big_lo, big_next) * count
-        } else {
-            while i >= blocks[block].0 {
-                block += 1;
+        // The short windows of this chunk reach [edge[0][0], edge[1][m − 1]).
+        let reach = edge[0][0]..edge[1][m - 1];
+        sparse.fill(reach.start, span[reach].iter().map(|p| p[2]));
+        let big = if centred {
+            BigMean::Centred {
+                lo: &edge[2][..m],
+                next: &edge[3][..m],
             }
-            sum(lo, next) <= (blocks[block].1 - z0) * count
+        } else {
+            for (k, mb) in block_mean[..m].iter_mut().enumerate() {
+                let i = run.start + c * CHUNK + k;
+                while i >= blocks[block].0 {
+                    block += 1;
+                }
+                *mb = blocks[block].1 - z0;
+            }
+            BigMean::Blocks(&block_mean[..m])
         };
-        if !mean_ok {
-            continue;
-        }
-        if extrema.end() < lo {
-            extrema.restart_at(lo);
-        }
-        for k in extrema.end()..next {
-            extrema.push(k, points[k][2]);
-        }
-        extrema.advance_start(lo);
-        if let Some((min_s, max_s)) = extrema.extrema()
-            && max_s - min_s <= config.range_threshold_m
-        {
-            emit(i);
+        classify(
+            &prefix,
+            &edge[0][..m],
+            &edge[1][..m],
+            big,
+            &ts.span()[first..first + m],
+            t_range,
+            &sparse,
+            config.range_threshold_m,
+            &mut flags[..m],
+        );
+        for k in 0..m {
+            let foothold = match flags[k] {
+                FOOTHOLD => true,
+                ASK_QUEUE => {
+                    let (lo, next) = (edge[0][k], edge[1][k]);
+                    if queue.end() < lo {
+                        queue.restart_at(lo);
+                    }
+                    for j in queue.end()..next {
+                        queue.push(j, span[j][2]);
+                    }
+                    queue.advance_start(lo);
+                    queue.extrema().is_some_and(|(lowest, highest)| {
+                        highest - lowest <= config.range_threshold_m
+                    })
+                }
+                _ => false,
+            };
+            if foothold {
+                emit(run.start + c * CHUNK + k);
+            }
         }
     }
 }

@@ -57,6 +57,7 @@ pub mod synthetic;
 pub mod trajectory;
 
 mod chunks;
+mod edges;
 mod error;
 mod window;
 
