@@ -328,24 +328,43 @@ pub fn scores(per_seed: &[BTreeMap<String, EnvErrors>]) -> BTreeMap<String, Scor
     out
 }
 
-/// The model folders of `dir`: its `seed_*` sub-folders, or `dir` itself.
+/// The model folders of `dir`: `dir` itself (a one-seed `spf train` folder, with its
+/// `config.json`), or its sub-folders holding a `config.json` (`seed_*` of a several-seed run),
+/// in seed order. A folder holding both is an error naming it: which one was meant cannot be
+/// told (a one-seed run written into an old several-seed folder, or the reverse), and picking
+/// one would score a stale model without a word.
 pub fn model_dirs(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    if dir.join("config.json").exists() {
-        return Ok(vec![dir.to_owned()]);
-    }
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+    let mut subs: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.join("config.json").exists())
         .collect();
-    v.sort();
-    if v.is_empty() {
-        bail!(
+    // seed_2 before seed_10: by the number after the last `_`, then by name.
+    let seed_of = |p: &PathBuf| {
+        p.file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.rsplit('_').next())
+            .and_then(|k| k.parse::<u64>().ok())
+    };
+    subs.sort_by(|a, b| seed_of(a).cmp(&seed_of(b)).then_with(|| a.cmp(b)));
+    let own = dir.join("config.json").exists();
+    match (own, subs.is_empty()) {
+        (true, true) => Ok(vec![dir.to_owned()]),
+        (false, false) => Ok(subs),
+        (true, false) => bail!(
+            "{} holds a model (config.json) and model folders ({}): train into an empty folder \
+             (a one-seed run into an old several-seed folder, or the reverse, leaves both)",
+            dir.display(),
+            subs.iter()
+                .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        (false, true) => bail!(
             "{} holds no model (no config.json, no seed_* folders)",
             dir.display()
-        );
+        ),
     }
-    Ok(v)
 }
 
 fn fmt(m: &Metric, f: impl Fn(&Metric) -> (Option<f64>, Option<f64>)) -> String {
@@ -498,6 +517,41 @@ pub fn box_plot(path: &Path, e: &Triple) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
+    /// One model, several seeds in seed order, and the ambiguous mix of both, which is an error.
+    #[test]
+    fn model_dirs_tell_one_seed_from_several_and_refuse_both() {
+        let root = std::env::temp_dir().join(format!("spf-model-dirs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let touch = |p: &Path| {
+            std::fs::create_dir_all(p).unwrap();
+            std::fs::write(p.join("config.json"), "{}").unwrap();
+        };
+        let one = root.join("one");
+        touch(&one);
+        assert_eq!(model_dirs(&one).unwrap(), vec![one.clone()]);
+        let many = root.join("many");
+        for s in [10, 2, 0] {
+            touch(&many.join(format!("seed_{s}")));
+        }
+        std::fs::create_dir_all(many.join("logs")).unwrap(); // no config.json: not a model
+        let names: Vec<String> = model_dirs(&many)
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["seed_0", "seed_2", "seed_10"]);
+        touch(&many);
+        let err = model_dirs(&many).unwrap_err().to_string();
+        assert!(
+            err.contains("seed_0") && err.contains("empty folder"),
+            "{err}"
+        );
+        let empty = root.join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        assert!(model_dirs(&empty).is_err());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
     use super::*;
 
     fn env_with(truth: f32, pred: f32, n: usize) -> EnvErrors {

@@ -330,14 +330,15 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         }
         let train_keys: Vec<PathBuf> = train_sets.iter().map(|(_, d, _)| key(d)).collect();
         let inputs: Vec<&Path> = train_keys.iter().map(|p| p.as_path()).collect();
-        std::fs::create_dir_all(&dir)?;
-        let (t, _) = stages.run(
+        // A fresh folder: a one-seed model's files must not shadow the `seed_*` folders of a
+        // several-seed run (or the reverse) when `--seeds` changes between runs.
+        let (t, _) = stages.run_in_fresh_dir(
             &targs,
             &inputs,
             stage::TRAIN,
             &dir.join("stage.key"),
             &format!("train {abl} ({} seed(s))", a.seeds),
-            None,
+            &dir,
         )?;
         t_train.insert(abl.into(), json!(t));
         let edir = out.join("eval").join(abl);

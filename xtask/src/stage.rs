@@ -189,6 +189,36 @@ impl Stages {
         label: &str,
         stdout_to: Option<&Path>,
     ) -> anyhow::Result<(f64, bool)> {
+        self.run_cleaning(args, inputs, code, marker, label, stdout_to, None)
+    }
+
+    /// [`Stages::run`] into an output folder that is emptied first when the stage runs, so
+    /// that nothing of an earlier run of another shape stays beside the new output (a one-seed
+    /// model's files beside the `seed_*` folders of a several-seed run, say). `marker` may lie
+    /// inside `dir`.
+    pub fn run_in_fresh_dir(
+        &self,
+        args: &[String],
+        inputs: &[&Path],
+        code: Code,
+        marker: &Path,
+        label: &str,
+        dir: &Path,
+    ) -> anyhow::Result<(f64, bool)> {
+        self.run_cleaning(args, inputs, code, marker, label, None, Some(dir))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_cleaning(
+        &self,
+        args: &[String],
+        inputs: &[&Path],
+        code: Code,
+        marker: &Path,
+        label: &str,
+        stdout_to: Option<&Path>,
+        clean: Option<&Path>,
+    ) -> anyhow::Result<(f64, bool)> {
         let mut h = DefaultHasher::new();
         self.code_hash(code)?.hash(&mut h);
         args.hash(&mut h);
@@ -201,6 +231,13 @@ impl Stages {
             return Ok((0.0, true));
         }
         eprintln!("[run]    {label}");
+        if let Some(dir) = clean {
+            if dir.exists() {
+                std::fs::remove_dir_all(dir)
+                    .with_context(|| format!("emptying {}", dir.display()))?;
+            }
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
         let start = Instant::now();
         let mut cmd = Command::new(&self.spf);
         cmd.args(args);
