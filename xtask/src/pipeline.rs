@@ -184,7 +184,10 @@ fn last_json(p: &Path) -> anyhow::Result<Value> {
 /// Run the pipeline; `root` is the workspace root, `spf` the built binary.
 pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     let a = parse(args)?;
+    let started = std::time::Instant::now();
     let stages = Stages::new(root, spf)?;
+    // (stage kind, what, seconds; 0 = reused from the cache), in the order run.
+    let mut times: Vec<(&str, String, f64)> = Vec::new();
     let out = if a.out.is_absolute() {
         a.out.clone()
     } else {
@@ -279,6 +282,11 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         } else {
             (Value::Null, 0.0)
         };
+        times.push(("sim", name.clone(), t_sim));
+        times.push(("labels", name.clone(), t_labels));
+        if split == "test" {
+            times.push(("map", name.clone(), t_map));
+        }
         rows.push(json!({ "name": name, "environment": env, "split": split, "seed": seed, "recording": rec, "dataset": ds, "labels": report, "maps": maps, "seconds": { "sim": t_sim, "labels": t_labels, "map": t_map } }));
     }
     let of_split = |split: &str| -> Vec<(String, PathBuf, PathBuf)> {
@@ -341,6 +349,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &dir,
         )?;
         t_train.insert(abl.into(), json!(t));
+        times.push(("train", abl.to_string(), t));
         let edir = out.join("eval").join(abl);
         std::fs::create_dir_all(&edir)?;
         let mut eargs = strings(&["eval", &dir.to_string_lossy()]);
@@ -359,7 +368,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             .chain([dir.join("stage.key")])
             .collect();
         let inputs: Vec<&Path> = test_keys.iter().map(|p| p.as_path()).collect();
-        stages.run(
+        let (t, _) = stages.run(
             &eargs,
             &inputs,
             stage::EVAL,
@@ -367,6 +376,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             &format!("eval {abl}"),
             None,
         )?;
+        times.push(("eval", abl.to_string(), t));
         evals.insert(abl.into(), read_json(&edir.join("eval.json"))?);
     }
 
@@ -422,6 +432,8 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             None,
         )?;
         filters.insert(name.clone(), json!({ "report": fr, "seconds": t_f }));
+        times.push(("filter", name.clone(), t_f));
+        times.push(("map SPF", name.clone(), t_m));
         spf_maps.insert(
             name.clone(),
             json!({ "report": read_json(&mdir.join("report.json"))?, "seconds": t_m }),
@@ -437,6 +449,11 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         "train_seconds": t_train,
         "filter": filters,
         "spf_maps": spf_maps,
+        "stage_seconds": times
+            .iter()
+            .map(|(kind, what, t)| json!({ "stage": kind, "what": what, "seconds": t }))
+            .collect::<Vec<_>>(),
+        "total_seconds": started.elapsed().as_secs_f64(),
     });
     std::fs::write(
         out.join("report.json"),
@@ -477,6 +494,19 @@ fn check(report: &Value) -> anyhow::Result<()> {
                 bail!("report: eval.{abl} has no `{env}` row");
             }
         }
+    }
+    let times = report["stage_seconds"].as_array();
+    for kind in ["sim", "labels", "map", "train", "eval", "filter", "map SPF"] {
+        if !times
+            .into_iter()
+            .flatten()
+            .any(|t| t["stage"] == kind && t["seconds"].as_f64().is_some())
+        {
+            bail!("report: no run time of a `{kind}` stage");
+        }
+    }
+    if report["total_seconds"].as_f64().is_none_or(|t| t <= 0.0) {
+        bail!("report: no total run time");
     }
     let runs = report["runs"].as_array().context("report: no runs")?;
     for r in runs.iter().filter(|r| r["split"] == "test") {
@@ -519,6 +549,40 @@ fn pm(v: &Value, key: &str) -> String {
         (Some(x), None) => format!("{x:.3}"),
         _ => "–".into(),
     }
+}
+
+/// The rows of the run-time table: one per kind of stage (in the order they first ran), its
+/// runs and their seconds, then the whole pipeline's wall time (cache checks and reports
+/// included).
+fn run_times(report: &Value) -> String {
+    let mut kinds: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+    for s in report["stage_seconds"].as_array().into_iter().flatten() {
+        let kind = s["stage"].as_str().unwrap_or("").to_owned();
+        let run = (
+            s["what"].as_str().unwrap_or("").to_owned(),
+            s["seconds"].as_f64().unwrap_or(0.0),
+        );
+        match kinds.iter_mut().find(|(k, _)| *k == kind) {
+            Some((_, runs)) => runs.push(run),
+            None => kinds.push((kind, vec![run])),
+        }
+    }
+    let mut md = String::new();
+    for (kind, runs) in &kinds {
+        let total: f64 = runs.iter().map(|(_, t)| t).sum();
+        let each: Vec<String> = runs.iter().map(|(w, t)| format!("{w} {t:.1}")).collect();
+        md.push_str(&format!(
+            "| {kind} | {} | {total:.1} | {} |\n",
+            runs.len(),
+            each.join(", ")
+        ));
+    }
+    let total = report["total_seconds"].as_f64().unwrap_or(0.0);
+    md.push_str(&format!(
+        "| **whole pipeline** (wall) | | {total:.1} ({:.1} min) | |\n",
+        total / 60.0
+    ));
+    md
 }
 
 fn markdown(report: &Value) -> String {
@@ -660,15 +724,40 @@ fn markdown(report: &Value) -> String {
         ));
     }
     md.push_str("\nPer-cell error maps: `maps/<recording>/*_rmse_robot_frame.png` (Raw, Smooth, Foothold) and `maps_spf/<recording>/raw_rmse_robot_frame.png` (SPF). Traversability (paper Fig. 8): `maps/<recording>/traversability.png` (Raw), `smooth_traversability.png` (Smooth), `maps_spf/<recording>/traversability.png` (SPF).\n");
-    // Times.
+    // Times: per kind of stage, then the whole run.
     md.push_str(
-        "\n## Run times (s; 0 = reused from the cache)\n\n| stage | seconds |\n|---|---|\n",
+        "\n## Run times (s; 0 = reused from the cache)\n\n| stage | runs | seconds | of which |\n|---|---|---|---|\n",
     );
-    for (k, v) in report["train_seconds"].as_object().into_iter().flatten() {
-        md.push_str(&format!(
-            "| train {k} | {:.1} |\n",
-            v.as_f64().unwrap_or(0.0)
-        ));
-    }
+    md.push_str(&run_times(report));
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_times_sum_each_kind_and_give_the_wall_time() {
+        let report = json!({
+            "stage_seconds": [
+                { "stage": "sim", "what": "a", "seconds": 1.3 },
+                { "stage": "labels", "what": "a", "seconds": 0.5 },
+                { "stage": "sim", "what": "b", "seconds": 2.0 },
+                { "stage": "train", "what": "none", "seconds": 0.0 },
+            ],
+            "total_seconds": 150.0,
+        });
+        let md = run_times(&report);
+        let rows: Vec<&str> = md.lines().collect();
+        // 1.3 + 2.0 = 3.3 s over two sim runs; the kinds in the order they first ran.
+        assert_eq!(rows[0], "| sim | 2 | 3.3 | a 1.3, b 2.0 |");
+        assert_eq!(rows[1], "| labels | 1 | 0.5 | a 0.5 |");
+        assert_eq!(rows[2], "| train | 1 | 0.0 | none 0.0 |");
+        // 150 s = 2.5 min.
+        assert_eq!(
+            rows[3],
+            "| **whole pipeline** (wall) | | 150.0 (2.5 min) | |"
+        );
+        assert_eq!(rows.len(), 4);
+    }
 }
