@@ -21,6 +21,8 @@
 //! two overlapping such blocks (a sparse-table query). `k` is chosen from the run's nominal
 //! short window, so windows of other lengths are rare and left to the caller.
 
+use crate::window::{max as greater, min as lesser};
+
 /// Stamps before the span: `i64::MIN`, so an edge never lands on them.
 const FRONT_PAD: usize = 3;
 /// Candidates counted per guess: three before it and three from it on.
@@ -469,18 +471,6 @@ fn classify_portable(
         let decided = if in_band { u8::from(flat) } else { ASK_QUEUE };
         flags[k] = if evaluated { decided } else { REJECT };
     }
-}
-
-/// `a.min(b)` for non-NaN inputs (one `minsd`/`minpd`).
-#[inline(always)]
-fn lesser(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
-}
-
-/// `a.max(b)` for non-NaN inputs.
-#[inline(always)]
-fn greater(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
 }
 
 #[cfg(test)]

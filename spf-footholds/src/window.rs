@@ -125,13 +125,13 @@ pub(crate) fn numpy_mean_z(points: &[[f64; 3]]) -> f64 {
 
 /// `a.min(b)` for non-NaN inputs, as a single `minsd` (the callers' values are validated finite).
 #[inline(always)]
-fn min(a: f64, b: f64) -> f64 {
+pub(crate) fn min(a: f64, b: f64) -> f64 {
     if b < a { b } else { a }
 }
 
 /// `a.max(b)` for non-NaN inputs, as a single `maxsd`.
 #[inline(always)]
-fn max(a: f64, b: f64) -> f64 {
+pub(crate) fn max(a: f64, b: f64) -> f64 {
     if b > a { b } else { a }
 }
 
