@@ -389,7 +389,10 @@ impl Preset {
                     // 0.465 → 0.437). Without it the fused model leans on the training
                     // worlds' appearance: it fits held-out frames of the training recordings
                     // better (validation 0.12 vs 0.19 m) and the new test worlds worse.
-                    // 0.7 went too far (All 0.490).
+                    // 0.7 went too far (All 0.490). Re-run on another CPU (AMD EPYC, same data
+                    // and seeds; the kernels round differently): All 0.391 ± 0.029, forest
+                    // 0.456 ± 0.069, against only-lidar's 0.318 — so the gain above is within
+                    // the spread between machines, and RGB still costs SPF against LiDAR alone.
                     modality_dropout: [0.5, 0.0],
                     ..TrainConfig::default()
                 },
