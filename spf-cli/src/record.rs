@@ -235,18 +235,29 @@ pub fn record(
     };
 
     // Work in batches of camera periods: render frames and scans of a batch in parallel, then
-    // write everything of the batch in time order.
+    // write everything of the batch in time order, while the next batch renders.
     let batch_s = cam_dt * rayon::current_num_threads().max(1) as f64 * 2.0;
-    let (mut ic, mut il, mut ij, mut it) = (0usize, 0usize, 0usize, 0usize);
-    let mut batch_end = 0.0;
-    while ic < n_cam || il < n_lidar || ij < n_joint || it < n_tf {
-        batch_end += batch_s;
-        let cams: Vec<usize> = (ic..n_cam)
-            .take_while(|&k| k as f64 * cam_dt < batch_end)
-            .collect();
-        let scans: Vec<usize> = (il..n_lidar)
-            .take_while(|&k| k as f64 * lidar_dt < batch_end)
-            .collect();
+    let t_last = [
+        (n_cam - 1) as f64 * cam_dt,
+        (n_lidar - 1) as f64 * lidar_dt,
+        (n_joint - 1) as f64 * joint_dt,
+        (n_tf - 1) as f64 * tf_dt,
+    ]
+    .into_iter()
+    .fold(0.0, f64::max);
+    let (mut ij, mut it) = (0usize, 0usize);
+    // Frames and scans of the batch ending at `batch_end` (those from `ic`, `il` on).
+    let plan = |ic: usize, il: usize, batch_end: f64| -> (Vec<usize>, Vec<usize>) {
+        (
+            (ic..n_cam)
+                .take_while(|&k| k as f64 * cam_dt < batch_end)
+                .collect(),
+            (il..n_lidar)
+                .take_while(|&k| k as f64 * lidar_dt < batch_end)
+                .collect(),
+        )
+    };
+    let render = |cams: &[usize], scans: &[usize]| {
         let frames: Vec<_> = cams
             .par_iter()
             .map(|&k| {
@@ -260,160 +271,181 @@ pub fn record(
             .par_iter()
             .map(|&k| (k, k as f64 * lidar_dt, sim.lidar_scan(k as f64 * lidar_dt)))
             .collect();
-
-        // Merge all events of the batch by time.
-        enum Ev<'a> {
-            Cam(
-                &'a (
-                    usize,
-                    f64,
-                    spf_sim::CameraFrame,
-                    std::result::Result<CompressedImageMsg, spf_io::error::FieldError>,
-                ),
-            ),
-            Lidar(&'a (usize, f64, spf_types::PointCloud)),
-            Joint(usize),
-            Tf,
-        }
-        let mut events: Vec<(f64, u8, Ev)> = Vec::new();
-        events.extend(frames.iter().map(|f| (f.1, 2, Ev::Cam(f))));
-        events.extend(clouds.iter().map(|c| (c.1, 3, Ev::Lidar(c))));
-        while ij < n_joint && (ij as f64 * joint_dt) < batch_end {
-            events.push((ij as f64 * joint_dt, 0, Ev::Joint(ij)));
-            ij += 1;
-        }
-        while it < n_tf && (it as f64 * tf_dt) < batch_end {
-            events.push((it as f64 * tf_dt, 1, Ev::Tf));
-            it += 1;
-        }
-        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        for (t, _, ev) in events {
-            let stamp = sim.stamp(t);
-            match ev {
-                Ev::Joint(k) => {
-                    let s = sim.robot_state(t);
-                    let Some(q) = s.joint_positions else {
-                        // The gait put a foot out of the leg's reach: no joint angles reproduce
-                        // it, so this encoder sample is dropped (counted and reported) rather
-                        // than written with angles whose FK disagrees with the truth.
-                        report.joint_states_dropped += 1;
-                        continue;
-                    };
-                    // Velocities as the robot's state estimator reports them: central differences
-                    // of the true angles over ±1 ms (empty where a neighbour is out of reach).
-                    let velocity = sim.joint_state(t).map(|j| j.velocity).unwrap_or_default();
-                    let names: Vec<String> = spf_footholds::JOINT_NAMES
-                        .iter()
-                        .map(|n| n.to_string())
-                        .collect();
-                    let position = q
-                        .iter()
-                        .enumerate()
-                        .map(|(j, v)| {
-                            v + cfg.encoder_noise_rad
-                                * gauss(hash2(seed, k as i64, 0x10c0 + j as i64))
-                        })
-                        .collect();
-                    w.write(
-                        "/joint_states",
-                        stamp,
-                        &JointState {
-                            stamp,
-                            names,
-                            position,
-                            velocity,
-                            effort: Vec::new(),
-                        },
-                    )?;
-                    let contact = JointState {
-                        stamp,
-                        names: ["LF", "RF", "LH", "RH"]
+        (frames, clouds)
+    };
+    type Frame = (
+        usize,
+        f64,
+        spf_sim::CameraFrame,
+        std::result::Result<CompressedImageMsg, spf_io::error::FieldError>,
+    );
+    type Cloud = (usize, f64, spf_types::PointCloud);
+    let mut write_batch =
+        |frames: &[Frame], clouds: &[Cloud], batch_end: f64| -> anyhow::Result<()> {
+            // Merge all events of the batch by time.
+            enum Ev<'a> {
+                Cam(&'a Frame),
+                Lidar(&'a Cloud),
+                Joint(usize),
+                Tf,
+            }
+            let mut events: Vec<(f64, u8, Ev)> = Vec::new();
+            events.extend(frames.iter().map(|f| (f.1, 2, Ev::Cam(f))));
+            events.extend(clouds.iter().map(|c| (c.1, 3, Ev::Lidar(c))));
+            while ij < n_joint && (ij as f64 * joint_dt) < batch_end {
+                events.push((ij as f64 * joint_dt, 0, Ev::Joint(ij)));
+                ij += 1;
+            }
+            while it < n_tf && (it as f64 * tf_dt) < batch_end {
+                events.push((it as f64 * tf_dt, 1, Ev::Tf));
+                it += 1;
+            }
+            events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (t, _, ev) in events {
+                let stamp = sim.stamp(t);
+                match ev {
+                    Ev::Joint(k) => {
+                        let s = sim.robot_state(t);
+                        let Some(q) = s.joint_positions else {
+                            // The gait put a foot out of the leg's reach: no joint angles reproduce
+                            // it, so this encoder sample is dropped (counted and reported) rather
+                            // than written with angles whose FK disagrees with the truth.
+                            report.joint_states_dropped += 1;
+                            continue;
+                        };
+                        // Velocities as the robot's state estimator reports them: central differences
+                        // of the true angles over ±1 ms (empty where a neighbour is out of reach).
+                        let velocity = sim.joint_state(t).map(|j| j.velocity).unwrap_or_default();
+                        let names: Vec<String> = spf_footholds::JOINT_NAMES
                             .iter()
                             .map(|n| n.to_string())
-                            .collect(),
-                        position: s.contact.iter().map(|&c| c as u8 as f64).collect(),
-                        velocity: Vec::new(),
-                        effort: Vec::new(),
-                    };
-                    w.write("/gt/contact", stamp, &contact)?;
-                    report.joint_states += 1;
-                }
-                Ev::Tf => {
-                    let truth = sim.odom_from_base(t);
-                    let published = drift_at(&cfg.drift, seed, t) * truth;
-                    let tf = |child: &str, iso: Isometry| StampedTransform {
-                        stamp,
-                        parent_frame: odom.clone(),
-                        child_frame: child.to_owned(),
-                        parent_from_child: iso,
-                    };
-                    let mut transforms = vec![tf(&base, published)];
-                    if cfg.foot_frames {
-                        // robot_state_publisher-style foot frames: origin at the foot-sphere
-                        // centre (what the leg FK gives), axes parallel to the base.
-                        let feet = sim.robot_state(t).feet_base;
-                        for (leg, p) in spf_footholds::Leg::ALL.iter().zip(feet) {
-                            transforms.push(StampedTransform {
+                            .collect();
+                        let position = q
+                            .iter()
+                            .enumerate()
+                            .map(|(j, v)| {
+                                v + cfg.encoder_noise_rad
+                                    * gauss(hash2(seed, k as i64, 0x10c0 + j as i64))
+                            })
+                            .collect();
+                        w.write(
+                            "/joint_states",
+                            stamp,
+                            &JointState {
                                 stamp,
-                                parent_frame: base.clone(),
-                                child_frame: leg.foot_frame().to_owned(),
-                                parent_from_child: Isometry::translation(p[0], p[1], p[2]),
-                            });
+                                names,
+                                position,
+                                velocity,
+                                effort: Vec::new(),
+                            },
+                        )?;
+                        let contact = JointState {
+                            stamp,
+                            names: ["LF", "RF", "LH", "RH"]
+                                .iter()
+                                .map(|n| n.to_string())
+                                .collect(),
+                            position: s.contact.iter().map(|&c| c as u8 as f64).collect(),
+                            velocity: Vec::new(),
+                            effort: Vec::new(),
+                        };
+                        w.write("/gt/contact", stamp, &contact)?;
+                        report.joint_states += 1;
+                    }
+                    Ev::Tf => {
+                        let truth = sim.odom_from_base(t);
+                        let published = drift_at(&cfg.drift, seed, t) * truth;
+                        let tf = |child: &str, iso: Isometry| StampedTransform {
+                            stamp,
+                            parent_frame: odom.clone(),
+                            child_frame: child.to_owned(),
+                            parent_from_child: iso,
+                        };
+                        let mut transforms = vec![tf(&base, published)];
+                        if cfg.foot_frames {
+                            // robot_state_publisher-style foot frames: origin at the foot-sphere
+                            // centre (what the leg FK gives), axes parallel to the base.
+                            let feet = sim.robot_state(t).feet_base;
+                            for (leg, p) in spf_footholds::Leg::ALL.iter().zip(feet) {
+                                transforms.push(StampedTransform {
+                                    stamp,
+                                    parent_frame: base.clone(),
+                                    child_frame: leg.foot_frame().to_owned(),
+                                    parent_from_child: Isometry::translation(p[0], p[1], p[2]),
+                                });
+                            }
                         }
+                        w.write("/tf", stamp, &TfMessage(transforms))?;
+                        w.write(
+                            "/gt/odom",
+                            stamp,
+                            &TfMessage(vec![tf(&format!("{base}_gt"), truth)]),
+                        )?;
                     }
-                    w.write("/tf", stamp, &TfMessage(transforms))?;
-                    w.write(
-                        "/gt/odom",
-                        stamp,
-                        &TfMessage(vec![tf(&format!("{base}_gt"), truth)]),
-                    )?;
-                }
-                Ev::Cam((_, t, f, jpeg)) => {
-                    let jpeg = jpeg
-                        .clone()
-                        .map_err(|e| anyhow::anyhow!("t = {t:.3} s: jpeg: {e}"))?;
-                    w.write("/camera/image/compressed", stamp, &jpeg)?;
-                    w.write("/camera/camera_info", stamp, &sim.camera_info(*t))?;
-                    let mut range = f.gt_range_m.clone();
-                    range
-                        .data
-                        .iter_mut()
-                        .for_each(|r| *r = quantise(*r, GT_RANGE_BITS));
-                    let to_io = |e: spf_io::error::FieldError| {
-                        anyhow::anyhow!("t = {t:.3} s: gt image: {e}")
-                    };
-                    w.write(
-                        "/gt/range",
-                        stamp,
-                        &ImageMsg::from_f32(&range).map_err(to_io)?,
-                    )?;
-                    w.write(
-                        "/gt/class",
-                        stamp,
-                        &ImageMsg::from_u8(&f.gt_class).map_err(to_io)?,
-                    )?;
-                    report.camera_frames += 1;
-                }
-                Ev::Lidar((_, _, cloud)) => {
-                    let mut cloud = cloud.clone();
-                    cloud
-                        .xyz
-                        .iter_mut()
-                        .flatten()
-                        .for_each(|v| *v = quantise(*v, LIDAR_BITS));
-                    for (_, ch) in &mut cloud.channels {
-                        ch.iter_mut().for_each(|v| *v = quantise(*v, 0));
+                    Ev::Cam((_, t, f, jpeg)) => {
+                        let jpeg = jpeg
+                            .clone()
+                            .map_err(|e| anyhow::anyhow!("t = {t:.3} s: jpeg: {e}"))?;
+                        w.write("/camera/image/compressed", stamp, &jpeg)?;
+                        w.write("/camera/camera_info", stamp, &sim.camera_info(*t))?;
+                        let mut range = f.gt_range_m.clone();
+                        range
+                            .data
+                            .iter_mut()
+                            .for_each(|r| *r = quantise(*r, GT_RANGE_BITS));
+                        let to_io = |e: spf_io::error::FieldError| {
+                            anyhow::anyhow!("t = {t:.3} s: gt image: {e}")
+                        };
+                        w.write(
+                            "/gt/range",
+                            stamp,
+                            &ImageMsg::from_f32(&range).map_err(to_io)?,
+                        )?;
+                        w.write(
+                            "/gt/class",
+                            stamp,
+                            &ImageMsg::from_u8(&f.gt_class).map_err(to_io)?,
+                        )?;
+                        report.camera_frames += 1;
                     }
-                    let msg = PointCloud2Msg::from_point_cloud(&cloud, &[])
-                        .map_err(|e| anyhow::anyhow!("t = {t:.3} s: lidar: {e}"))?;
-                    w.write("/lidar/points", stamp, &msg)?;
-                    report.lidar_scans += 1;
+                    Ev::Lidar((_, _, cloud)) => {
+                        let mut cloud = cloud.clone();
+                        cloud
+                            .xyz
+                            .iter_mut()
+                            .flatten()
+                            .for_each(|v| *v = quantise(*v, LIDAR_BITS));
+                        for (_, ch) in &mut cloud.channels {
+                            ch.iter_mut().for_each(|v| *v = quantise(*v, 0));
+                        }
+                        let msg = PointCloud2Msg::from_point_cloud(&cloud, &[])
+                            .map_err(|e| anyhow::anyhow!("t = {t:.3} s: lidar: {e}"))?;
+                        w.write("/lidar/points", stamp, &msg)?;
+                        report.lidar_scans += 1;
+                    }
                 }
             }
-        }
-        ic += cams.len();
-        il += scans.len();
+            Ok(())
+        };
+    let mut batch_end = batch_s;
+    let (cams, scans) = plan(0, 0, batch_end);
+    let (mut ic, mut il) = (cams.len(), scans.len());
+    let mut batch = render(&cams, &scans);
+    loop {
+        let next_end = batch_end + batch_s;
+        let more = batch_end <= t_last;
+        let (next_cams, next_scans) = plan(ic, il, next_end);
+        let (written, next) = rayon::join(
+            || write_batch(&batch.0, &batch.1, batch_end),
+            || more.then(|| render(&next_cams, &next_scans)),
+        );
+        written?;
         progress((batch_end / cfg.seconds).min(1.0));
+        let Some(next) = next else { break };
+        ic += next_cams.len();
+        il += next_scans.len();
+        batch = next;
+        batch_end = next_end;
     }
     w.finish()?;
     report.bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);

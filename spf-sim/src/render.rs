@@ -74,6 +74,52 @@ fn sky(world: &World, d: &Vector3<f64>) -> Rgb {
     c
 }
 
+/// Exposed radiance `x` → 8-bit sRGB level before noise: the soft-shoulder curve
+/// `1 − e^(−x)`, then sRGB encoding, times 255. Tabulated over `[0, X_MAX]` and interpolated
+/// linearly (the `exp` and `powf` were a tenth of a frame's time).
+struct ToneCurve {
+    dn: Vec<f32>,
+}
+
+impl ToneCurve {
+    /// Table end: above it the level is within 0.01 of 255.
+    const X_MAX: f64 = 16.0;
+    /// Table steps. Interpolation error ≤ h² max|f''| / 8 ≈ 0.1 DN at the sRGB knee
+    /// (lin ≈ 0.003), ≤ 0.01 DN above x = 0.05 — below the 1.5 DN read noise.
+    const STEPS: usize = 16_384;
+
+    fn exact(x: f64) -> f64 {
+        let lin = 1.0 - (-x.max(0.0)).exp();
+        let srgb = if lin <= 0.003_130_8 {
+            12.92 * lin
+        } else {
+            1.055 * lin.powf(1.0 / 2.4) - 0.055
+        };
+        255.0 * srgb.clamp(0.0, 1.0)
+    }
+
+    fn get() -> &'static ToneCurve {
+        static TONE: std::sync::OnceLock<ToneCurve> = std::sync::OnceLock::new();
+        TONE.get_or_init(|| ToneCurve {
+            dn: (0..=Self::STEPS)
+                .map(|k| Self::exact(k as f64 * Self::X_MAX / Self::STEPS as f64) as f32)
+                .collect(),
+        })
+    }
+
+    #[inline]
+    fn dn(&self, x: f64) -> f64 {
+        let g = x.max(0.0) * (Self::STEPS as f64 / Self::X_MAX);
+        if g >= Self::STEPS as f64 {
+            return Self::exact(x);
+        }
+        let k = g as usize;
+        let f = g - k as f64;
+        let (a, b) = (f64::from(self.dn[k]), f64::from(self.dn[k + 1]));
+        a + f * (b - a)
+    }
+}
+
 impl RenderJob<'_> {
     fn shade_pixel(&self, idx: usize, rng_seed: u64) -> (Rgb, f32, u8) {
         let w = self.world;
@@ -223,6 +269,7 @@ impl RenderJob<'_> {
                 + var
                     * (0.6 * (self.t_s * 0.83).sin() + 0.4 * frng.normal().clamp(-2.0, 2.0) * 0.5));
         let (read, shot) = (self.cfg.read_noise_dn, self.cfg.shot_noise_dn);
+        let tone = ToneCurve::get();
         rgb.par_chunks_mut(wd * 3)
             .zip(range.par_chunks_mut(wd))
             .zip(class.par_chunks_mut(wd))
@@ -236,13 +283,7 @@ impl RenderJob<'_> {
                     class_row[col] = c;
                     for ch in 0..3 {
                         // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
-                        let lin = 1.0 - (-exposure * rad[ch]).exp();
-                        let srgb = if lin <= 0.003_130_8 {
-                            12.92 * lin
-                        } else {
-                            1.055 * lin.powf(1.0 / 2.4) - 0.055
-                        };
-                        let dn = 255.0 * srgb.clamp(0.0, 1.0);
+                        let dn = tone.dn(exposure * rad[ch]);
                         let sd = (read * read + shot * shot * dn / 255.0).sqrt();
                         rgb_row[col * 3 + ch] =
                             (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
@@ -278,5 +319,25 @@ impl RenderJob<'_> {
                 data: class,
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ToneCurve;
+
+    #[test]
+    fn tabulated_tone_curve_matches_the_exact_one_below_the_read_noise() {
+        // Bound from the table's doc: h² max|f''| / 8 with h = 16 / 16384 is ≈ 0.1 DN at the
+        // sRGB knee; checked on a sweep that straddles every table cell edge.
+        let tone = ToneCurve::get();
+        let mut worst: f64 = 0.0;
+        for k in 0..400_000 {
+            let x = k as f64 * 20.0 / 400_000.0 + 1.3e-7;
+            worst = worst.max((tone.dn(x) - ToneCurve::exact(x)).abs());
+        }
+        assert!(worst < 0.15, "worst {worst} DN");
+        assert_eq!(tone.dn(-1.0), 0.0);
+        assert!((tone.dn(50.0) - 255.0).abs() < 1e-9);
     }
 }

@@ -118,6 +118,11 @@ impl HeightField {
         }
     }
 
+    /// Node heights, row-major (`j * nx + i`), metres.
+    pub(crate) fn node_heights(&self) -> &[f32] {
+        &self.z
+    }
+
     /// Node spacing, metres.
     pub fn cell_m(&self) -> f64 {
         self.cell

@@ -26,6 +26,9 @@ pub struct Vegetation {
     cell: f64,
     nx: usize,
     ny: usize,
+    /// Per node: support height, canopy height, relative density (the free path's per-step
+    /// fields, one look-up for all three).
+    steps: Vec<[f32; 4]>,
     /// Canopy top (support + canopy height + 1 cm), for entry casts.
     canopy_top: HeightField,
     /// Blade radius, metres.
@@ -61,7 +64,7 @@ pub struct VegetationHit {
     pub z_rel: f64,
     /// Local vegetation state.
     pub sample: VegetationSample,
-    /// Hash of the blade hit (per-blade appearance); 0 for free-path hits.
+    /// Hash of the blade hit (per-blade appearance).
     pub blade: u64,
     /// Height of the hit along the blade over the blade's length (0 base .. 1 tip).
     pub along_blade: f64,
@@ -124,6 +127,15 @@ impl Vegetation {
                 }
             })
             .collect();
+        // The vegetation lives on the support's node grid.
+        assert_eq!(
+            ground.node_heights().len(),
+            nx * ny,
+            "vegetation grid ≠ support grid"
+        );
+        let steps: Vec<[f32; 4]> = (ground.node_heights().iter().zip(&nodes))
+            .map(|(&g, n)| [g, n[0], n[1], 0.0])
+            .collect();
         let canopy_top = HeightField::from_nodes([x0, y0], cell, nx, ny, bound);
         let blade_cell_m = if p.n_max > 0.0 {
             1.0 / p.n_max.sqrt()
@@ -132,6 +144,7 @@ impl Vegetation {
         };
         Vegetation {
             nodes,
+            steps,
             origin: [x0, y0],
             cell,
             nx,
@@ -183,6 +196,35 @@ impl Vegetation {
             bush: f64::from(n[2]),
             dry: f64::from(n[3]),
         }
+    }
+
+    /// Support height, its gradient (dz/dx, dz/dy), canopy height and relative density at
+    /// (x, y), with one cell look-up: the same values as [`HeightField::height_gradient`] of the
+    /// support and [`Vegetation::sample`].
+    #[inline]
+    fn step_fields(&self, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
+        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
+        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
+        let i = (gx as usize).min(self.nx - 2);
+        let j = (gy as usize).min(self.ny - 2);
+        let (u, v) = (gx - i as f64, gy - j as f64);
+        let n00 = self.steps[j * self.nx + i];
+        let n10 = self.steps[j * self.nx + i + 1];
+        let n01 = self.steps[(j + 1) * self.nx + i];
+        let n11 = self.steps[(j + 1) * self.nx + i + 1];
+        // Support: the height field's coefficient form.
+        let h00 = f64::from(n00[0]);
+        let (b, c) = (f64::from(n10[0]) - h00, f64::from(n01[0]) - h00);
+        let dd = h00 - f64::from(n10[0]) - f64::from(n01[0]) + f64::from(n11[0]);
+        let g = h00 + b * u + c * v + dd * u * v;
+        let grad = [(b + dd * v) / self.cell, (c + dd * u) / self.cell];
+        // Vegetation: the sample's lerp form.
+        let f = |k: usize| {
+            let a = f64::from(n00[k]) + u * f64::from(n10[k] - n00[k]);
+            let b = f64::from(n01[k]) + u * f64::from(n11[k] - n01[k]);
+            a + v * (b - a)
+        };
+        (g, grad, f(1), f(2))
     }
 
     /// First crossing of the canopy top (support + canopy height + 1 cm) in `[t_min, t_max]`.
@@ -246,15 +288,14 @@ impl Vegetation {
             let dt = max_step_m.min(t_max - t);
             let tm = t + 0.5 * dt;
             let pm = o + d * tm;
-            let s = self.sample(pm.x, pm.y);
-            let (g, grad) = ground.height_gradient(pm.x, pm.y);
-            let k = if s.height_m > 1e-3 {
-                (d.z - grad[0] * d.x - grad[1] * d.y) / s.height_m
+            let (g, grad, s_height, s_density) = self.step_fields(pm.x, pm.y);
+            let k = if s_height > 1e-3 {
+                (d.z - grad[0] * d.x - grad[1] * d.y) / s_height
             } else {
                 0.0
             };
-            let zm = if s.height_m > 1e-3 {
-                (pm.z - g) / s.height_m
+            let zm = if s_height > 1e-3 {
+                (pm.z - g) / s_height
             } else {
                 f64::INFINITY
             };
@@ -262,7 +303,7 @@ impl Vegetation {
             if za.min(zb) >= 1.0 {
                 // Above the canopy (or over a gap). Close above it, stepping on is cheaper than
                 // a cast; farther up, jump to where the ray enters the canopy again.
-                let clearance = pm.z - g - s.height_m.max(0.0);
+                let clearance = pm.z - g - s_height.max(0.0);
                 if clearance < SKIM_M {
                     t += dt;
                 } else {
@@ -270,7 +311,7 @@ impl Vegetation {
                 }
                 continue;
             }
-            let c = c_unit * s.density;
+            let c = c_unit * s_density;
             if c <= 0.0 {
                 t += dt;
                 continue;
@@ -309,17 +350,19 @@ impl Vegetation {
                 };
                 let [lx, ly] = self.lean;
                 let cell = self.blade_cell_m;
-                let blade = hash2(
+                let cell_hash = hash2(
                     self.seed,
                     crate::noise::ffloor((ph.x - lx * ph.z) / cell) as i64,
                     crate::noise::ffloor((ph.y - ly * ph.z) / cell) as i64,
                 );
-                let along = (z_rel / (0.5 + 0.5 * unit_f64(mix64(blade ^ 3)))).min(1.0);
+                // The blade's height fraction, drawn as in `blade_hit`.
+                let along = (z_rel / (0.5 + 0.5 * unit_u16(cell_hash >> 16))).min(1.0);
                 return Some(VegetationHit {
                     t: th,
                     z_rel,
-                    sample: s,
-                    blade,
+                    // The fields the step was frozen at (its midpoint).
+                    sample: self.sample(pm.x, pm.y),
+                    blade: mix64(cell_hash),
                     along_blade: along,
                     normal: n,
                 });
@@ -369,6 +412,7 @@ impl Vegetation {
         let mut s_ray = self.sample_nearest(p0.x, p0.y);
         loop {
             // The first pass starts at t_min (the caller's canopy entry); later passes re-enter.
+
             let entry = if first {
                 t_min
             } else {
@@ -403,24 +447,17 @@ impl Vegetation {
                             return true;
                         }
                     }
+                    // One hash per blade cell, read as four 16-bit uniforms: presence (against
+                    // the density), height, and the axis jitter in x and y.
                     let h = hash2(self.seed, ci as i64, cj as i64);
-                    // Density and height from the canopy state under the ray nearby (fields vary over metres).
+                    let u = |k: u32| unit_u16(h >> (16 * k));
+                    // Density and height from the canopy state under the ray nearby (fields vary
+                    // over metres).
                     let vs = s_ray;
-                    if unit_f64(mix64(h ^ 2)) >= vs.density || vs.height_m <= 1e-3 {
-                        return false;
-                    }
-                    // Quick reject: the ray passes above this blade's tip (the common case high in the
-                    // canopy, where few blades reach); 2 cm covers the ground's change across a cell.
-                    let hb = (0.5 + 0.5 * unit_f64(mix64(h ^ 3))) * vs.height_m;
-                    if (o.z + d.z * t0).min(o.z + d.z * t1) > g_ray + hb + 0.02 {
-                        return false;
-                    }
+                    let hb = (0.5 + 0.5 * u(1)) * vs.height_m;
                     // Blade axis in the sheared frame, jittered in the cell's central half.
-                    let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * unit_f64(h)) * s;
-                    let by = corner[1] + (cj as f64 + 0.25 + 0.5 * unit_f64(mix64(h ^ 1))) * s;
-                    // Its base on the ground: base = b + L·ground(base), with the ground height under
-                    // the ray nearby (the lean offset error is L·Δg, sub-millimetre here).
-                    let (wx, wy) = (bx + lx * g_ray, by + ly * g_ray);
+                    let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * u(2)) * s;
+                    let by = corner[1] + (cj as f64 + 0.25 + 0.5 * u(3)) * s;
                     // Cone tracing: widen by half the pixel footprint at this distance.
                     let r = self.blade_radius_m;
                     let r_eff = r + 0.5 * footprint_per_m * t0.max(0.0);
@@ -428,9 +465,20 @@ impl Vegetation {
                     let b = px * ds.x + py * ds.y;
                     let c = px * px + py * py - r_eff * r_eff;
                     let disc = b * b - a * c;
-                    if disc < 0.0 {
+                    // The blade exists, the ray does not pass above its tip (2 cm cover the
+                    // ground's change across a cell), and its line meets the blade's circle: all
+                    // tested at once, without a branch each (they fail at random).
+                    let z_low = (o.z + d.z * t0).min(o.z + d.z * t1);
+                    let candidate = (u(0) < vs.density)
+                        & (vs.height_m > 1e-3)
+                        & (z_low <= g_ray + hb + 0.02)
+                        & (disc >= 0.0);
+                    if !candidate {
                         return false;
                     }
+                    // Its base on the ground: base = b + L·ground(base), with the ground height under
+                    // the ray nearby (the lean offset error is L·Δg, sub-millimetre here).
+                    let (wx, wy) = (bx + lx * g_ray, by + ly * g_ray);
                     let sq = disc.sqrt();
                     let (ta, tb) = ((-b - sq) / a, (-b + sq) / a);
                     let gb = ground.height(wx, wy);
@@ -455,7 +503,8 @@ impl Vegetation {
                         t: lo,
                         z_rel,
                         sample: vs,
-                        blade: h,
+                        // Appearance bits independent of the cell's geometry bits.
+                        blade: mix64(h),
                         along_blade: ((ph.z - gb) / (top - gb).max(1e-6)).clamp(0.0, 1.0),
                         normal: Vector3::new(nx / nn, ny / nn, 0.0),
                     });
@@ -471,6 +520,12 @@ impl Vegetation {
             }
         }
     }
+}
+
+/// Uniform in (0, 1) from the low 16 bits of `h` (cell centres: never exactly 0 or 1).
+#[inline]
+fn unit_u16(h: u64) -> f64 {
+    ((h & 0xffff) as f64 + 0.5) * (1.0 / 65_536.0)
 }
 
 /// `∫₀^z P(u) du` of the profile [`taller_fraction`] (z clamped to [0, 1]; total 0.75).
