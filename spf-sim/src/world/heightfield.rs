@@ -410,14 +410,13 @@ pub(crate) fn dda(
         if t_next >= tb {
             return false;
         }
-        // Step along x or y without a branch: the choice follows the ray's slope and is as
-        // good as random to a branch predictor.
-        let step_x = tmx < tmy;
-        i += if step_x { sx } else { 0 };
-        j += if step_x { 0 } else { sy };
-        let (ax, ay) = if step_x { (tdx, 0.0) } else { (0.0, tdy) };
-        tmx += ax;
-        tmy += ay;
+        if tmx < tmy {
+            i += sx;
+            tmx += tdx;
+        } else {
+            j += sy;
+            tmy += tdy;
+        }
         if i < 0 || j < 0 || i >= nx as i64 || j >= ny as i64 {
             return false;
         }
