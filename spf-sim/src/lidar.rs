@@ -149,15 +149,24 @@ impl LidarConfig {
 
     /// Unit direction of (beam, column) in the lidar frame.
     pub fn direction(&self, beam: u32, column: u32) -> Vector3<f64> {
+        let (e, a) = (self.elevation_rad(beam), self.azimuth_rad(column));
+        Vector3::new(e.cos() * a.cos(), e.cos() * a.sin(), e.sin())
+    }
+
+    /// Elevation of `beam` above the lidar x–y plane, radians.
+    fn elevation_rad(&self, beam: u32) -> f64 {
         let [e0, e1] = self.elevation_deg;
-        let e = if self.beams > 1 {
+        if self.beams > 1 {
             e0 + (e1 - e0) * f64::from(beam) / f64::from(self.beams - 1)
         } else {
             e0
         }
-        .to_radians();
-        let a = std::f64::consts::TAU * f64::from(column) / f64::from(self.columns);
-        Vector3::new(e.cos() * a.cos(), e.cos() * a.sin(), e.sin())
+        .to_radians()
+    }
+
+    /// Azimuth of `column` from +x towards +y, radians.
+    fn azimuth_rad(&self, column: u32) -> f64 {
+        std::f64::consts::TAU * f64::from(column) / f64::from(self.columns)
     }
 }
 
@@ -186,16 +195,27 @@ pub(crate) fn scan(
     let (nb, nc) = (cfg.beams as usize, cfg.columns as usize);
     let o = odom_from_lidar.translation.vector;
     let rot = odom_from_lidar.rotation;
+    // The columns' azimuth cosines and sines, once per scan (the same values as
+    // `LidarConfig::direction`, without a sin/cos pair per ray).
+    let cols: Vec<(f64, f64)> = (0..cfg.columns)
+        .map(|c| {
+            let a = cfg.azimuth_rad(c);
+            (a.cos(), a.sin())
+        })
+        .collect();
     let rows: Vec<BeamRow> = (0..nb)
         .into_par_iter()
         .map(|b| {
+            let e = cfg.elevation_rad(b as u32);
+            let (ce, se) = (e.cos(), e.sin());
             let mut rng = Rng::new(hash2(seed, b as i64, 0x11da));
             let mut xyz = Vec::with_capacity(nc);
             let mut inten = Vec::with_capacity(nc);
             let mut class = Vec::with_capacity(nc);
             let mut truth = Vec::with_capacity(nc);
             for c in 0..nc {
-                let dl = cfg.direction(b as u32, c as u32);
+                let (ca, sa) = cols[c];
+                let dl = Vector3::new(ce * ca, ce * sa, se);
                 let d = rot * dl;
                 let (u_path, u_noise, u_int) = (rng.uniform(), rng.normal(), rng.uniform());
                 let (hit, entry) = world.cast_with_canopy(&o, &d, cfg.max_range_m);

@@ -175,7 +175,8 @@ impl RenderJob<'_> {
             let s = vh.sample;
             let depth = (1.0 - vh.z_rel) * s.height_m;
             let lean = w.vegetation().lean();
-            let horiz_l = (l.x - lean[0] * l.z).hypot(l.y - lean[1] * l.z);
+            let (hx, hy) = (l.x - lean[0] * l.z, l.y - lean[1] * l.z);
+            let horiz_l = (hx * hx + hy * hy).sqrt();
             let sig = sigma_unit * s.density;
             let t_sun = (-sig * 0.6 * horiz_l * depth / l.z.max(0.05)).exp();
             let ao = (-sig * 0.45 * depth).exp();

@@ -249,7 +249,8 @@ impl Vegetation {
             return 0.0;
         }
         let z_rel = (p.z - ground_z) / s.height_m;
-        let horiz = (d.x - self.lean[0] * d.z).hypot(d.y - self.lean[1] * d.z);
+        let (hx, hy) = (d.x - self.lean[0] * d.z, d.y - self.lean[1] * d.z);
+        let horiz = (hx * hx + hy * hy).sqrt();
         2.0 * self.blade_radius_m * self.n_max * s.density * taller_fraction(z_rel) * horiz
     }
 
@@ -276,7 +277,8 @@ impl Vegetation {
         if self.n_max <= 0.0 {
             return None;
         }
-        let horiz = (d.x - self.lean[0] * d.z).hypot(d.y - self.lean[1] * d.z);
+        let (hx, hy) = (d.x - self.lean[0] * d.z, d.y - self.lean[1] * d.z);
+        let horiz = (hx * hx + hy * hy).sqrt();
         let c_unit = 2.0 * self.blade_radius_m * self.n_max * horiz;
         // Starting above the canopy costs one step: the loop then jumps to the canopy entry.
         let mut t = t_min;
@@ -498,7 +500,7 @@ impl Vegetation {
                     let ph = o + d * lo;
                     let z_rel = ((ph.z - gb) / vs.height_m).clamp(0.0, 1.0);
                     let (nx, ny) = (px + ds.x * lo, py + ds.y * lo);
-                    let nn = nx.hypot(ny).max(1e-12);
+                    let nn = (nx * nx + ny * ny).sqrt().max(1e-12);
                     result = Some(VegetationHit {
                         t: lo,
                         z_rel,
