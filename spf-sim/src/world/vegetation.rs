@@ -158,23 +158,32 @@ impl Vegetation {
         }
     }
 
-    /// The vegetation state at (x, y).
+    /// The four nodes of `fields` around (x, y) (`[i, j]`, `[i+1, j]`, `[i, j+1]`,
+    /// `[i+1, j+1]`) and the local coordinates (u, v) in [0, 1], clamped to the grid.
     #[inline]
-    pub fn sample(&self, x: f64, y: f64) -> VegetationSample {
+    fn cell_nodes(&self, fields: &[[f32; 4]], x: f64, y: f64) -> ([[f32; 4]; 4], f64, f64) {
         let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
         let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
         let i = (gx as usize).min(self.nx - 2);
         let j = (gy as usize).min(self.ny - 2);
-        let (u, v) = (gx - i as f64, gy - j as f64);
-        let n00 = self.nodes[j * self.nx + i];
-        let n10 = self.nodes[j * self.nx + i + 1];
-        let n01 = self.nodes[(j + 1) * self.nx + i];
-        let n11 = self.nodes[(j + 1) * self.nx + i + 1];
-        let f = |k: usize| {
-            let a = f64::from(n00[k]) + u * f64::from(n10[k] - n00[k]);
-            let b = f64::from(n01[k]) + u * f64::from(n11[k] - n01[k]);
-            a + v * (b - a)
-        };
+        let k = j * self.nx + i;
+        (
+            [
+                fields[k],
+                fields[k + 1],
+                fields[k + self.nx],
+                fields[k + self.nx + 1],
+            ],
+            gx - i as f64,
+            gy - j as f64,
+        )
+    }
+
+    /// The vegetation state at (x, y).
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> VegetationSample {
+        let ([n00, n10, n01, n11], u, v) = self.cell_nodes(&self.nodes, x, y);
+        let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
         VegetationSample {
             height_m: f(0),
             density: f(1),
@@ -203,15 +212,7 @@ impl Vegetation {
     /// support and [`Vegetation::sample`].
     #[inline]
     fn step_fields(&self, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
-        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
-        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
-        let i = (gx as usize).min(self.nx - 2);
-        let j = (gy as usize).min(self.ny - 2);
-        let (u, v) = (gx - i as f64, gy - j as f64);
-        let n00 = self.steps[j * self.nx + i];
-        let n10 = self.steps[j * self.nx + i + 1];
-        let n01 = self.steps[(j + 1) * self.nx + i];
-        let n11 = self.steps[(j + 1) * self.nx + i + 1];
+        let ([n00, n10, n01, n11], u, v) = self.cell_nodes(&self.steps, x, y);
         // Support: the height field's coefficient form.
         let h00 = f64::from(n00[0]);
         let (b, c) = (f64::from(n10[0]) - h00, f64::from(n01[0]) - h00);
@@ -219,11 +220,7 @@ impl Vegetation {
         let g = h00 + b * u + c * v + dd * u * v;
         let grad = [(b + dd * v) / self.cell, (c + dd * u) / self.cell];
         // Vegetation: the sample's lerp form.
-        let f = |k: usize| {
-            let a = f64::from(n00[k]) + u * f64::from(n10[k] - n00[k]);
-            let b = f64::from(n01[k]) + u * f64::from(n11[k] - n01[k]);
-            a + v * (b - a)
-        };
+        let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
         (g, grad, f(1), f(2))
     }
 
@@ -522,6 +519,14 @@ impl Vegetation {
             }
         }
     }
+}
+
+/// Bilinear interpolation of corner values (`[00, 10, 01, 11]`) at (u, v), lerp form.
+#[inline]
+fn lerp2(c: [f32; 4], u: f64, v: f64) -> f64 {
+    let a = f64::from(c[0]) + u * f64::from(c[1] - c[0]);
+    let b = f64::from(c[2]) + u * f64::from(c[3] - c[2]);
+    a + v * (b - a)
 }
 
 /// Uniform in (0, 1) from the low 16 bits of `h` (cell centres: never exactly 0 or 1).
