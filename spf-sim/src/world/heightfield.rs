@@ -7,6 +7,8 @@
 
 use nalgebra::Vector3;
 
+use crate::noise::{ffloor, fmax, fmin};
+
 /// Cells per acceleration block along each axis.
 const BLOCK: usize = 8;
 
@@ -157,10 +159,18 @@ impl HeightField {
     /// Cell indices and local coordinates (u, v) in [0, 1] of (x, y), clamped to the grid.
     #[inline]
     fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
-        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
-        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
-        let i = (gx as usize).min(self.nx - 2);
-        let j = (gy as usize).min(self.ny - 2);
+        // Clamped to the grid (a NaN coordinate lands on 0); `as i64` is one conversion
+        // where `as usize` takes a dozen instructions on x86-64.
+        let gx = fmin(
+            fmax((x - self.origin[0]) / self.cell, 0.0),
+            (self.nx - 1) as f64,
+        );
+        let gy = fmin(
+            fmax((y - self.origin[1]) / self.cell, 0.0),
+            (self.ny - 1) as f64,
+        );
+        let i = (gx as i64 as usize).min(self.nx - 2);
+        let j = (gy as i64 as usize).min(self.ny - 2);
         (i, j, gx - i as f64, gy - j as f64)
     }
 
@@ -271,7 +281,7 @@ impl HeightField {
             ta,
             tb,
             |bi, bj, t0, t1| {
-                let zmin = (origin.z + dir.z * t0).min(origin.z + dir.z * t1);
+                let zmin = fmin(origin.z + dir.z * t0, origin.z + dir.z * t1);
                 if zmin > f64::from(self.block_max[bj * self.bnx + bi]) {
                     return false;
                 }
@@ -313,7 +323,7 @@ impl HeightField {
     ) -> Option<f64> {
         let hmax = f64::from(self.cell_max[j * (self.nx - 1) + i]);
         let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
-        if za.min(zb) > hmax {
+        if fmin(za, zb) > hmax {
             return None;
         }
         let [a, b, c, dd] = self.coeffs(i, j);
@@ -384,8 +394,8 @@ pub(crate) fn dda(
     let p = [o.x + d.x * ta, o.y + d.y * ta];
     let gx = (p[0] - origin[0]) / cell;
     let gy = (p[1] - origin[1]) / cell;
-    let mut i = (crate::noise::ffloor(gx).max(0.0) as usize).min(nx - 1) as i64;
-    let mut j = (crate::noise::ffloor(gy).max(0.0) as usize).min(ny - 1) as i64;
+    let mut i = (ffloor(gx) as i64).clamp(0, nx as i64 - 1);
+    let mut j = (ffloor(gy) as i64).clamp(0, ny as i64 - 1);
     let axis = |g: i64, dcomp: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
         if dcomp > 0.0 {
             (
@@ -403,7 +413,7 @@ pub(crate) fn dda(
     let (sy, mut tmy, tdy) = axis(j, d.y, o.y, origin[1]);
     let mut t = ta;
     loop {
-        let t_next = tmx.min(tmy).min(tb).max(t);
+        let t_next = fmax(fmin(fmin(tmx, tmy), tb), t);
         if visit(i as usize, j as usize, t, t_next) {
             return true;
         }

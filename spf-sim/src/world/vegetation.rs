@@ -15,6 +15,7 @@
 use nalgebra::Vector3;
 
 use super::heightfield::{HeightField, dda};
+use crate::noise::{fmax, fmin};
 use crate::rng::{hash2, mix64, unit_f64};
 
 /// Vegetation fields and blade geometry.
@@ -160,12 +161,19 @@ impl Vegetation {
 
     /// The four nodes of `fields` around (x, y) (`[i, j]`, `[i+1, j]`, `[i, j+1]`,
     /// `[i+1, j+1]`) and the local coordinates (u, v) in [0, 1], clamped to the grid.
-    #[inline]
+    #[inline(always)]
     fn cell_nodes(&self, fields: &[[f32; 4]], x: f64, y: f64) -> ([[f32; 4]; 4], f64, f64) {
-        let gx = ((x - self.origin[0]) / self.cell).clamp(0.0, (self.nx - 1) as f64);
-        let gy = ((y - self.origin[1]) / self.cell).clamp(0.0, (self.ny - 1) as f64);
-        let i = (gx as usize).min(self.nx - 2);
-        let j = (gy as usize).min(self.ny - 2);
+        // As `HeightField::locate`: clamped, one conversion each.
+        let gx = fmin(
+            fmax((x - self.origin[0]) / self.cell, 0.0),
+            (self.nx - 1) as f64,
+        );
+        let gy = fmin(
+            fmax((y - self.origin[1]) / self.cell, 0.0),
+            (self.ny - 1) as f64,
+        );
+        let i = (gx as i64 as usize).min(self.nx - 2);
+        let j = (gy as i64 as usize).min(self.ny - 2);
         let k = j * self.nx + i;
         (
             [
@@ -196,8 +204,10 @@ impl Vegetation {
     /// [`Vegetation::sample`], and constant per blade).
     #[inline]
     pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
-        let i = (((x - self.origin[0]) / self.cell + 0.5).max(0.0) as usize).min(self.nx - 1);
-        let j = (((y - self.origin[1]) / self.cell + 0.5).max(0.0) as usize).min(self.ny - 1);
+        let i =
+            (fmax((x - self.origin[0]) / self.cell + 0.5, 0.0) as i64 as usize).min(self.nx - 1);
+        let j =
+            (fmax((y - self.origin[1]) / self.cell + 0.5, 0.0) as i64 as usize).min(self.ny - 1);
         let n = self.nodes[j * self.nx + i];
         VegetationSample {
             height_m: f64::from(n[0]),
@@ -440,7 +450,7 @@ impl Vegetation {
                         g_ray = ga;
                         let sa = self.sample_nearest(pa.x, pa.y);
                         s_ray = sa;
-                        if pa.z.min(o.z + d.z * t1) > ga + sa.height_m + SKIM_M {
+                        if fmin(pa.z, o.z + d.z * t1) > ga + sa.height_m + SKIM_M {
                             // Left the canopy: re-enter through the canopy cast.
                             resume = Some(t1);
                             return true;
@@ -459,7 +469,7 @@ impl Vegetation {
                     let by = corner[1] + (cj as f64 + 0.25 + 0.5 * u(3)) * s;
                     // Cone tracing: widen by half the pixel footprint at this distance.
                     let r = self.blade_radius_m;
-                    let r_eff = r + 0.5 * footprint_per_m * t0.max(0.0);
+                    let r_eff = r + 0.5 * footprint_per_m * fmax(t0, 0.0);
                     let (px, py) = (os.x - bx, os.y - by);
                     let b = px * ds.x + py * ds.y;
                     let c = px * px + py * py - r_eff * r_eff;
@@ -467,7 +477,7 @@ impl Vegetation {
                     // The blade exists, the ray does not pass above its tip (2 cm cover the
                     // ground's change across a cell), and its line meets the blade's circle: all
                     // tested at once, without a branch each (they fail at random).
-                    let z_low = (o.z + d.z * t0).min(o.z + d.z * t1);
+                    let z_low = fmin(o.z + d.z * t0, o.z + d.z * t1);
                     let candidate = (u(0) < vs.density)
                         & (vs.height_m > 1e-3)
                         & (z_low <= g_ray + hb + 0.02)
