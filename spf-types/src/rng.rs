@@ -33,7 +33,9 @@ pub fn fnv1a(name: &str) -> u64 {
 /// Uniform in [0, 1) from the top 53 bits of a hash.
 #[inline]
 pub fn unit_f64(h: u64) -> f64 {
-    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    // Through i64 (exact below 2⁵³): one conversion instruction, where u64 → f64 takes a
+    // dozen on x86-64.
+    (h >> 11) as i64 as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 /// A SplitMix64 random stream: seeded, `Copy`-free, reproducible.
@@ -92,7 +94,7 @@ impl Rng {
         let h = self.next_u64();
         let s: u64 = (h & 0xffff) + ((h >> 16) & 0xffff) + ((h >> 32) & 0xffff) + (h >> 48);
         // Sum of 4 U(0,1): mean 2, variance 4/12.
-        (s as f64 / 65536.0 - 2.0) * 3f64.sqrt()
+        (s as i64 as f64 / 65536.0 - 2.0) * 3f64.sqrt()
     }
 
     /// Standard normal sample (Box–Muller, one of the pair).

@@ -328,8 +328,8 @@ impl HeightField {
         }
         let [a, b, c, dd] = self.coeffs(i, j);
         // Local coordinates at t0, and their rates per unit t.
-        let u0 = (o.x + d.x * t0 - self.origin[0]) / self.cell - i as f64;
-        let v0 = (o.y + d.y * t0 - self.origin[1]) / self.cell - j as f64;
+        let u0 = (o.x + d.x * t0 - self.origin[0]) / self.cell - i as i64 as f64;
+        let v0 = (o.y + d.y * t0 - self.origin[1]) / self.cell - j as i64 as f64;
         let (du, dv) = (d.x / self.cell, d.y / self.cell);
         // f(s) = z(t0 + s) − h(u0 + s du, v0 + s dv) = C + B s + A s².
         let cc = za - (a + b * u0 + c * v0 + dd * u0 * v0);

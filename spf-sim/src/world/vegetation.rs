@@ -166,11 +166,11 @@ impl Vegetation {
         // As `HeightField::locate`: clamped, one conversion each.
         let gx = fmin(
             fmax((x - self.origin[0]) / self.cell, 0.0),
-            (self.nx - 1) as f64,
+            (self.nx - 1) as i64 as f64,
         );
         let gy = fmin(
             fmax((y - self.origin[1]) / self.cell, 0.0),
-            (self.ny - 1) as f64,
+            (self.ny - 1) as i64 as f64,
         );
         let i = (gx as i64 as usize).min(self.nx - 2);
         let j = (gy as i64 as usize).min(self.ny - 2);
@@ -182,8 +182,8 @@ impl Vegetation {
                 fields[k + self.nx],
                 fields[k + self.nx + 1],
             ],
-            gx - i as f64,
-            gy - j as f64,
+            gx - i as i64 as f64,
+            gy - j as i64 as f64,
         )
     }
 
@@ -465,8 +465,8 @@ impl Vegetation {
                     let vs = s_ray;
                     let hb = (0.5 + 0.5 * u(1)) * vs.height_m;
                     // Blade axis in the sheared frame, jittered in the cell's central half.
-                    let bx = corner[0] + (ci as f64 + 0.25 + 0.5 * u(2)) * s;
-                    let by = corner[1] + (cj as f64 + 0.25 + 0.5 * u(3)) * s;
+                    let bx = corner[0] + (ci as i64 as f64 + 0.25 + 0.5 * u(2)) * s;
+                    let by = corner[1] + (cj as i64 as f64 + 0.25 + 0.5 * u(3)) * s;
                     // Cone tracing: widen by half the pixel footprint at this distance.
                     let r = self.blade_radius_m;
                     let r_eff = r + 0.5 * footprint_per_m * fmax(t0, 0.0);
@@ -542,7 +542,7 @@ fn lerp2(c: [f32; 4], u: f64, v: f64) -> f64 {
 /// Uniform in (0, 1) from the low 16 bits of `h` (cell centres: never exactly 0 or 1).
 #[inline]
 fn unit_u16(h: u64) -> f64 {
-    ((h & 0xffff) as f64 + 0.5) * (1.0 / 65_536.0)
+    ((h & 0xffff) as i64 as f64 + 0.5) * (1.0 / 65_536.0)
 }
 
 /// `∫₀^z P(u) du` of the profile [`taller_fraction`] (z clamped to [0, 1]; total 0.75).
