@@ -441,10 +441,11 @@ impl Vegetation {
                 t_max,
                 |ci, cj, t0, t1| {
                     cells += 1;
-                    if cells > 20_000 {
-                        return true;
-                    }
                     if cells % 4 == 1 {
+                        // A guard against endless walks, checked with the refresh.
+                        if cells > 20_000 {
+                            return true;
+                        }
                         let pa = o + d * t0;
                         let ga = ground.height(pa.x, pa.y);
                         g_ray = ga;
