@@ -123,17 +123,7 @@ pub(crate) fn numpy_mean_z(points: &[[f64; 3]]) -> f64 {
     (0.0 + pairwise_sum_z(points)) / points.len() as f64
 }
 
-/// `a.min(b)` for non-NaN inputs, as a single `minsd` (the callers' values are validated finite).
-#[inline(always)]
-pub(crate) fn min(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
-}
-
-/// `a.max(b)` for non-NaN inputs, as a single `maxsd`.
-#[inline(always)]
-pub(crate) fn max(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
-}
+pub(crate) use spf_types::float::{max, min};
 
 /// Running minimum and maximum over a window of consecutive samples `[start, end)` whose ends
 /// only move forward: the two-stack queue (a dynamic van Herk / Gil-Werman). New samples go on a

@@ -3,19 +3,6 @@
 
 use crate::rng::{hash2, hash3, unit_f64};
 
-/// `a.min(b)` as one `minsd`, for values that are never NaN (ray parameters, heights):
-/// `f64::min`'s NaN handling costs three more instructions in the ray-casting loops.
-#[inline(always)]
-pub fn fmin(a: f64, b: f64) -> f64 {
-    if a < b { a } else { b }
-}
-
-/// `a.max(b)` as one `maxsd`, for values that are never NaN (see [`fmin`]).
-#[inline(always)]
-pub fn fmax(a: f64, b: f64) -> f64 {
-    if a > b { a } else { b }
-}
-
 /// `x.floor()` without a libm call (these hot loops run on the baseline x86-64 target, which
 /// has no rounding instruction); exact for |x| < 2⁵².
 #[inline(always)]

@@ -20,6 +20,8 @@
 
 /// Camera intrinsics as ROS `sensor_msgs/CameraInfo` carries them.
 pub mod camera_info;
+/// NaN-free `min` / `max` for hot loops.
+pub mod float;
 /// 2.5-D grid maps with named layers.
 pub mod grid_map;
 /// Row-major images with channels last.

@@ -7,7 +7,8 @@
 
 use nalgebra::Vector3;
 
-use crate::noise::{ffloor, fmax, fmin};
+use crate::noise::ffloor;
+use spf_types::float::{max as fmax, min as fmin};
 
 /// Cells per acceleration block along each axis.
 const BLOCK: usize = 8;

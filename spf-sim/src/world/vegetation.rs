@@ -15,8 +15,8 @@
 use nalgebra::Vector3;
 
 use super::heightfield::{HeightField, dda};
-use crate::noise::{fmax, fmin};
 use crate::rng::{hash2, mix64, unit_f64};
+use spf_types::float::{max as fmax, min as fmin};
 
 /// Vegetation fields and blade geometry.
 #[derive(Debug, Clone)]
