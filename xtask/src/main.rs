@@ -39,8 +39,14 @@ commands:
                   $HOME/.cache/spf/weights); skips a valid existing file
 ";
 
+/// The workspace root: from `CARGO_MANIFEST_DIR` as `cargo run` (the `cargo xtask` alias) sets it
+/// when it starts the binary, else from the path xtask was compiled at. The run-time value comes
+/// first because a build cache shared between checkouts (CI's `CARGO_TARGET_DIR`) may hold an
+/// xtask binary compiled in another clone, whose compile-time path is gone or stale.
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    let manifest_dir =
+        std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into());
+    Path::new(&manifest_dir)
         .parent()
         .expect("xtask lives in the workspace")
         .to_owned()
