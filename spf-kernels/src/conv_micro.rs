@@ -75,21 +75,38 @@ unsafe fn fwd_simd<S: Simd>(t: &FwdTask<f32>) {
                 for b in 0..nb {
                     let w = t.wp.as_ptr().add(b * 4 * kg);
                     let yb = yo.add(b * 4 * t.y_cstride);
-                    match nv {
-                        1 => tile::<S, 4, 1>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        2 => tile::<S, 4, 2>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        3 => tile::<S, 4, 3>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        _ => tile::<S, 4, 4>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                    // Four packed channels, S::MR at a time (weights interleaved by 4).
+                    for h in 0..4 / S::MR {
+                        let (w, yb) = (w.add(h * S::MR), yb.add(h * S::MR * t.y_cstride));
+                        macro_rules! go {
+                            ($mr:literal, $nv:literal) => {
+                                tile::<S, $mr, 4, $nv>(kg, w, s, offs, yb, t.y_cstride, nvalid)
+                            };
+                        }
+                        match (S::MR, nv) {
+                            (4, 1) => go!(4, 1),
+                            (4, 2) => go!(4, 2),
+                            (4, 3) => go!(4, 3),
+                            (4, _) => go!(4, 4),
+                            (_, 1) => go!(2, 1),
+                            (_, 2) => go!(2, 2),
+                            (_, 3) => go!(2, 3),
+                            (_, 4) => go!(2, 4),
+                            (_, 5) => go!(2, 5),
+                            (_, _) => go!(2, 6),
+                        }
                     }
                 }
                 for co in nb * 4..t.cout_g {
                     let w = t.wp.as_ptr().add(nb * 4 * kg + (co - nb * 4) * kg);
                     let yb = yo.add(co * t.y_cstride);
                     match nv {
-                        1 => tile::<S, 1, 1>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        2 => tile::<S, 1, 2>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        3 => tile::<S, 1, 3>(kg, w, s, offs, yb, t.y_cstride, nvalid),
-                        _ => tile::<S, 1, 4>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        1 => tile::<S, 1, 1, 1>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        2 => tile::<S, 1, 1, 2>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        3 => tile::<S, 1, 1, 3>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        4 => tile::<S, 1, 1, 4>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        5 => tile::<S, 1, 1, 5>(kg, w, s, offs, yb, t.y_cstride, nvalid),
+                        _ => tile::<S, 1, 1, 6>(kg, w, s, offs, yb, t.y_cstride, nvalid),
                     }
                 }
                 ox0 += nv * l;
@@ -98,11 +115,17 @@ unsafe fn fwd_simd<S: Simd>(t: &FwdTask<f32>) {
     }
 }
 
-/// `MR` output channels × `NV` vectors of columns: y[m][ox] = Σ_k w[k][m]·src[offs[k] + ox];
-/// stores the first `nvalid` columns.
+/// `MR` output channels × `NV` vectors of columns: y[m][ox] = Σ_k w[k·WS + m]·src[offs[k] + ox]
+/// (`WS`: the packed block width the weights are interleaved by); stores the first `nvalid`
+/// columns.
+///
+/// Register budget: `MR·NV` accumulators, `MR` broadcast weights and one source vector at a
+/// time (each source vector is loaded once per tap and used by all `MR` channels). With AVX2's
+/// 16 registers a 4 × 3 tile needs 17 and LLVM spilled an accumulator to the stack, a
+/// store-to-load round trip in every tap's dependency chain; the 2 × 6 tile needs 15.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn tile<S: Simd, const MR: usize, const NV: usize>(
+unsafe fn tile<S: Simd, const MR: usize, const WS: usize, const NV: usize>(
     kg: usize,
     w: *const f32,
     src: *const f32,
@@ -116,14 +139,14 @@ unsafe fn tile<S: Simd, const MR: usize, const NV: usize>(
         let mut acc = [[S::zero(); NV]; MR];
         for k in 0..kg {
             let p = src.add(*offs.add(k));
-            let mut xv = [S::zero(); NV];
-            for (v, x) in xv.iter_mut().enumerate() {
-                *x = S::load(p.add(v * l));
+            let mut wv = [S::zero(); MR];
+            for (m, wm) in wv.iter_mut().enumerate() {
+                *wm = S::splat(*w.add(k * WS + m));
             }
-            for (m, am) in acc.iter_mut().enumerate() {
-                let wv = S::splat(*w.add(k * MR + m));
-                for v in 0..NV {
-                    am[v] = S::fmadd(wv, xv[v], am[v]);
+            for v in 0..NV {
+                let xv = S::load(p.add(v * l));
+                for m in 0..MR {
+                    acc[m][v] = S::fmadd(wv[m], xv, acc[m][v]);
                 }
             }
         }

@@ -61,8 +61,10 @@ impl Level {
 pub(crate) trait Simd: Copy {
     /// f32 lanes per register.
     const LANES: usize;
-    /// Most registers of output columns one microkernel tile holds (register budget).
+    /// Most registers of output columns one forward microkernel tile holds (register budget).
     const NV_MAX: usize;
+    /// Output channels of one forward microkernel tile (4 or 2: a divisor of the packing's 4).
+    const MR: usize;
     type V: Copy;
     unsafe fn zero() -> Self::V;
     unsafe fn splat(x: f32) -> Self::V;
@@ -88,7 +90,8 @@ mod x86 {
 
     impl Simd for Avx2 {
         const LANES: usize = 8;
-        const NV_MAX: usize = 3;
+        const NV_MAX: usize = 6;
+        const MR: usize = 2;
         type V = __m256;
         #[inline(always)]
         unsafe fn zero() -> __m256 {
@@ -126,6 +129,7 @@ mod x86 {
     impl Simd for Avx512 {
         const LANES: usize = 16;
         const NV_MAX: usize = 4;
+        const MR: usize = 4;
         type V = __m512;
         #[inline(always)]
         unsafe fn zero() -> __m512 {
