@@ -36,6 +36,9 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // Tensor buffers are freed and re-allocated every step: keep them in the process (see
+    // spf_kernels::memory) rather than page-faulting fresh zeroed memory in each time.
+    spf_kernels::memory::keep_freed_memory();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     match Cli::parse().command {
         Command::Inspect(a) => cmd::inspect::run(a),

@@ -200,9 +200,10 @@ impl Probe {
 }
 
 fn main() -> R<()> {
+    let kept = spf_kernels::memory::keep_freed_memory();
     let level = spf_kernels::Level::detected();
     eprintln!(
-        "spf kernels SIMD level: {level:?}, rayon threads: {}",
+        "spf kernels SIMD level: {level:?}, rayon threads: {}, freed memory kept: {kept}",
         rayon::current_num_threads()
     );
     let same = |k: usize, s: usize, n: [usize; 2]| {

@@ -1,6 +1,8 @@
 """PyTorch peer of `cargo bench -p spf-kernels --bench kernels` (called by `cargo xtask bench
 kernels`): the same ops at the same shapes and the same U-Net probe, 2 threads, f32, NCHW.
 Prints one JSON object per line: {"name", "torch_ms"} (median of several runs)."""
+import json
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F

@@ -22,6 +22,8 @@
 
 /// Convolution as candle ops: [`conv2d`], [`conv2d_bias_act`] (dense, grouped, depthwise).
 pub mod conv;
+/// Process-wide allocator settings for tensor workloads ([`memory::keep_freed_memory`]).
+pub mod memory;
 /// Batch normalisation (training) and per-channel affine maps fused with the activation.
 pub mod norm;
 /// Max, average and global-average pooling.

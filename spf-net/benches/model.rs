@@ -71,6 +71,8 @@ fn bench_threads() -> R<usize> {
 }
 
 fn main() -> R<()> {
+    let kept = spf_kernels::memory::keep_freed_memory();
+    eprintln!("spf-net model bench: freed memory kept (spf_kernels::memory): {kept}");
     let threads = bench_threads()?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
