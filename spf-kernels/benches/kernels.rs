@@ -6,7 +6,9 @@
 use std::time::Instant;
 
 use candle_core::{Device, Tensor, Var};
-use spf_kernels::{Activation, Conv2dSpec, conv2d, conv2d_bias_act, max_pool2d, resize_nearest};
+use spf_kernels::{
+    Activation, Conv2dSpec, bias_act, conv2d, conv2d_bias_act, max_pool2d, resize_nearest,
+};
 
 type R<T> = candle_core::Result<T>;
 
@@ -144,10 +146,17 @@ impl Probe {
                 &Conv2dSpec::padded(pad),
             )?);
         }
-        let y = match be {
-            Backend::Candle => x.conv2d(w, pad, 1, 1, 1)?,
-            Backend::Spf => conv2d(x, w, &Conv2dSpec::padded(pad))?,
-        };
+        if be == Backend::Spf {
+            // Training: the convolution, then bias + activation as one differentiable kernel,
+            // as spf-net's layers train.
+            let act = if relu {
+                Activation::Relu
+            } else {
+                Activation::None
+            };
+            return Ok(bias_act(&conv2d(x, w, &Conv2dSpec::padded(pad))?, b, act)?);
+        }
+        let y = x.conv2d(w, pad, 1, 1, 1)?;
         let y = y.broadcast_add(&b.reshape((1, (), 1, 1))?)?;
         if relu { y.relu() } else { Ok(y) }
     }

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use crate::conv_engine::Activation;
 use crate::error::{KernelError, Result};
-use crate::float::{Float, SyncPtr};
+use crate::float::{Float, SyncPtr, assume_init, uninit};
 use crate::resize::dtype_err;
 use crate::util::{IntoStorage, PairKernel, data, dims4, run_pair, same_dtype};
 
@@ -78,6 +78,36 @@ fn channel_stats<T: Float>(x: &[T], [n, c, hw]: [usize; 3]) -> (Vec<f64>, Vec<f6
         .unzip()
 }
 
+/// `$body` with `$a` bound to the activation `$act` as a value whose variant is known where
+/// the body is compiled: one copy of the body per activation, so that `$a.apply` and
+/// `$a.derivative` inline without a match per element and the loops vectorise.
+macro_rules! per_activation {
+    ($act:expr, $a:ident, $body:expr) => {
+        match $act {
+            Activation::None => {
+                let $a = Activation::None;
+                $body
+            }
+            Activation::Relu => {
+                let $a = Activation::Relu;
+                $body
+            }
+            Activation::Relu6 => {
+                let $a = Activation::Relu6;
+                $body
+            }
+            Activation::LeakyRelu(s) => {
+                let $a = Activation::LeakyRelu(s);
+                $body
+            }
+            Activation::Silu => {
+                let $a = Activation::Silu;
+                $body
+            }
+        }
+    };
+}
+
 /// `y = act(a[c]·x + b[c])` into a new buffer.
 fn affine_act<T: Float>(
     x: &[T],
@@ -87,21 +117,27 @@ fn affine_act<T: Float>(
     nchw: [usize; 3],
 ) -> Vec<T> {
     let [n, c, hw] = nchw;
-    let mut y = vec![T::ZERO; x.len()];
+    // Every element is written below.
+    let mut y = uninit::<T>(x.len());
     y.par_chunks_mut(hw).enumerate().for_each(|(p, yp)| {
         let ch = p % c;
         let (ac, bc) = (T::from_f64(a[ch]), T::from_f64(b[ch]));
-        for (o, v) in yp.iter_mut().zip(&x[p * hw..(p + 1) * hw]) {
-            *o = act.apply(ac * *v + bc);
-        }
+        let xp = &x[p * hw..(p + 1) * hw];
+        per_activation!(act, act, {
+            for (o, v) in yp.iter_mut().zip(xp) {
+                o.write(act.apply(ac * *v + bc));
+            }
+        });
     });
     debug_assert_eq!(y.len(), n * c * hw);
-    y
+    // SAFETY: the planes cover the buffer and each element of a plane was written.
+    unsafe { assume_init(y) }
 }
 
 /// Gradient of `y = act(a[c]·x + b[c])`: returns the packed buffer
 /// [dx (N·C·H·W) | Σ g·u (C) | Σ g (C)] where g = dy·act'(a·x + b) and u = `u_of(c, x)`, and
-/// dx = `dx_of(c, g, x, sums)`. Two passes per channel: the sums, then dx.
+/// dx = `dx_of(c, g, x, sums)`. Two passes per channel: g (kept in dx's place) and the sums, then
+/// dx from g. Sums in f64 whatever the element type.
 fn affine_act_grad<T: Float>(
     x: &[T],
     dy: &[T],
@@ -119,25 +155,30 @@ fn affine_act_grad<T: Float>(
         .into_par_iter()
         .map(|ch| {
             let (ac, bc) = (a[ch], b[ch]);
-            let mut s = [0f64; 2];
-            for i in 0..n {
-                let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
-                for (xv, gv) in xp.iter().zip(gp) {
-                    let xv = xv.to_f64();
-                    let g = gv.to_f64() * act.derivative(ac * xv + bc);
-                    s[0] += g * u_of(ch, xv);
-                    s[1] += g;
+            // SAFETY: plane (i, ch) of dx is written by this channel's task only.
+            let dx_plane = |i: usize| unsafe {
+                std::slice::from_raw_parts_mut(ptr.get().add((i * c + ch) * hw), hw)
+            };
+            // Eight independent accumulators per sum (element j goes to lane j mod 8 of its
+            // plane): the adds do not wait on each other, and vectorise.
+            let (mut sgu, mut sg) = ([0f64; 8], [0f64; 8]);
+            per_activation!(act, act, {
+                for i in 0..n {
+                    let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                    let dxp = dx_plane(i);
+                    for (j, ((d, xv), gv)) in dxp.iter_mut().zip(xp).zip(gp).enumerate() {
+                        let xv = xv.to_f64();
+                        let g = gv.to_f64() * act.derivative(ac * xv + bc);
+                        *d = T::from_f64(g);
+                        sgu[j % 8] += g * u_of(ch, xv);
+                        sg[j % 8] += g;
+                    }
                 }
-            }
+            });
+            let s = [sgu.iter().sum::<f64>(), sg.iter().sum::<f64>()];
             for i in 0..n {
-                let o = (i * c + ch) * hw;
-                // SAFETY: plane (i, ch) of dx is written by this channel's task only.
-                let dxp = unsafe { std::slice::from_raw_parts_mut(ptr.get().add(o), hw) };
-                let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
-                for ((d, xv), gv) in dxp.iter_mut().zip(xp).zip(gp) {
-                    let xv = xv.to_f64();
-                    let g = gv.to_f64() * act.derivative(ac * xv + bc);
-                    *d = T::from_f64(dx_of(ch, g, xv, s));
+                for (d, xv) in dx_plane(i).iter_mut().zip(plane(x, i, ch, c, hw)) {
+                    *d = T::from_f64(dx_of(ch, d.to_f64(), xv.to_f64(), s));
                 }
             }
             s
