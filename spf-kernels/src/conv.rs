@@ -462,19 +462,25 @@ mod tests {
     #[test]
     fn weight_gradient_is_bitwise_reproducible_across_thread_counts() -> Result<()> {
         let dev = Device::Cpu;
-        // 40 output rows: several chunks and all 8 partial sums.
+        // A row spans (64·98 source + 8·96 gradient)·4 B = 28 160 B, so chunks of
+        // ⌊192 KiB / 28 160⌋ = 6 rows: 8 chunks of the 48 rows, all 8 partial sums; and the
+        // 576 taps are split into 1 (one thread) to 3 (five threads) blocks.
         let spec = Conv2dSpec {
             padding: [1; 4],
             ..Default::default()
         };
-        let x = Tensor::randn(0f32, 1.0, (2, 16, 40, 24), &dev)?;
-        let w = Tensor::randn(0f32, 1.0, (24, 16, 3, 3), &dev)?;
+        let x = Tensor::randn(0f32, 1.0, (2, 64, 48, 96), &dev)?;
+        let w = Tensor::randn(0f32, 1.0, (8, 64, 3, 3), &dev)?;
         let g = check("test", &x, &w, &spec)?;
         let [oh, ow] = g.out_hw().unwrap();
         let xs = x.flatten_all()?.to_vec1::<f32>()?;
-        let dy: Vec<f32> = (0..2 * 24 * oh * ow)
+        let dy: Vec<f32> = (0..2 * 8 * oh * ow)
             .map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0)
             .collect();
+        // The definition's sums in f64 (the flattened-run path, another summation order).
+        let x64: Vec<f64> = xs.iter().map(|&v| v.into()).collect();
+        let dy64: Vec<f64> = dy.iter().map(|&v| v.into()).collect();
+        let dw64 = conv_engine::weight_grad_flat(Level::Portable, &g, &x64, &dy64);
         for level in Level::available() {
             let run = |threads: usize| {
                 rayon::ThreadPoolBuilder::new()
@@ -484,6 +490,13 @@ mod tests {
                     .install(|| conv_engine::weight_grad_rows(level, &g, &xs, &dy))
             };
             let first = run(1);
+            let scale = dw64.iter().fold(1f64, |m, v| m.max(v.abs()));
+            let err = first
+                .iter()
+                .zip(&dw64)
+                .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+            // f32 rounding of sums of 2·48·96 products of size ~1: 1e-5 of the largest value.
+            assert!(err <= 1e-5 * scale, "{level:?}: {err} against f64");
             for threads in [2, 3, 5, 2] {
                 let dw = run(threads);
                 assert!(

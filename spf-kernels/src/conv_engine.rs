@@ -375,7 +375,6 @@ pub(crate) struct FwdTask<'a, T> {
 #[derive(Debug)]
 pub(crate) struct WgradTask<'a, T> {
     pub groups: usize,
-    pub kg: usize,
     pub cout_g: usize,
     pub src: *const T,
     /// Source elements between groups.
@@ -390,6 +389,9 @@ pub(crate) struct WgradTask<'a, T> {
     pub ow: usize,
     pub oy0: usize,
     pub oy1: usize,
+    /// The taps this task sums (`k0..k1` of `kg`); its output is [cout][k1 − k0].
+    pub k0: usize,
+    pub k1: usize,
 }
 
 /// Slack (elements) after the source so that 4×16-lane loads past a row end stay in bounds.
@@ -614,21 +616,37 @@ pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T
 /// A copy of one image's output gradient `dy` [c][oh][ow] with rows `pitch` apart and channels
 /// `cstride` apart, zeros elsewhere (`pitch ≥ ow`, `cstride ≥ oh·pitch`).
 fn pitched<T: Float>(dy: &[T], [c, oh, ow]: [usize; 3], pitch: usize, cstride: usize) -> Vec<T> {
-    let mut out = vec![T::ZERO; c * cstride];
+    // Every slot is written: each row's values then its zeros, then the channel's tail.
+    let mut out = uninit::<T>(c * cstride);
+    let zero = |d: &mut [MaybeUninit<T>]| {
+        d.iter_mut().for_each(|d| {
+            d.write(T::ZERO);
+        })
+    };
     out.par_chunks_mut(cstride)
         .zip(dy.par_chunks(oh * ow))
         .for_each(|(d, s)| {
-            for (drow, srow) in d.chunks_mut(pitch).zip(s.chunks(ow)) {
-                drow[..ow].copy_from_slice(srow);
+            let (rows, tail) = d.split_at_mut(oh * pitch);
+            for (drow, srow) in rows.chunks_mut(pitch).zip(s.chunks(ow)) {
+                for (d, &v) in drow[..ow].iter_mut().zip(srow) {
+                    d.write(v);
+                }
+                zero(&mut drow[ow..]);
             }
+            zero(tail);
         });
-    out
+    // SAFETY: see above; `cstride ≥ oh·pitch`.
+    unsafe { assume_init(out) }
 }
 
-/// Weight gradient row by row: tasks are chunks of output rows, summed into one of a fixed
-/// number of partial sums in chunk order, the partials then added in order. Neither the chunks
-/// nor the partials depend on the thread count or on which thread runs what, so the gradient
-/// is the same bits on every run (training runs repeat exactly).
+/// Weight gradient row by row. The output rows are cut into chunks that fit [`WGRAD_ROW_BYTES`]
+/// (source and output-gradient rows together, so that a chunk's rows stay in cache while every
+/// tap and channel block walks them), and the chunks into at most [`WGRAD_PARTIALS`] runs, each
+/// summed in chunk order into its own partial sum; the partials are then added in order. The
+/// chunks and runs depend only on the shapes, so the gradient is the same bits whatever the
+/// thread count and whichever thread runs what (training runs repeat exactly). The parallel
+/// tasks are (run, block of taps): each run's taps are split until there are a few tasks per
+/// thread, which changes no sum.
 pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T]) -> Vec<T> {
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     let s = g.src();
@@ -636,10 +654,17 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
     let (kg, cout_g) = (g.kg(), g.cout_g());
     let owr = ow.next_multiple_of(16);
     let mut total = vec![T::ZERO; g.cout * kg];
-    // At most 8 rows, and at least WGRAD_PARTIALS chunks where the rows allow.
-    let rows = rows_per_task(g.cout * kg * ow, oh, 1, WGRAD_PARTIALS).min(8);
+    let row_bytes = (g.cin * s.rowlen() * g.stride[0] + g.cout * owr) * std::mem::size_of::<T>();
+    let rows = (WGRAD_ROW_BYTES / row_bytes.max(1)).clamp(1, oh.max(1));
     let chunks = oh.div_ceil(rows);
     let partials = chunks.min(WGRAD_PARTIALS);
+    // Blocks of taps: multiples of 4 (the microkernels' tap blocks) but the last.
+    let kchunks = tasks_for_threads()
+        .div_ceil(partials)
+        .min(kg.div_ceil(4))
+        .max(1);
+    let klen = kg.div_ceil(kchunks).next_multiple_of(4).min(kg);
+    let kchunks = kg.div_ceil(klen);
     for n in 0..g.n {
         let src = s.build(
             &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
@@ -649,14 +674,16 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
         let dyp = pitched(dy_img, [g.cout, oh, ow], owr, oh * owr);
         let srcp = SyncPtr(src.as_ptr() as *mut T);
         let dyp_p = SyncPtr(dyp.as_ptr() as *mut T);
-        let parts: Vec<Vec<T>> = (0..partials)
+        // Task (p, kc): run p's sums over taps k0..k1, as [cout][k1 − k0].
+        let parts: Vec<Vec<T>> = (0..partials * kchunks)
             .into_par_iter()
-            .map(|p| {
-                let mut acc = vec![T::ZERO; g.cout * kg];
+            .map(|t| {
+                let (p, kc) = (t / kchunks, t % kchunks);
+                let (k0, k1) = (kc * klen, ((kc + 1) * klen).min(kg));
+                let mut acc = vec![T::ZERO; g.cout * (k1 - k0)];
                 for c in p * chunks / partials..(p + 1) * chunks / partials {
                     let task = WgradTask {
                         groups: g.groups,
-                        kg,
                         cout_g,
                         src: srcp.get(),
                         src_gstride: g.cin_g() * s.plane(),
@@ -668,24 +695,38 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
                         ow,
                         oy0: c * rows,
                         oy1: ((c + 1) * rows).min(oh),
+                        k0,
+                        k1,
                     };
                     T::wgrad_task(level, &task, &mut acc);
                 }
                 acc
             })
             .collect();
-        for part in parts {
-            for (t, p) in total.iter_mut().zip(part) {
-                *t += p;
+        for p in 0..partials {
+            // Run p's partial, assembled from its tap blocks, added to the total in run order.
+            for kc in 0..kchunks {
+                let (k0, k1) = (kc * klen, ((kc + 1) * klen).min(kg));
+                let part = &parts[p * kchunks + kc];
+                for co in 0..g.cout {
+                    let dst = &mut total[co * kg + k0..co * kg + k1];
+                    for (t, &v) in dst.iter_mut().zip(&part[co * (k1 - k0)..]) {
+                        *t += v;
+                    }
+                }
             }
         }
     }
     total
 }
 
-/// Partial sums of [`weight_grad_rows`] (its parallelism; a constant, so that the summation
-/// order is the same on every machine).
+/// Runs of [`weight_grad_rows`], each with its own partial sum (a constant, so that the
+/// summation order is the same on every machine).
 const WGRAD_PARTIALS: usize = 8;
+
+/// Bytes of source and output-gradient rows that one chunk of [`weight_grad_rows`] spans (about
+/// half of a 512 KiB L2 cache).
+const WGRAD_ROW_BYTES: usize = 192 << 10;
 
 /// Weight gradient over each image as one flattened run (see [`flat_rows`]): the output
 /// gradient is laid out with the source's row pitch (zeros in the dropped columns, so they add
@@ -719,7 +760,6 @@ pub(crate) fn weight_grad_flat<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
             let co = gi * cout_g + c0;
             let task = WgradTask {
                 groups: 1,
-                kg,
                 cout_g: c1 - c0,
                 // SAFETY: group and channel offsets stay inside the buffers.
                 src: unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) },
@@ -732,6 +772,8 @@ pub(crate) fn weight_grad_flat<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
                 ow: run,
                 oy0: 0,
                 oy1: 1,
+                k0: 0,
+                k1: kg,
             };
             // SAFETY: channels c0..c1 of group gi are this task's rows of the result alone.
             let out = unsafe {
@@ -812,8 +854,9 @@ pub(crate) fn fwd_task_portable<T: Float>(t: &FwdTask<T>) {
     }
 }
 
-/// Portable weight-gradient partial sums; `out` is [cout][kg].
+/// Portable weight-gradient partial sums; `out` is [cout][k1 − k0].
 pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
+    let nk = t.k1 - t.k0;
     for gi in 0..t.groups {
         for oy in t.oy0..t.oy1 {
             for co in 0..t.cout_g {
@@ -822,7 +865,8 @@ pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
                 let drow = unsafe {
                     std::slice::from_raw_parts(t.dy.add(c * t.dy_cstride + oy * t.owr), t.ow)
                 };
-                for (k, &off) in t.offs.iter().enumerate().take(t.kg) {
+                for k in t.k0..t.k1 {
+                    let off = t.offs[k];
                     let srow = unsafe {
                         std::slice::from_raw_parts(
                             t.src.add(gi * t.src_gstride + oy * t.row_step + off),
@@ -833,7 +877,7 @@ pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
                     for (&d, &x) in drow.iter().zip(srow) {
                         s += d * x;
                     }
-                    out[c * t.kg + k] += s;
+                    out[c * nk + k - t.k0] += s;
                 }
             }
         }

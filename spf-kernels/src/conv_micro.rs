@@ -169,31 +169,33 @@ unsafe fn tile<S: Simd, const MR: usize, const WS: usize, const NV: usize>(
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 unsafe fn wgrad_simd<S: Simd>(t: &WgradTask<f32>, out: &mut [f32], nk_max: usize) {
-    let (kg, cout_g) = (t.kg, t.cout_g);
+    let cout_g = t.cout_g;
     let nb = cout_g / 4;
     let co_blocks = (0..nb)
         .map(|b| (b * 4, 4))
         .chain((nb * 4..cout_g).map(|c| (c, 1)));
     let co_blocks: Vec<(usize, usize)> = co_blocks.collect();
-    let nkb = kg / nk_max;
+    // The task's taps k0..k1, in blocks of nk_max; its output is [cout][k1 − k0].
+    let nk_out = t.k1 - t.k0;
+    let nkb = nk_out / nk_max;
     let k_blocks: Vec<(usize, usize)> = (0..nkb)
-        .map(|b| (b * nk_max, nk_max))
-        .chain((nkb * nk_max..kg).map(|k| (k, 1)))
+        .map(|b| (t.k0 + b * nk_max, nk_max))
+        .chain((t.k0 + nkb * nk_max..t.k1).map(|k| (k, 1)))
         .collect();
     for gi in 0..t.groups {
         // SAFETY: pointers stay inside dy (cout·dy_cstride) and the source (+ slack).
         unsafe {
             let src = t.src.add(gi * t.src_gstride);
             let dy = t.dy.add(gi * cout_g * t.dy_cstride);
-            let og = out.as_mut_ptr().add(gi * cout_g * kg);
+            let og = out.as_mut_ptr().add(gi * cout_g * nk_out);
             for &(co, mr) in &co_blocks {
                 for &(k0, nk) in &k_blocks {
                     let d = dy.add(co * t.dy_cstride);
                     let o = t.offs.as_ptr().add(k0);
-                    let dst = og.add(co * kg + k0);
+                    let dst = og.add(co * nk_out + (k0 - t.k0));
                     macro_rules! go {
                         ($mr:literal, $nk:literal) => {
-                            wtile::<S, $mr, $nk>(d, t.dy_cstride, src, o, t, dst, kg)
+                            wtile::<S, $mr, $nk>(d, t.dy_cstride, src, o, t, dst, nk_out)
                         };
                     }
                     match (mr, nk) {
@@ -210,7 +212,8 @@ unsafe fn wgrad_simd<S: Simd>(t: &WgradTask<f32>, out: &mut [f32], nk_max: usize
     }
 }
 
-/// dW[m][j] += Σ_{oy, ox} dy[m][oy][ox] · src[offs[j] + oy·row_step + ox].
+/// dW[m][j] += Σ_{oy, ox} dy[m][oy][ox] · src[offs[j] + oy·row_step + ox]; `out` rows are
+/// `out_stride` apart.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 unsafe fn wtile<S: Simd, const MR: usize, const NK: usize>(
@@ -220,7 +223,7 @@ unsafe fn wtile<S: Simd, const MR: usize, const NK: usize>(
     offs: *const usize,
     t: &WgradTask<f32>,
     out: *mut f32,
-    kg: usize,
+    out_stride: usize,
 ) {
     let l = S::LANES;
     unsafe {
@@ -249,7 +252,7 @@ unsafe fn wtile<S: Simd, const MR: usize, const NK: usize>(
         }
         for m in 0..MR {
             for j in 0..NK {
-                *out.add(m * kg + j) += S::hsum(acc[m][j]);
+                *out.add(m * out_stride + j) += S::hsum(acc[m][j]);
             }
         }
     }

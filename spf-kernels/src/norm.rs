@@ -10,6 +10,7 @@
 //!
 //! The statistics are accumulated in f64 whatever the element type. Parallel over channels.
 
+use std::mem::MaybeUninit;
 use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor};
@@ -149,27 +150,32 @@ fn affine_act_grad<T: Float>(
     dx_of: impl Fn(usize, f64, f64, [f64; 2]) -> f64 + Sync,
 ) -> Vec<T> {
     let total = n * c * hw;
-    let mut out = vec![T::ZERO; total + 2 * c];
-    let ptr = SyncPtr(out.as_mut_ptr());
+    // dx is written plane by plane below, the sums after it.
+    let mut out = uninit::<T>(total + 2 * c);
+    let ptr = SyncPtr(out.as_mut_ptr().cast::<T>());
     let sums: Vec<[f64; 2]> = (0..c)
         .into_par_iter()
         .map(|ch| {
             let (ac, bc) = (a[ch], b[ch]);
-            // SAFETY: plane (i, ch) of dx is written by this channel's task only.
-            let dx_plane = |i: usize| unsafe {
-                std::slice::from_raw_parts_mut(ptr.get().add((i * c + ch) * hw), hw)
+            let o = |i: usize| (i * c + ch) * hw;
+            // SAFETY (both): plane (i, ch) of dx is this channel's task's alone; the first
+            // pass writes it, the second reads and rewrites it.
+            let dx_plane_uninit = |i: usize| unsafe {
+                std::slice::from_raw_parts_mut(ptr.get().add(o(i)).cast::<MaybeUninit<T>>(), hw)
             };
+            let dx_plane =
+                |i: usize| unsafe { std::slice::from_raw_parts_mut(ptr.get().add(o(i)), hw) };
             // Eight independent accumulators per sum (element j goes to lane j mod 8 of its
             // plane): the adds do not wait on each other, and vectorise.
             let (mut sgu, mut sg) = ([0f64; 8], [0f64; 8]);
             per_activation!(act, act, {
                 for i in 0..n {
                     let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
-                    let dxp = dx_plane(i);
+                    let dxp = dx_plane_uninit(i);
                     for (j, ((d, xv), gv)) in dxp.iter_mut().zip(xp).zip(gp).enumerate() {
                         let xv = xv.to_f64();
                         let g = gv.to_f64() * act.derivative(ac * xv + bc);
-                        *d = T::from_f64(g);
+                        d.write(T::from_f64(g));
                         sgu[j % 8] += g * u_of(ch, xv);
                         sg[j % 8] += g;
                     }
@@ -185,10 +191,11 @@ fn affine_act_grad<T: Float>(
         })
         .collect();
     for (ch, s) in sums.iter().enumerate() {
-        out[total + ch] = T::from_f64(s[0]);
-        out[total + c + ch] = T::from_f64(s[1]);
+        out[total + ch].write(T::from_f64(s[0]));
+        out[total + c + ch].write(T::from_f64(s[1]));
     }
-    out
+    // SAFETY: every plane of dx and both sums of every channel were written.
+    unsafe { assume_init(out) }
 }
 
 fn check_channel_vec(op: &'static str, what: &'static str, t: &Tensor, c: usize) -> Result<()> {

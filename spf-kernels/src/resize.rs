@@ -130,10 +130,24 @@ fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2
     let ty = taps::<T>(mode, h, oh);
     let tx = taps::<T>(mode, w, ow);
     let planes = dy.len() / (oh * ow);
+    if mode == Mode::Nearest && [oh, ow] == [2 * h, 2 * w] {
+        return nearest_x2_backward(dy, [h, w]);
+    }
     let mut dx = vec![T::ZERO; planes * h * w];
     dx.par_chunks_mut(h * w)
         .zip(dy.par_chunks(oh * ow))
         .for_each(|(dp, gp)| {
+            if mode == Mode::Nearest {
+                // One source pixel per output pixel, weight 1.
+                for (oy, &(y0, ..)) in ty.iter().enumerate() {
+                    let gr = &gp[oy * ow..(oy + 1) * ow];
+                    let dr = &mut dp[y0 * w..(y0 + 1) * w];
+                    for (&g, &(x0, ..)) in gr.iter().zip(&tx) {
+                        dr[x0] += g;
+                    }
+                }
+                return;
+            }
             for (oy, &(y0, y1, a0, a1)) in ty.iter().enumerate() {
                 let gr = &gp[oy * ow..(oy + 1) * ow];
                 for (&g, &(x0, x1, b0, b1)) in gr.iter().zip(&tx) {
@@ -144,6 +158,23 @@ fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2
                 }
             }
         });
+    dx
+}
+
+/// Backward of the exact ×2 nearest upsampling: each source pixel gathers its 2×2 block,
+/// summed in the order of the general scatter (row by row, left to right), so the same bits.
+fn nearest_x2_backward<T: Float>(dy: &[T], [h, w]: [usize; 2]) -> Vec<T> {
+    let ow = 2 * w;
+    let mut dx = vec![T::ZERO; dy.len() / 4];
+    dx.par_chunks_mut(w)
+        .zip(dy.par_chunks(2 * ow))
+        .for_each(|(dr, g)| {
+            let (g0, g1) = g.split_at(ow);
+            for (ix, d) in dr.iter_mut().enumerate() {
+                *d = g0[2 * ix] + g0[2 * ix + 1] + g1[2 * ix] + g1[2 * ix + 1];
+            }
+        });
+    debug_assert_eq!(dx.len() % (h * w), 0);
     dx
 }
 

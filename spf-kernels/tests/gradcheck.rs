@@ -121,6 +121,10 @@ fn resize_nearest_and_bilinear() {
     check("nearest up", std::slice::from_ref(&x), |t| {
         resize_nearest(&t[0], 7, 11).unwrap()
     });
+    // Exactly ×2: the gather path of the backward.
+    check("nearest x2", std::slice::from_ref(&x), |t| {
+        resize_nearest(&t[0], 8, 10).unwrap()
+    });
     check("nearest down", std::slice::from_ref(&x), |t| {
         resize_nearest(&t[0], 3, 2).unwrap()
     });
