@@ -457,6 +457,72 @@ mod tests {
         Ok(())
     }
 
+    /// 1×1 convolutions read the input in place (`forward_pointwise`): against the f64
+    /// definition, with several column blocks, a tail after the last whole vector (h·w = 207),
+    /// groups, channel counts that are not multiples of 4, bias and activation; and their input
+    /// gradient (a pointwise forward too).
+    #[test]
+    fn pointwise_convolution_matches_the_definition() -> Result<()> {
+        let dev = Device::Cpu;
+        // 400 taps: blocks of ⌈65536 / 400⌉ → 192 columns, so two blocks of the 207.
+        for (cin, cout, groups) in [(400, 6, 1), (40, 13, 1), (12, 10, 2)] {
+            let spec = Conv2dSpec {
+                groups,
+                ..Default::default()
+            };
+            let x = Tensor::randn(0f32, 1.0, (2, cin, 9, 23), &dev)?;
+            let w = Tensor::randn(0f32, 1.0, (cout, cin / groups, 1, 1), &dev)?;
+            let g = check("test", &x, &w, &spec)?;
+            assert!(g.is_pointwise());
+            let xs = x.flatten_all()?.to_vec1::<f32>()?;
+            let ws = w.flatten_all()?.to_vec1::<f32>()?;
+            let bias: Vec<f32> = (0..cout).map(|i| i as f32 * 0.25 - 1.0).collect();
+            let x64: Vec<f64> = xs.iter().map(|&v| v.into()).collect();
+            let w64: Vec<f64> = ws.iter().map(|&v| v.into()).collect();
+            let yd: Vec<f64> = direct(&g, &x64, &w64)
+                .iter()
+                .enumerate()
+                .map(|(i, v)| Activation::Relu.apply(v + f64::from(bias[i / 207 % cout])))
+                .collect();
+            let scale = yd.iter().fold(1f64, |m, v| m.max(v.abs()));
+            for level in Level::available() {
+                let y = conv_engine::forward(level, &g, &xs, &ws, Some(&bias), Activation::Relu);
+                let err = y
+                    .iter()
+                    .zip(&yd)
+                    .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                // f32 sums of ≤ 400 products of size ~1: 1e-5 of the largest value.
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{level:?} y {cin}->{cout}/{groups}: {err}"
+                );
+                // The input gradient (a pointwise forward of dy = y with transposed weights)
+                // against its definition dx[n][ci][p] = Σ_co w[co][ci]·dy[n][co][p], co in
+                // the group of ci.
+                let dx = conv_engine::input_grad(level, &g, &y, &ws);
+                let (cin_g, cout_g, hw) = (cin / groups, cout / groups, 207);
+                let mut dx0 = vec![0f64; 2 * cin * hw];
+                for (i, d) in dx0.iter_mut().enumerate() {
+                    let (n, ci, p) = (i / (cin * hw), i / hw % cin, i % hw);
+                    let gi = ci / cin_g;
+                    for co in gi * cout_g..(gi + 1) * cout_g {
+                        *d += w64[co * cin_g + ci % cin_g] * f64::from(y[(n * cout + co) * hw + p]);
+                    }
+                }
+                let s = dx0.iter().fold(1f64, |m, v| m.max(v.abs()));
+                let err = dx
+                    .iter()
+                    .zip(&dx0)
+                    .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                assert!(
+                    err <= 1e-5 * s,
+                    "{level:?} dx {cin}->{cout}/{groups}: {err}"
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// The weight gradient is the same bits whatever the thread count (1, 2, 3, 5 threads) and
     /// on repeated runs: its summation order depends on the shapes only.
     #[test]

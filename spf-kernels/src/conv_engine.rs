@@ -169,6 +169,19 @@ impl ConvGeom {
     pub fn kg(&self) -> usize {
         self.cin_g() * self.kh * self.kw
     }
+    /// A 1×1 convolution with stride 1 and no padding or zero insertion: a matrix product of
+    /// the weights with the input's planes, which need no padded copy.
+    pub(crate) fn is_pointwise(&self) -> bool {
+        [
+            self.kh,
+            self.kw,
+            self.stride[0],
+            self.stride[1],
+            self.up[0],
+            self.up[1],
+        ] == [1; 6]
+            && self.pad == [0; 4]
+    }
     fn eff_k(&self) -> [usize; 2] {
         [
             (self.kh - 1) * self.dilation[0] + 1,
@@ -467,6 +480,9 @@ pub(crate) fn forward<T: Float>(
     bias: Option<&[T]>,
     act: Activation,
 ) -> Vec<T> {
+    if g.is_pointwise() {
+        return forward_pointwise(level, g, x, w, bias, act);
+    }
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     // Flattened runs of whole rows, up to ~2048 source elements each.
     let run = (2048 / g.src().rowlen().max(1)).clamp(1, oh);
@@ -476,6 +492,112 @@ pub(crate) fn forward<T: Float>(
         RowLayout::Rows
     };
     forward_with(level, g, x, w, bias, act, layout)
+}
+
+/// Columns of one [`forward_pointwise`] task: a multiple of every SIMD level's widest tile
+/// (AVX2 6 × 8, AVX-512 4 × 16 lanes), about 2¹⁶ source elements per task.
+fn pointwise_cols(kg: usize, hw: usize) -> usize {
+    (65536 / kg.max(1))
+        .next_multiple_of(192)
+        .min(hw.next_multiple_of(192))
+}
+
+/// A 1×1, stride-1, unpadded convolution ([`ConvGeom::is_pointwise`]) straight from the input:
+/// each image's planes are one row of h·w columns and tap k is channel k's plane, so the
+/// microkernels read the input where it lies (no padded source copy) and write the output in
+/// place (no scratch). Tasks are (image, group, block of columns, block of output channels).
+/// The vector loads of a block's last partial vector would run past the end of the last
+/// channel's plane, so the columns after the last whole vector of the plane are copied, every
+/// channel's, into a small zero-padded buffer that the microkernels read instead.
+fn forward_pointwise<T: Float>(
+    level: Level,
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let hw = g.h * g.w;
+    let (kg, cout_g) = (g.kg(), g.cout_g());
+    let wp = pack_weights(w, g.groups, cout_g, kg);
+    let offs: Vec<usize> = (0..kg).map(|k| k * hw).collect();
+    let cols = pointwise_cols(kg, hw);
+    let col_blocks = hw.div_ceil(cols);
+    let cchunk = channel_chunk(cout_g, kg * cols.min(hw), g.n * g.groups * col_blocks);
+    let cchunks = cout_g.div_ceil(cchunk);
+    // The last whole vector of a plane, at the widest level's lanes.
+    let hw_vec = hw - hw % LANES;
+    // Every output value is written once, by a microkernel.
+    let mut y = uninit::<T>(g.n * g.cout * hw);
+    let yp = SyncPtr(y.as_mut_ptr().cast::<T>());
+    let xp = SyncPtr(x.as_ptr() as *mut T);
+    let tasks = g.n * g.groups * col_blocks * cchunks;
+    (0..tasks).into_par_iter().for_each(|t| {
+        let (ni, rest) = (
+            t / (g.groups * col_blocks * cchunks),
+            t % (g.groups * col_blocks * cchunks),
+        );
+        let (gi, rest) = (rest / (col_blocks * cchunks), rest % (col_blocks * cchunks));
+        let (cb, cc) = (rest / cchunks, rest % cchunks);
+        let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(cout_g));
+        let (p0, p1) = (cb * cols, ((cb + 1) * cols).min(hw));
+        let wp = &wp[(gi * cout_g + c0) * kg..(gi * cout_g + c1) * kg];
+        // SAFETY: the group's planes are inside x; columns p0..p1 of channels c0..c1 of image
+        // ni, group gi belong to this task alone.
+        let (src, out) = unsafe {
+            (
+                xp.get().add((ni * g.cin + gi * g.cin_g()) * hw),
+                yp.get().add((ni * g.cout + gi * cout_g + c0) * hw),
+            )
+        };
+        let task = |src: *const T, offs: &[usize], p0: usize, p1: usize| {
+            T::fwd_task(
+                level,
+                &FwdTask {
+                    kg,
+                    cout_g: c1 - c0,
+                    wp,
+                    src,
+                    offs,
+                    row_step: 0,
+                    ow: p1 - p0,
+                    // SAFETY: column p0 of the task's first output plane.
+                    y: unsafe { out.add(p0) },
+                    y_cstride: hw,
+                    oy0: 0,
+                    oy1: 1,
+                },
+            )
+        };
+        let split = p1.min(hw_vec).max(p0);
+        if split > p0 {
+            // SAFETY: column p0 of the group's first plane.
+            task(unsafe { src.add(p0) }, &offs, p0, split);
+        }
+        if p1 > split {
+            // The tail columns of every plane, each padded with zeros to whole vectors.
+            let (tn, tl) = (p1 - split, (p1 - split).next_multiple_of(LANES));
+            let mut tail = vec![T::ZERO; kg * tl];
+            for (k, t) in tail.chunks_mut(tl).enumerate() {
+                // SAFETY: columns split..p1 of plane k of the group.
+                let col = unsafe { std::slice::from_raw_parts(src.add(k * hw + split), tn) };
+                t[..tn].copy_from_slice(col);
+            }
+            let tail_offs: Vec<usize> = (0..kg).map(|k| k * tl).collect();
+            task(tail.as_ptr(), &tail_offs, split, p1);
+        }
+        if bias.is_some() || act != Activation::None {
+            for co in c0..c1 {
+                // SAFETY: as above; the columns were written by the kernels.
+                let row = unsafe {
+                    std::slice::from_raw_parts_mut(out.add((co - c0) * hw + p0), p1 - p0)
+                };
+                act.bias_act(row, bias.map_or(T::ZERO, |b| b[gi * cout_g + co]));
+            }
+        }
+    });
+    // SAFETY: the tasks cover every (image, channel, column).
+    unsafe { assume_init(y) }
 }
 
 /// [`forward`] with the row layout chosen by the caller.
