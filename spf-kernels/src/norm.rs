@@ -136,9 +136,11 @@ fn affine_act<T: Float>(
 }
 
 /// Gradient of `y = act(a[c]·x + b[c])`: returns the packed buffer
-/// [dx (N·C·H·W) | Σ g·u (C) | Σ g (C)] where g = dy·act'(a·x + b) and u = `u_of(c, x)`, and
-/// dx = `dx_of(c, g, x, sums)`. Two passes per channel: g (kept in dx's place) and the sums, then
-/// dx from g. Sums in f64 whatever the element type.
+/// [dx (N·C·H·W) | Σ g·u (C) | Σ g (C)] where g = dy·act'(a·x + b), u = (x − μ_c)·r_c with
+/// `(μ_c, r_c) = u_of(c)`, and dx = A·g + B·(x − μ_c) + C with `[A, B, C] = dx_of(c, sums)`.
+/// Two passes per channel: g (kept in dx's place) and the sums, then dx from g. Arithmetic and
+/// sums in f64 whatever the element type; eight lanes of independent sums, so that the loops
+/// vectorise.
 fn affine_act_grad<T: Float>(
     x: &[T],
     dy: &[T],
@@ -146,9 +148,10 @@ fn affine_act_grad<T: Float>(
     b: &[f64],
     act: Activation,
     [n, c, hw]: [usize; 3],
-    u_of: impl Fn(usize, f64) -> f64 + Sync,
-    dx_of: impl Fn(usize, f64, f64, [f64; 2]) -> f64 + Sync,
+    u_of: impl Fn(usize) -> (f64, f64) + Sync,
+    dx_of: impl Fn(usize, [f64; 2]) -> [f64; 3] + Sync,
 ) -> Vec<T> {
+    const L: usize = 8;
     let total = n * c * hw;
     // dx is written plane by plane below, the sums after it.
     let mut out = uninit::<T>(total + 2 * c);
@@ -157,6 +160,7 @@ fn affine_act_grad<T: Float>(
         .into_par_iter()
         .map(|ch| {
             let (ac, bc) = (a[ch], b[ch]);
+            let (mu, r) = u_of(ch);
             let o = |i: usize| (i * c + ch) * hw;
             // SAFETY (both): plane (i, ch) of dx is this channel's task's alone; the first
             // pass writes it, the second reads and rewrites it.
@@ -165,26 +169,33 @@ fn affine_act_grad<T: Float>(
             };
             let dx_plane =
                 |i: usize| unsafe { std::slice::from_raw_parts_mut(ptr.get().add(o(i)), hw) };
-            // Eight independent accumulators per sum (element j goes to lane j mod 8 of its
-            // plane): the adds do not wait on each other, and vectorise.
-            let (mut sgu, mut sg) = ([0f64; 8], [0f64; 8]);
+            // Lane l of a plane's sums takes its elements l, l + 8, …
+            let (mut sgu, mut sg) = ([0f64; L], [0f64; L]);
             per_activation!(act, act, {
-                for i in 0..n {
-                    let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
-                    let dxp = dx_plane_uninit(i);
-                    for (j, ((d, xv), gv)) in dxp.iter_mut().zip(xp).zip(gp).enumerate() {
+                let mut lanes = |d: &mut [MaybeUninit<T>], xs: &[T], gs: &[T]| {
+                    for (l, ((d, xv), gv)) in d.iter_mut().zip(xs).zip(gs).enumerate() {
                         let xv = xv.to_f64();
                         let g = gv.to_f64() * act.derivative(ac * xv + bc);
                         d.write(T::from_f64(g));
-                        sgu[j % 8] += g * u_of(ch, xv);
-                        sg[j % 8] += g;
+                        sgu[l] += g * ((xv - mu) * r);
+                        sg[l] += g;
                     }
+                };
+                for i in 0..n {
+                    let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                    let mut d = dx_plane_uninit(i).chunks_exact_mut(L);
+                    let (mut xc, mut gc) = (xp.chunks_exact(L), gp.chunks_exact(L));
+                    for ((d, xs), gs) in (&mut d).zip(&mut xc).zip(&mut gc) {
+                        lanes(d, xs, gs);
+                    }
+                    lanes(d.into_remainder(), xc.remainder(), gc.remainder());
                 }
             });
             let s = [sgu.iter().sum::<f64>(), sg.iter().sum::<f64>()];
+            let [ka, kb, kc] = dx_of(ch, s);
             for i in 0..n {
                 for (d, xv) in dx_plane(i).iter_mut().zip(plane(x, i, ch, c, hw)) {
-                    *d = T::from_f64(dx_of(ch, d.to_f64(), xv.to_f64(), s));
+                    *d = T::from_f64(ka * d.to_f64() + kb * (xv.to_f64() - mu) + kc);
                 }
             }
             s
@@ -525,8 +536,9 @@ impl AffineGrad {
                 &self.b,
                 self.act,
                 dims,
-                |_, xv| xv,
-                |ch, g, _, _| g * self.a[ch],
+                // u = x, dx = a·g
+                |_| (0.0, 1.0),
+                |ch, _| [self.a[ch], 0.0, 0.0],
             ),
             GradKind::BatchNorm { mean, rstd, gamma } => affine_act_grad(
                 x,
@@ -535,11 +547,13 @@ impl AffineGrad {
                 &self.b,
                 self.act,
                 dims,
-                |ch, xv| (xv - mean[ch]) * rstd[ch],
+                // u = x̂ = (x − μ)·rstd
+                |ch| (mean[ch], rstd[ch]),
                 // dx = γ·rstd·(g − Σg/m − x̂·Σg·x̂/m)
-                |ch, g, xv, [sgx, sg]| {
-                    let xh = (xv - mean[ch]) * rstd[ch];
-                    gamma[ch] * rstd[ch] * (g - sg / m - xh * sgx / m)
+                //    = γ·rstd·g − γ·rstd²·(Σg·x̂/m)·(x − μ) − γ·rstd·Σg/m
+                |ch, [sgx, sg]| {
+                    let k = gamma[ch] * rstd[ch];
+                    [k, -k * rstd[ch] * sgx / m, -k * sg / m]
                 },
             ),
         }
