@@ -339,18 +339,29 @@ impl SrcGeom {
 
 /// Pack `cout_g`×`kg` weights of every group: blocks of 4 output channels interleaved
 /// (`[k][4]`), then the remaining channels one by one (`[k]`).
-fn pack_weights<T: Float>(w: &[T], groups: usize, cout_g: usize, kg: usize) -> Vec<T> {
+fn pack_weights<T: Float>(w: &[T], cout_g: usize, kg: usize) -> Vec<T> {
     let mut out = vec![T::ZERO; w.len()];
     let nb = cout_g / 4;
-    for g in 0..groups {
-        let wg = &w[g * cout_g * kg..(g + 1) * cout_g * kg];
-        let og = &mut out[g * cout_g * kg..(g + 1) * cout_g * kg];
-        for co in 0..cout_g {
-            for k in 0..kg {
-                og[packed_index(co, k, kg, nb)] = wg[co * kg + k];
-            }
-        }
-    }
+    // One task per group and block of 4 channels (or single channel after the blocks), each
+    // writing its packed block in order; the same layout as `packed_index`.
+    out.par_chunks_mut(cout_g * kg)
+        .zip(w.par_chunks(cout_g * kg))
+        .for_each(|(og, wg)| {
+            let (blocks, singles) = og.split_at_mut(nb * 4 * kg);
+            blocks
+                .par_chunks_mut(4 * kg)
+                .enumerate()
+                .for_each(|(b, ob)| {
+                    let rows: [&[T]; 4] =
+                        std::array::from_fn(|m| &wg[(b * 4 + m) * kg..(b * 4 + m + 1) * kg]);
+                    for (k, o4) in ob.chunks_exact_mut(4).enumerate() {
+                        for (o, row) in o4.iter_mut().zip(rows) {
+                            *o = row[k];
+                        }
+                    }
+                });
+            singles.copy_from_slice(&wg[nb * 4 * kg..]);
+        });
     out
 }
 
@@ -519,7 +530,7 @@ fn forward_pointwise<T: Float>(
 ) -> Vec<T> {
     let hw = g.h * g.w;
     let (kg, cout_g) = (g.kg(), g.cout_g());
-    let wp = pack_weights(w, g.groups, cout_g, kg);
+    let wp = pack_weights(w, cout_g, kg);
     let offs: Vec<usize> = (0..kg).map(|k| k * hw).collect();
     let cols = pointwise_cols(kg, hw);
     let col_blocks = hw.div_ceil(cols);
@@ -615,7 +626,7 @@ pub(crate) fn forward_with<T: Float>(
     let pitch = s.rowlen();
     let offs = g.offsets(&s);
     let (kg, cout_g) = (g.kg(), g.cout_g());
-    let wp = pack_weights(w, g.groups, cout_g, kg);
+    let wp = pack_weights(w, cout_g, kg);
     // Every output value is written once, by a microkernel or by the epilogue.
     let mut y = uninit::<T>(g.n * g.cout * oh * ow);
     let (rows, cchunk) = match layout {
@@ -913,22 +924,22 @@ pub(crate) fn input_grad<T: Float>(level: Level, g: &ConvGeom, dy: &[T], w: &[T]
     let [oh, ow] = g.out_hw().expect("validated by the caller");
     let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
     let (kh, kw) = (g.kh, g.kw);
-    // w_t[g·cin_g + ci][co][ky][kx] = w[g·cout_g + co][ci][kh-1-ky][kw-1-kx]
+    // w_t[g·cin_g + ci][co][ky][kx] = w[g·cout_g + co][ci][kh-1-ky][kw-1-kx], written in order,
+    // one task per transposed filter (g, ci).
+    let taps = kh * kw;
     let mut wt = vec![T::ZERO; w.len()];
-    for gi in 0..g.groups {
-        for co in 0..cout_g {
-            for ci in 0..cin_g {
-                for ky in 0..kh {
-                    for kx in 0..kw {
-                        let src = (((gi * cout_g + co) * cin_g + ci) * kh + (kh - 1 - ky)) * kw
-                            + (kw - 1 - kx);
-                        let dst = (((gi * cin_g + ci) * cout_g + co) * kh + ky) * kw + kx;
-                        wt[dst] = w[src];
-                    }
+    wt.par_chunks_mut(cout_g * taps)
+        .enumerate()
+        .for_each(|(f, dst)| {
+            let (gi, ci) = (f / cin_g, f % cin_g);
+            for (co, d) in dst.chunks_exact_mut(taps).enumerate() {
+                let s0 = ((gi * cout_g + co) * cin_g + ci) * taps;
+                // Flipping both axes reverses the filter's taps.
+                for (d, &v) in d.iter_mut().zip(w[s0..s0 + taps].iter().rev()) {
+                    *d = v;
                 }
             }
-        }
-    }
+        });
     let [ekh, ekw] = g.eff_k();
     let pt = ekh as isize - 1 - g.pad[0];
     let pl = ekw as isize - 1 - g.pad[2];
