@@ -427,10 +427,10 @@ fn slack(ow: usize) -> usize {
 /// tasks in all (times `other_tasks` per row chunk) when the problem allows.
 fn rows_per_task(work_per_row: usize, rows: usize, other_tasks: usize, want_tasks: usize) -> usize {
     let by_work = (1usize << 18).div_ceil(work_per_row.max(1));
-    let by_count = (rows * other_tasks)
-        .div_ceil(want_tasks.max(1))
-        .div_ceil(other_tasks)
-        .max(1);
+    // Row chunks needed for `want_tasks` in all: none beyond one when the other tasks (groups:
+    // 1152 of them in a deep depthwise layer) already make enough.
+    let runs_wanted = want_tasks.div_ceil(other_tasks.max(1)).max(1);
+    let by_count = rows.div_ceil(runs_wanted).max(1);
     by_work.min(by_count).clamp(1, rows.max(1))
 }
 
