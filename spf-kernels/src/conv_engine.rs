@@ -296,8 +296,15 @@ impl SrcGeom {
                 }
             })
             .collect();
+        // The input row of every padded row, once (not a division per row and plane).
+        let row_of: Vec<Option<usize>> = (0..self.hp)
+            .map(|r| SrcGeom::map(r, self.pt, self.up[0], self.hin))
+            .collect();
         // Runs of consecutive input columns (the common case: stride 1, no zero insertion).
         let contiguous = self.sw == 1 && self.up[1] == 1;
+        let d0 = (self.pl.max(0) as usize).min(rowlen);
+        let s0 = ((-self.pl).max(0) as usize).min(self.win);
+        let len = (self.win - s0).min(rowlen - d0);
         let zero = |d: &mut [MaybeUninit<T>]| {
             d.iter_mut().for_each(|d| {
                 d.write(T::ZERO);
@@ -309,21 +316,18 @@ impl SrcGeom {
             .par_chunks_mut(plane)
             .zip(data.par_chunks(self.hin * self.win))
             .for_each(|(dst, src)| {
-                for r in 0..self.hp {
-                    let drow = &mut dst[r * rowlen..(r + 1) * rowlen];
-                    let Some(iy) = SrcGeom::map(r, self.pt, self.up[0], self.hin) else {
+                for (drow, iy) in dst.chunks_exact_mut(rowlen).zip(&row_of) {
+                    let Some(iy) = *iy else {
                         zero(drow);
                         continue;
                     };
                     let srow = &src[iy * self.win..(iy + 1) * self.win];
                     if contiguous {
-                        let d0 = (self.pl.max(0) as usize).min(rowlen);
-                        let s0 = (-self.pl).max(0) as usize;
-                        let len = (self.win - s0.min(self.win)).min(rowlen - d0);
                         zero(&mut drow[..d0]);
-                        for (d, &v) in drow[d0..d0 + len].iter_mut().zip(&srow[s0..s0 + len]) {
-                            d.write(v);
-                        }
+                        let run = &srow[s0..s0 + len];
+                        // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
+                        let run = unsafe { &*(run as *const [T] as *const [MaybeUninit<T>]) };
+                        drow[d0..d0 + len].copy_from_slice(run);
                         zero(&mut drow[d0 + len..]);
                     } else {
                         for (d, c) in drow.iter_mut().zip(&cols) {
