@@ -219,23 +219,35 @@ impl CustomOp2 for Conv2dOp {
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
         let (x, w) = (x.contiguous()?, w.contiguous()?);
-        let dx = grad.apply_op2_no_bwd(
-            &w,
-            &ConvInputGrad {
-                spec: self.spec,
-                x_dims: x.dims4()?.into(),
-                level: self.level,
-            },
-        )?;
-        let dw = x.apply_op2_no_bwd(
-            &grad,
-            &ConvWeightGrad {
-                spec: self.spec,
-                w_dims: w.dims4()?.into(),
-                level: self.level,
-            },
-        )?;
-        Ok((Some(dx), Some(dw)))
+        // Only the gradients the graph uses: none for an input that is neither a variable nor
+        // computed from one (the network's input image), or for frozen weights.
+        let dx = x
+            .track_op()
+            .then(|| {
+                grad.apply_op2_no_bwd(
+                    &w,
+                    &ConvInputGrad {
+                        spec: self.spec,
+                        x_dims: x.dims4()?.into(),
+                        level: self.level,
+                    },
+                )
+            })
+            .transpose()?;
+        let dw = w
+            .track_op()
+            .then(|| {
+                x.apply_op2_no_bwd(
+                    &grad,
+                    &ConvWeightGrad {
+                        spec: self.spec,
+                        w_dims: w.dims4()?.into(),
+                        level: self.level,
+                    },
+                )
+            })
+            .transpose()?;
+        Ok((dx, dw))
     }
 }
 
@@ -454,6 +466,27 @@ mod tests {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// The backward computes only the gradients the graph tracks: none for a plain input
+    /// tensor, and the weight gradient is the same whether or not the input is a variable.
+    #[test]
+    fn backward_skips_untracked_operands() -> Result<()> {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (1, 3, 6, 7), &dev)?;
+        let w = candle_core::Var::randn(0f32, 1.0, (4, 3, 3, 3), &dev)?;
+        let spec = Conv2dSpec::padded(1);
+        let g_plain = conv2d(&x, &w, &spec)?.sqr()?.sum_all()?.backward()?;
+        assert!(g_plain.get(&x).is_none());
+        let xv = candle_core::Var::from_tensor(&x)?;
+        let g_var = conv2d(&xv, &w, &spec)?.sqr()?.sum_all()?.backward()?;
+        assert!(g_var.get(&xv).is_some());
+        let (a, b) = (g_plain.get(&w).unwrap(), g_var.get(&w).unwrap());
+        assert_eq!(
+            a.flatten_all()?.to_vec1::<f32>()?,
+            b.flatten_all()?.to_vec1::<f32>()?
+        );
         Ok(())
     }
 

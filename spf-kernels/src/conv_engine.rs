@@ -840,19 +840,19 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
                 acc
             })
             .collect();
-        for p in 0..partials {
-            // Run p's partial, assembled from its tap blocks, added to the total in run order.
-            for kc in 0..kchunks {
-                let (k0, k1) = (kc * klen, ((kc + 1) * klen).min(kg));
-                let part = &parts[p * kchunks + kc];
-                for co in 0..g.cout {
-                    let dst = &mut total[co * kg + k0..co * kg + k1];
-                    for (t, &v) in dst.iter_mut().zip(&part[co * (k1 - k0)..]) {
+        // The partials added to the total in run order (per element, so the same bits), one
+        // task per output channel's row of the result.
+        total.par_chunks_mut(kg).enumerate().for_each(|(co, row)| {
+            for p in 0..partials {
+                for kc in 0..kchunks {
+                    let (k0, k1) = (kc * klen, ((kc + 1) * klen).min(kg));
+                    let part = &parts[p * kchunks + kc][co * (k1 - k0)..(co + 1) * (k1 - k0)];
+                    for (t, &v) in row[k0..k1].iter_mut().zip(part) {
                         *t += v;
                     }
                 }
             }
-        }
+        });
     }
     total
 }
