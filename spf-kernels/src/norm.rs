@@ -172,23 +172,30 @@ fn affine_act_grad<T: Float>(
             // Lane l of a plane's sums takes its elements l, l + 8, …
             let (mut sgu, mut sg) = ([0f64; L], [0f64; L]);
             per_activation!(act, act, {
-                let mut lanes = |d: &mut [MaybeUninit<T>], xs: &[T], gs: &[T]| {
-                    for (l, ((d, xv), gv)) in d.iter_mut().zip(xs).zip(gs).enumerate() {
+                for i in 0..n {
+                    let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                    let dxp = dx_plane_uninit(i);
+                    let mut d = dxp.chunks_exact_mut(L);
+                    let (mut xc, mut gc) = (xp.chunks_exact(L), gp.chunks_exact(L));
+                    // Whole chunks: the lane sums are locals of this loop (kept in registers,
+                    // not stored and reloaded per element as through a closure's captures).
+                    for ((d8, x8), g8) in (&mut d).zip(&mut xc).zip(&mut gc) {
+                        for l in 0..L {
+                            let xv = x8[l].to_f64();
+                            let g = g8[l].to_f64() * act.derivative(ac * xv + bc);
+                            d8[l].write(T::from_f64(g));
+                            sgu[l] += g * ((xv - mu) * r);
+                            sg[l] += g;
+                        }
+                    }
+                    let rest = d.into_remainder().iter_mut().zip(xc.remainder());
+                    for (l, ((d, xv), gv)) in rest.zip(gc.remainder()).enumerate() {
                         let xv = xv.to_f64();
                         let g = gv.to_f64() * act.derivative(ac * xv + bc);
                         d.write(T::from_f64(g));
                         sgu[l] += g * ((xv - mu) * r);
                         sg[l] += g;
                     }
-                };
-                for i in 0..n {
-                    let (xp, gp) = (plane(x, i, ch, c, hw), plane(dy, i, ch, c, hw));
-                    let mut d = dx_plane_uninit(i).chunks_exact_mut(L);
-                    let (mut xc, mut gc) = (xp.chunks_exact(L), gp.chunks_exact(L));
-                    for ((d, xs), gs) in (&mut d).zip(&mut xc).zip(&mut gc) {
-                        lanes(d, xs, gs);
-                    }
-                    lanes(d.into_remainder(), xc.remainder(), gc.remainder());
                 }
             });
             let s = [sgu.iter().sum::<f64>(), sg.iter().sum::<f64>()];
