@@ -469,6 +469,13 @@ mod tests {
         Ok(())
     }
 
+    /// Largest |a − b| of f32 results against f64 references.
+    fn f32_err(a: &[f32], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()))
+    }
+
     /// The backward computes only the gradients the graph tracks: none for a plain input
     /// tensor, and the weight gradient is the same whether or not the input is a variable.
     #[test]
@@ -520,10 +527,7 @@ mod tests {
             let scale = yd.iter().fold(1f64, |m, v| m.max(v.abs()));
             for level in Level::available() {
                 let y = conv_engine::forward(level, &g, &xs, &ws, Some(&bias), Activation::Relu);
-                let err = y
-                    .iter()
-                    .zip(&yd)
-                    .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                let err = f32_err(&y, &yd);
                 // f32 sums of ≤ 400 products of size ~1: 1e-5 of the largest value.
                 assert!(
                     err <= 1e-5 * scale,
@@ -543,10 +547,7 @@ mod tests {
                     }
                 }
                 let s = dx0.iter().fold(1f64, |m, v| m.max(v.abs()));
-                let err = dx
-                    .iter()
-                    .zip(&dx0)
-                    .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                let err = f32_err(&dx, &dx0);
                 assert!(
                     err <= 1e-5 * s,
                     "{level:?} dx {cin}->{cout}/{groups}: {err}"
@@ -590,10 +591,7 @@ mod tests {
             };
             let first = run(1);
             let scale = dw64.iter().fold(1f64, |m, v| m.max(v.abs()));
-            let err = first
-                .iter()
-                .zip(&dw64)
-                .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+            let err = f32_err(&first, &dw64);
             // f32 rounding of sums of 2·48·96 products of size ~1: 1e-5 of the largest value.
             assert!(err <= 1e-5 * scale, "{level:?}: {err} against f64");
             for threads in [2, 3, 5, 2] {
@@ -722,10 +720,7 @@ mod tests {
                 let dx0 = conv_engine::input_grad(Level::Portable, &g, &dy, &ws);
                 for (name, a, b) in [("y", &y, &yd), ("dw", &dw, &dwr), ("dx", &dx, &dx0)] {
                     let scale = b.iter().fold(1f64, |m, v| m.max(v.abs()));
-                    let err = a
-                        .iter()
-                        .zip(b)
-                        .fold(0f64, |m, (p, q)| m.max((f64::from(*p) - q).abs()));
+                    let err = f32_err(a, b);
                     // f32 rounding of sums of ≤ 2·17·8·150 products: 1e-5 of the largest value.
                     assert!(err <= 1e-5 * scale, "{level:?} {name} k{k} w{w}: {err}");
                 }
