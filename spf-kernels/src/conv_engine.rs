@@ -14,37 +14,46 @@ use rayon::prelude::*;
 use crate::float::{Float, SyncPtr, assume_init, uninit};
 use crate::simd::Level;
 
-/// `$body` with `$f` bound to `v ↦ act(v + b)`, one copy of the body per activation (so that
-/// each loop is compiled, and vectorised, with its activation inlined).
-macro_rules! with_act {
-    ($act:expr, $b:expr, $f:ident, $body:expr) => {{
-        let b = $b;
+/// `$body` with `$a` bound to the activation `$act` as a value whose variant is known where
+/// the body is compiled: one copy of the body per activation, so that `$a.apply` and
+/// `$a.derivative` inline without a match per element and the loops vectorise.
+macro_rules! per_activation {
+    ($act:expr, $a:ident, $body:expr) => {
         match $act {
             Activation::None => {
-                let $f = |v| v + b;
+                let $a = Activation::None;
                 $body
             }
             Activation::Relu => {
-                let $f = |v| Activation::Relu.apply(v + b);
+                let $a = Activation::Relu;
                 $body
             }
             Activation::Relu6 => {
-                let $f = |v| Activation::Relu6.apply(v + b);
+                let $a = Activation::Relu6;
                 $body
             }
-            Activation::LeakyRelu(slope) => {
-                let slope = T::from_f64(slope as f64);
-                let $f = |v| {
-                    let v = v + b;
-                    if v >= T::ZERO { v } else { slope * v }
-                };
+            Activation::LeakyRelu(s) => {
+                let $a = Activation::LeakyRelu(s);
                 $body
             }
             Activation::Silu => {
-                let $f = |v| Activation::Silu.apply(v + b);
+                let $a = Activation::Silu;
                 $body
             }
         }
+    };
+}
+pub(crate) use per_activation;
+
+/// `$body` with `$f` bound to `v ↦ act(v + b)`, one copy of the body per activation
+/// ([`per_activation`]).
+macro_rules! with_act {
+    ($act:expr, $b:expr, $f:ident, $body:expr) => {{
+        let b = $b;
+        per_activation!($act, a, {
+            let $f = |v| a.apply(v + b);
+            $body
+        })
     }};
 }
 

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
-use crate::conv_engine::Activation;
+use crate::conv_engine::{Activation, per_activation};
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
 use crate::resize::dtype_err;
@@ -77,36 +77,6 @@ fn channel_stats<T: Float>(x: &[T], [n, c, hw]: [usize; 3]) -> (Vec<f64>, Vec<f6
             (mean, var)
         })
         .unzip()
-}
-
-/// `$body` with `$a` bound to the activation `$act` as a value whose variant is known where
-/// the body is compiled: one copy of the body per activation, so that `$a.apply` and
-/// `$a.derivative` inline without a match per element and the loops vectorise.
-macro_rules! per_activation {
-    ($act:expr, $a:ident, $body:expr) => {
-        match $act {
-            Activation::None => {
-                let $a = Activation::None;
-                $body
-            }
-            Activation::Relu => {
-                let $a = Activation::Relu;
-                $body
-            }
-            Activation::Relu6 => {
-                let $a = Activation::Relu6;
-                $body
-            }
-            Activation::LeakyRelu(s) => {
-                let $a = Activation::LeakyRelu(s);
-                $body
-            }
-            Activation::Silu => {
-                let $a = Activation::Silu;
-                $body
-            }
-        }
-    };
 }
 
 /// `y = act(a[c]·x + b[c])` into a new buffer.
