@@ -481,11 +481,15 @@ mod tests {
             let p_back = m.foot_in_base(leg, q_ik);
             prop_assert!(dist(p, p_back) < 1e-6, "p {:?} back {:?}", p, p_back);
             // The angles themselves come back only on the documented HAA branch (foot below
-            // the HAA axis in the hip frame); above it the other HAA solution is returned.
+            // the HAA axis in the hip frame); above it the other HAA solution is returned. The
+            // other cases are checked above (FK) but not here: a `prop_assume!` rejected about
+            // a third of them, and 2000 cases then hit proptest's 1024 global rejects now and
+            // then (a flaky CI failure).
             let foot_z_in_hip = m.foot_in_base(leg, [0.0, q2, q3])[2] - m.hip_in_base(leg)[2];
-            prop_assume!(foot_z_in_hip < -1e-3);
-            for j in 0..3 {
-                prop_assert!(angle_diff(q_ik[j], q[j]) < 1e-6, "{:?} vs {:?}", q_ik, q);
+            if foot_z_in_hip < -1e-3 {
+                for j in 0..3 {
+                    prop_assert!(angle_diff(q_ik[j], q[j]) < 1e-6, "{:?} vs {:?}", q_ik, q);
+                }
             }
         }
 
