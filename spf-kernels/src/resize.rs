@@ -127,12 +127,12 @@ fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2])
 
 fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
     let ([h, w], [oh, ow]) = (in_hw, out_hw);
-    let ty = taps::<T>(mode, h, oh);
-    let tx = taps::<T>(mode, w, ow);
-    let planes = dy.len() / (oh * ow);
     if mode == Mode::Nearest && [oh, ow] == [2 * h, 2 * w] {
         return nearest_x2_backward(dy, [h, w]);
     }
+    let ty = taps::<T>(mode, h, oh);
+    let tx = taps::<T>(mode, w, ow);
+    let planes = dy.len() / (oh * ow);
     let mut dx = vec![T::ZERO; planes * h * w];
     dx.par_chunks_mut(h * w)
         .zip(dy.par_chunks(oh * ow))
