@@ -7,13 +7,20 @@ use std::time::Instant;
 
 use candle_core::{Device, Tensor, Var};
 use spf_kernels::{
-    Activation, Conv2dSpec, bias_act, conv2d, conv2d_bias_act, max_pool2d, resize_nearest,
+    Activation, Conv2dSpec, bias_act, cat_channels, conv2d, conv2d_bias_act, max_pool2d,
+    resize_nearest,
 };
 
 type R<T> = candle_core::Result<T>;
 
 fn median_ms(runs: usize, mut f: impl FnMut() -> R<()>) -> R<f64> {
-    f()?; // warm-up
+    // Warm-up: at least one run and 0.3 s (a fresh process's first runs also fault in its
+    // buffers and start the thread pool), as the PyTorch peers' bench_common.median_ms.
+    let start = Instant::now();
+    f()?;
+    while start.elapsed().as_secs_f64() < 0.3 {
+        f()?;
+    }
     let mut t: Vec<f64> = (0..runs)
         .map(|_| {
             let s = Instant::now();
@@ -183,7 +190,10 @@ impl Probe {
                 Backend::Candle => h.upsample_nearest2d(sh, sw)?,
                 Backend::Spf => resize_nearest(&h, sh, sw)?,
             };
-            h = Tensor::cat(&[&up, &skips[l]], 1)?;
+            h = match be {
+                Backend::Candle => Tensor::cat(&[&up, &skips[l]], 1)?,
+                Backend::Spf => cat_channels(&up, &skips[l])?,
+            };
             h = self.conv(be, train, i, &h, true)?;
             h = self.conv(be, train, i + 1, &h, true)?;
             i += 2;
@@ -300,9 +310,9 @@ fn main() -> R<()> {
     let name = "cat 32+16 @352x704";
     if wanted(name) {
         let (a, b) = (randn(&[1, 32, 352, 704])?, randn(&[1, 16, 352, 704])?);
-        let t = median_ms(7, || Tensor::cat(&[&a, &b], 1).map(|_| ()))?;
-        // spf uses candle's cat (no kernel of its own): one measurement for both columns.
-        report(name, Some(t), Some(t));
+        let candle = candle_ms(7, &mut || Tensor::cat(&[&a, &b], 1).map(|_| ()))?;
+        let spf = median_ms(7, || Ok(cat_channels(&a, &b).map(|_| ())?))?;
+        report(name, candle, Some(spf));
     }
 
     let probe = Probe::new(4)?;

@@ -1,7 +1,9 @@
 """PyTorch peer of `cargo bench -p spf-kernels --bench kernels` (called by `cargo xtask bench
 kernels`): the same ops at the same shapes and the same U-Net probe, 2 threads, f32, NCHW.
-Prints one JSON object per line: {"name", "torch_ms"} (median of several runs)."""
+Prints one JSON object per line: {"name", "torch_ms"} (median of several runs).
+`bench_torch.py [FILTER]`: only the timings whose name contains FILTER (as the Rust bench)."""
 import json
+import sys
 
 import torch
 import torch.nn as nn
@@ -19,7 +21,16 @@ def same(k, s, n):
     return total // 2, total - total // 2
 
 
+FILTER = next((a for a in sys.argv[1:] if not a.startswith("--")), None)
+
+
+def wanted(name):
+    return FILTER is None or FILTER in name
+
+
 def conv(name, x, w, stride=1, pad=(0, 0, 0, 0), groups=1, runs=5):
+    if not wanted(name):
+        return
     x, w = torch.randn(*x), torch.randn(*w)
     t, b, l, r = pad
     with torch.inference_mode():
@@ -70,26 +81,35 @@ def main():
          pad=same(5, 2, 88) + same(5, 2, 176), groups=144, runs=7)
     conv("depthwise5x5 C=1152 @11x22", (1, 1152, 11, 22), (1152, 1, 5, 5), pad=(2, 2, 2, 2), groups=1152, runs=11)
     with torch.inference_mode():
-        x = torch.randn(1, 32, 176, 352)
-        report("nearest x2 C=32 176x352->352x704",
-               median_ms(7, lambda: F.interpolate(x, size=(352, 704), mode="nearest")))
-        x = torch.randn(1, 16, 352, 704)
-        report("max_pool2x2 C=16 @352x704", median_ms(7, lambda: F.max_pool2d(x, 2)))
-        a, b = torch.randn(1, 32, 352, 704), torch.randn(1, 16, 352, 704)
-        report("cat 32+16 @352x704", median_ms(7, lambda: torch.cat([a, b], 1)))
+        name = "nearest x2 C=32 176x352->352x704"
+        if wanted(name):
+            x = torch.randn(1, 32, 176, 352)
+            report(name, median_ms(7, lambda: F.interpolate(x, size=(352, 704), mode="nearest")))
+        name = "max_pool2x2 C=16 @352x704"
+        if wanted(name):
+            x = torch.randn(1, 16, 352, 704)
+            report(name, median_ms(7, lambda: F.max_pool2d(x, 2)))
+        name = "cat 32+16 @352x704"
+        if wanted(name):
+            a, b = torch.randn(1, 32, 352, 704), torch.randn(1, 16, 352, 704)
+            report(name, median_ms(7, lambda: torch.cat([a, b], 1)))
     net = Probe()
-    x = torch.randn(1, 4, 352, 704)
-    with torch.inference_mode():
-        report("U-Net probe forward 1x4x352x704", median_ms(5, lambda: net(x)))
-    x, target = torch.randn(2, 4, 176, 352), torch.randn(2, 1, 176, 352)
-    opt = torch.optim.SGD(net.parameters(), lr=1e-3)
+    name = "U-Net probe forward 1x4x352x704"
+    if wanted(name):
+        x = torch.randn(1, 4, 352, 704)
+        with torch.inference_mode():
+            report(name, median_ms(5, lambda: net(x)))
+    name = "U-Net probe train step 2x4x176x352"
+    if wanted(name):
+        x, target = torch.randn(2, 4, 176, 352), torch.randn(2, 1, 176, 352)
+        opt = torch.optim.SGD(net.parameters(), lr=1e-3)
 
-    def step():
-        opt.zero_grad()
-        F.mse_loss(net(x), target).backward()
-        opt.step()
+        def step():
+            opt.zero_grad()
+            F.mse_loss(net(x), target).backward()
+            opt.step()
 
-    report("U-Net probe train step 2x4x176x352", median_ms(5, step))
+        report(name, median_ms(5, step))
     print(json.dumps({"name": "probe parameters", "count": sum(p.numel() for p in net.parameters())}))
 
 

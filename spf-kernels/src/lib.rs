@@ -20,6 +20,8 @@
 //! # Ok::<(), spf_kernels::KernelError>(())
 //! ```
 
+/// Channel concatenation ([`cat_channels`]).
+pub mod cat;
 /// Convolution as candle ops: [`conv2d`], [`conv2d_bias_act`] (dense, grouped, depthwise).
 pub mod conv;
 /// Process-wide allocator settings for tensor workloads ([`memory::keep_freed_memory`]).
@@ -39,6 +41,7 @@ mod error;
 mod float;
 mod util;
 
+pub use cat::cat_channels;
 pub use conv::{Conv2dSpec, conv2d, conv2d_bias_act};
 pub use conv_engine::Activation;
 pub use error::{KernelError, Result};

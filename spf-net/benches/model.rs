@@ -32,7 +32,13 @@ use spf_net::params::ParamStore;
 type R<T> = Result<T, Box<dyn std::error::Error>>;
 
 fn median_ms(runs: usize, mut f: impl FnMut() -> R<()>) -> R<f64> {
-    f()?; // warm-up
+    // Warm-up: at least one run and 0.3 s (a fresh process's first runs also fault in its
+    // buffers and start the thread pool), as the PyTorch peers' bench_common.median_ms.
+    let start = Instant::now();
+    f()?;
+    while start.elapsed().as_secs_f64() < 0.3 {
+        f()?;
+    }
     let mut t = Vec::with_capacity(runs);
     for _ in 0..runs {
         let s = Instant::now();

@@ -87,7 +87,7 @@ impl Decoder {
             let skip = &taps[3 - i];
             let (_, _, h, w) = skip.dims4().ctx("decoder skip")?;
             let up = ops::resize_nearest(&x, h, w)?;
-            let cat = Tensor::cat(&[&up, skip], 1).ctx("decoder concat")?;
+            let cat = ops::cat_channels(&up, skip)?;
             x = st.conv_a.forward_act(&cat, self.act, train)?;
             x = st.conv_b.forward_act(&x, self.act, train)?;
         }

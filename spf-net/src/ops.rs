@@ -116,6 +116,12 @@ pub fn conv2d_bias_act(
     act.apply(&conv2d(x, weight, bias, spec)?)
 }
 
+/// `cat([a, b], 1)`, differentiable: one parallel copy each way on the CPU (candle's cat copies
+/// on one thread), candle's cat elsewhere.
+pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    kernel_ctx(spf_kernels::cat_channels(a, b), "cat_channels")
+}
+
 /// `act(x + bias[c])`, differentiable (one kernel each way on the CPU).
 pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
     if on_kernels(x) {

@@ -1,16 +1,20 @@
 //! `cargo xtask bench kernels [--python PY] [--model FILTER] [--rounds N]`: spf-kernels against candle's
-//! built-ins and PyTorch in one run. Runs `cargo bench -p spf-kernels --bench kernels` (per op
-//! and the U-Net probe: candle and spf times, JSON lines) and `cargo bench -p spf-net --bench
-//! model` (the `cpu` and `paper` SPF models: inference forward and training step; the paper
-//! ones take minutes on 2 cores), then their PyTorch peers `spf-kernels/scripts/bench_torch.py`
-//! (2 threads) and `spf-net/scripts/bench_model_torch.py` (`$SPF_BENCH_THREADS` threads,
-//! default 2, as the model bench; needs `spf-net/scripts/requirements-bench.txt`) with
-//! `--python`, `$SPF_PYTHON` or `python3`, and prints one table with the ratios spf/torch and
-//! candle/spf. `--model FILTER` runs only the model timings whose name contains FILTER, on both
-//! sides (`--model cpu` skips the paper model). `--rounds N` (default 3) repeats the four benches
-//! N times, back to back: this machine's speed drifts by tens of percent between minutes, so
-//! each round's spf/torch ratio is taken within the round and the table shows their median and
-//! range (candle's built-ins are timed in the first round only).
+//! built-ins and PyTorch in one run. The Rust benches are `cargo bench -p spf-kernels --bench
+//! kernels` (per op and the U-Net probe: candle and spf times, JSON lines) and `cargo bench -p
+//! spf-net --bench model` (the `cpu` and `paper` SPF models: inference forward and training
+//! step; the paper ones take minutes on 2 cores); their PyTorch peers are
+//! `spf-kernels/scripts/bench_torch.py` (2 threads) and `spf-net/scripts/bench_model_torch.py`
+//! (`$SPF_BENCH_THREADS` threads, default 2, as the model bench; needs
+//! `spf-net/scripts/requirements-bench.txt`), run with `--python`, `$SPF_PYTHON` or `python3`.
+//! Prints one table with the ratios spf/torch and candle/spf. `--model FILTER` runs only the
+//! model timings whose name contains FILTER, on both sides (`--model cpu` skips the paper
+//! model).
+//!
+//! A listing pass runs the Rust benches once, with candle's built-ins (their only timing). Then
+//! `--rounds N` (default 3) rounds time each op on both sides back to back, seconds apart (the
+//! Rust bench filtered to the op, then its peer; the other way round in odd rounds): this
+//! machine's speed drifts by tens of percent between minutes, and a pair timed minutes apart
+//! is not a ratio. The table shows the median and range of the per-round ratios.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -54,59 +58,63 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
-/// One round's results: (name, candle ms, spf ms) in bench order, and torch ms by name.
-type Round = (
-    Vec<(String, Option<f64>, Option<f64>)>,
-    BTreeMap<String, f64>,
-);
+/// The Rust benches and their PyTorch peers: (crate, bench, peer script).
+const BENCHES: [(&str, &str, &str); 2] = [
+    (
+        "spf-kernels",
+        "kernels",
+        "spf-kernels/scripts/bench_torch.py",
+    ),
+    ("spf-net", "model", "spf-net/scripts/bench_model_torch.py"),
+];
 
-/// One round: the two Rust benches, then their PyTorch peers, back to back. Returns the
-/// (name, candle ms, spf ms) rows in bench order and torch ms by name. Candle's built-ins are
-/// timed only when `candle` (they take most of a round and their ratio is not the goal).
-fn round(
-    root: &Path,
-    python: &str,
-    model_filter: &[String],
-    candle: bool,
-) -> anyhow::Result<Round> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut rust = Vec::new();
-    for (krate, bench, filter) in [
-        ("spf-kernels", "kernels", &[][..]),
-        ("spf-net", "model", model_filter),
-    ] {
-        let mut cmd = Command::new(&cargo);
-        cmd.current_dir(root)
-            .args(["bench", "-p", krate, "--bench", bench]);
-        if !candle {
-            cmd.env("SPF_BENCH_SPF_ONLY", "1");
-        }
-        if !filter.is_empty() {
-            cmd.arg("--").args(filter);
-        }
-        rust.extend(json_lines(&capture(&mut cmd)?));
-    }
-    let mut torch = BTreeMap::new();
-    for (script, filter) in [
-        ("spf-kernels/scripts/bench_torch.py", &[][..]),
-        ("spf-net/scripts/bench_model_torch.py", model_filter),
-    ] {
-        for v in json_lines(&capture(
-            Command::new(python).arg(root.join(script)).args(filter),
-        )?) {
-            if let (Some(n), Some(t)) = (v["name"].as_str(), v["torch_ms"].as_f64()) {
-                torch.insert(n.to_owned(), t);
-            }
-        }
-    }
-    let rust = rust
+/// One line of a Rust bench: (name, candle ms, spf ms).
+type Row = (String, Option<f64>, Option<f64>);
+
+/// The rows of a Rust bench's output.
+fn rust_rows(out: &[u8]) -> Vec<Row> {
+    json_lines(out)
         .iter()
         .filter_map(|r| {
             let name = r["name"].as_str()?.to_owned();
             Some((name, r["candle_ms"].as_f64(), r["spf_ms"].as_f64()))
         })
-        .collect();
-    Ok((rust, torch))
+        .collect()
+}
+
+/// Rust bench `b` of [`BENCHES`] on the timings whose name contains `filter` (all when empty);
+/// candle's built-ins are timed only when `candle`.
+fn rust_bench(root: &Path, b: usize, filter: &[String], candle: bool) -> anyhow::Result<Vec<Row>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let (krate, bench, _) = BENCHES[b];
+    let mut cmd = Command::new(&cargo);
+    cmd.current_dir(root)
+        .args(["bench", "-p", krate, "--bench", bench]);
+    if !candle {
+        cmd.env("SPF_BENCH_SPF_ONLY", "1");
+    }
+    if !filter.is_empty() {
+        cmd.arg("--").args(filter);
+    }
+    Ok(rust_rows(&capture(&mut cmd)?))
+}
+
+/// PyTorch peer of bench `b` on the timings whose name contains `filter`: torch ms by name.
+fn torch_bench(
+    root: &Path,
+    python: &str,
+    b: usize,
+    filter: &str,
+) -> anyhow::Result<BTreeMap<String, f64>> {
+    let out = capture(
+        Command::new(python)
+            .arg(root.join(BENCHES[b].2))
+            .arg(filter),
+    )?;
+    Ok(json_lines(&out)
+        .iter()
+        .filter_map(|v| Some((v["name"].as_str()?.to_owned(), v["torch_ms"].as_f64()?)))
+        .collect())
 }
 
 pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
@@ -133,23 +141,45 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
             ),
         }
     }
-    // Per name: candle ms (first round), spf ms and torch ms per round, spf/torch per round.
-    let mut order: Vec<String> = Vec::new();
+    // The names, in bench order, with their bench, and candle's built-in times: one pass of
+    // the Rust benches with candle (not counted in the ratios).
+    eprintln!("listing pass (candle's built-ins timed here)");
+    let mut order: Vec<(String, usize)> = Vec::new();
     let mut candle_ms: BTreeMap<String, f64> = BTreeMap::new();
+    for b in 0..BENCHES.len() {
+        let filter = if b == 1 { &model_filter[..] } else { &[][..] };
+        for (name, c, _) in rust_bench(root, b, filter, true)? {
+            if let Some(c) = c {
+                candle_ms.insert(name.clone(), c);
+            }
+            order.push((name, b));
+        }
+    }
+    // Per name: spf ms and torch ms per round, spf/torch per round. Each op's pair is timed
+    // seconds apart (the Rust bench filtered to it, then its peer; the other order in odd
+    // rounds), so the machine's drift between minutes does not enter the ratio.
     let mut spf_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut torch_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut ratios: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for r in 0..rounds {
         eprintln!("round {} of {rounds}", r + 1);
-        let (rust, torch) = round(root, &python, &model_filter, r == 0)?;
-        for (name, c, s) in rust {
-            if r == 0 {
-                order.push(name.clone());
-                if let Some(c) = c {
-                    candle_ms.insert(name.clone(), c);
-                }
-            }
-            let t = torch.get(&name).copied();
+        for (name, b) in &order {
+            let spf_of = || -> anyhow::Result<Option<f64>> {
+                Ok(rust_bench(root, *b, std::slice::from_ref(name), false)?
+                    .into_iter()
+                    .find(|(n, _, _)| n == name)
+                    .and_then(|(_, _, s)| s))
+            };
+            let torch_of = || -> anyhow::Result<Option<f64>> {
+                Ok(torch_bench(root, &python, *b, name)?.get(name).copied())
+            };
+            let (s, t) = if r % 2 == 0 {
+                let s = spf_of()?;
+                (s, torch_of()?)
+            } else {
+                let t = torch_of()?;
+                (spf_of()?, t)
+            };
             if let Some(s) = s {
                 spf_ms.entry(name.clone()).or_default().push(s);
                 if let Some(t) = t.filter(|&t| t > 0.0) {
@@ -157,20 +187,21 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
                 }
             }
             if let Some(t) = t {
-                torch_ms.entry(name).or_default().push(t);
+                torch_ms.entry(name.clone()).or_default().push(t);
             }
         }
     }
     println!(
-        "{rounds} rounds (Rust benches then PyTorch, back to back); medians over the rounds, \
-         spf/torch the median of the per-round ratios (min-max in brackets)"
+        "{rounds} rounds, each op's spf and PyTorch timings back to back (alternating which goes \
+         first); medians over the rounds, spf/torch the median of the per-round ratios (min-max \
+         in brackets)"
     );
     println!(
         "{:<44} {:>10} {:>9} {:>9} {:>21} {:>10}",
         "op", "candle ms", "spf ms", "torch ms", "spf/torch", "candle/spf"
     );
     let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
-    for name in &order {
+    for (name, _) in &order {
         let s = spf_ms.get(name).and_then(|v| median(v.clone()));
         let t = torch_ms.get(name).and_then(|v| median(v.clone()));
         let c = candle_ms.get(name).copied();

@@ -1,0 +1,302 @@
+//! Channel concatenation as one parallel copy each way: [`cat_channels`].
+//!
+//! candle's `Tensor::cat` along dim 1 copies on one thread, and its backward narrows the output
+//! gradient into strided views that the gradient sums then walk element by element. Here the
+//! output of image `i` is a's block `i` then b's block `i` (each contiguous in NCHW), so the
+//! forward and the two gradient slices are lists of contiguous runs, copied in parallel chunks.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::error::{KernelError, Result};
+use crate::float::{Float, SyncPtr, assume_init, uninit};
+use crate::util::data;
+
+/// Elements per parallel copy task (256 KiB of f32).
+const CHUNK: usize = 1 << 16;
+
+/// The concatenation of `parts` in order, copied in parallel chunks of [`CHUNK`] elements.
+fn concat<T: Float>(parts: &[&[T]]) -> Vec<T> {
+    let total = parts.iter().map(|p| p.len()).sum();
+    // Pieces of at most CHUNK elements: (offset in the output, source).
+    let mut pieces = Vec::with_capacity(parts.len() + total / CHUNK);
+    let mut at = 0;
+    for p in parts {
+        for c in p.chunks(CHUNK) {
+            pieces.push((at, c));
+            at += c.len();
+        }
+    }
+    // Every element is written by exactly one piece.
+    let mut out = uninit::<T>(total);
+    let dst = SyncPtr(out.as_mut_ptr().cast::<T>());
+    pieces.par_iter().for_each(|&(o, src)| {
+        // SAFETY: pieces tile the output without overlap; `src` has `src.len()` elements.
+        unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), dst.get().add(o), src.len()) };
+    });
+    // SAFETY: see above.
+    unsafe { assume_init(out) }
+}
+
+/// `(n, c, inner)` of a tensor of rank ≥ 2 (inner: the product of the dims after 1).
+fn split_dims(dims: &[usize]) -> (usize, usize, usize) {
+    (dims[0], dims[1], dims[2..].iter().product())
+}
+
+/// `cat([a, b], 1)`: a and b of one rank ≥ 2 with the same dims but dim 1, differentiable in
+/// both. On the CPU with f32 or f64 one parallel copy each way; elsewhere (other devices or
+/// dtypes) candle's `Tensor::cat`, the same values.
+pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let op = "cat_channels";
+    let (da, db) = (a.dims(), b.dims());
+    if da.len() < 2 || da.len() != db.len() || da[0] != db[0] || da[2..] != db[2..] {
+        return Err(KernelError::Shape {
+            op,
+            what: "operands",
+            got: [da, db].concat(),
+            expected: format!(
+                "two shapes of one rank ≥ 2 equal but in dim 1 (got {da:?} and {db:?})"
+            ),
+        });
+    }
+    if a.dtype() != b.dtype() {
+        return Err(KernelError::DType {
+            op,
+            got: format!("{:?} and {:?}", a.dtype(), b.dtype()),
+        });
+    }
+    let float = matches!(a.dtype(), candle_core::DType::F32 | candle_core::DType::F64);
+    if !(float && a.device().is_cpu() && b.device().is_cpu()) {
+        return Ok(Tensor::cat(&[a, b], 1)?);
+    }
+    Ok(a.contiguous()?
+        .apply_op2(&b.contiguous()?, CatChannels { ca: da[1] })?)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct CatChannels {
+    /// Channels of the first operand.
+    ca: usize,
+}
+
+impl CustomOp2 for CatChannels {
+    fn name(&self) -> &'static str {
+        "spf-cat-channels"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "cat_channels";
+        let (n, ca, inner) = split_dims(l1.dims());
+        let cb = l2.dims()[1];
+        fn run<T: Float + candle_core::WithDType>(
+            a: &[T],
+            b: &[T],
+            n: usize,
+            [ka, kb]: [usize; 2],
+        ) -> Vec<T> {
+            let parts: Vec<&[T]> = (0..n)
+                .flat_map(|i| [&a[i * ka..(i + 1) * ka], &b[i * kb..(i + 1) * kb]])
+                .collect();
+            concat(&parts)
+        }
+        let k = [ca * inner, cb * inner];
+        let out = match (s1, s2) {
+            (CpuStorage::F32(_), CpuStorage::F32(_)) => CpuStorage::F32(run(
+                data::<f32>(op, s1, l1)?,
+                data::<f32>(op, s2, l2)?,
+                n,
+                k,
+            )),
+            (CpuStorage::F64(_), CpuStorage::F64(_)) => CpuStorage::F64(run(
+                data::<f64>(op, s1, l1)?,
+                data::<f64>(op, s2, l2)?,
+                n,
+                k,
+            )),
+            _ => {
+                return Err(KernelError::DType {
+                    op,
+                    got: format!("{:?} and {:?}", s1.dtype(), s2.dtype()),
+                }
+                .into());
+            }
+        };
+        let mut dims = l1.dims().to_vec();
+        dims[1] = ca + cb;
+        Ok((out, Shape::from(dims)))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let total = grad.dims()[1];
+        // Only the gradients the graph uses (none for an operand outside it).
+        let slice = |t: &Tensor, lo: usize, hi: usize| {
+            t.track_op()
+                .then(|| grad.apply_op1_no_bwd(&ChannelSlice { lo, hi }))
+                .transpose()
+        };
+        Ok((slice(a, 0, self.ca)?, slice(b, self.ca, total)?))
+    }
+}
+
+/// Channels `lo..hi` (dim 1) of a contiguous tensor, as a new contiguous tensor.
+#[derive(Debug, Clone, Copy)]
+struct ChannelSlice {
+    lo: usize,
+    hi: usize,
+}
+
+impl CustomOp1 for ChannelSlice {
+    fn name(&self) -> &'static str {
+        "spf-channel-slice"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "cat_channels backward";
+        let (n, c, inner) = split_dims(l.dims());
+        let (lo, hi) = (self.lo, self.hi);
+        fn run<T: Float + candle_core::WithDType>(
+            x: &[T],
+            n: usize,
+            c: usize,
+            inner: usize,
+            [lo, hi]: [usize; 2],
+        ) -> Vec<T> {
+            let parts: Vec<&[T]> = (0..n)
+                .map(|i| &x[(i * c + lo) * inner..(i * c + hi) * inner])
+                .collect();
+            concat(&parts)
+        }
+        let out = match s {
+            CpuStorage::F32(_) => {
+                CpuStorage::F32(run(data::<f32>(op, s, l)?, n, c, inner, [lo, hi]))
+            }
+            CpuStorage::F64(_) => {
+                CpuStorage::F64(run(data::<f64>(op, s, l)?, n, c, inner, [lo, hi]))
+            }
+            other => {
+                return Err(KernelError::DType {
+                    op,
+                    got: format!("{:?}", other.dtype()),
+                }
+                .into());
+            }
+        };
+        let mut dims = l.dims().to_vec();
+        dims[1] = hi - lo;
+        Ok((out, Shape::from(dims)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Var};
+
+    fn randn(shape: &[usize], dtype: DType) -> Tensor {
+        Tensor::randn(0f32, 1.0, shape, &Device::Cpu)
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap()
+    }
+
+    #[test]
+    fn forward_equals_candle_cat_at_every_rank() {
+        // Sizes straddle CHUNK so that runs are split across tasks.
+        for (sa, sb) in [
+            (vec![3, 2], vec![3, 5]),
+            (vec![2, 3, 7], vec![2, 1, 7]),
+            (vec![2, 5, 130, 110], vec![2, 3, 130, 110]),
+        ] {
+            for dtype in [DType::F32, DType::F64] {
+                let (a, b) = (randn(&sa, dtype), randn(&sb, dtype));
+                let ours = cat_channels(&a, &b).unwrap();
+                let theirs = Tensor::cat(&[&a, &b], 1).unwrap();
+                assert_eq!(ours.dims(), theirs.dims());
+                let d = (ours - theirs).unwrap().abs().unwrap();
+                let d = d.flatten_all().unwrap().max(0).unwrap();
+                assert_eq!(
+                    d.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap(),
+                    0.0
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn gradients_equal_candle_cats_and_skip_untracked_operands() {
+        let a = Var::from_tensor(&randn(&[2, 3, 40, 900], DType::F32)).unwrap();
+        let b = randn(&[2, 4, 40, 900], DType::F32);
+        let b_var = Var::from_tensor(&b).unwrap();
+        // A loss whose gradient differs at every element: Σ cat · r.
+        let r = randn(&[2, 7, 40, 900], DType::F32);
+        let loss = |y: Tensor| (y * &r).unwrap().sum_all().unwrap();
+        let ours = loss(cat_channels(a.as_tensor(), b_var.as_tensor()).unwrap())
+            .backward()
+            .unwrap();
+        let theirs = loss(Tensor::cat(&[a.as_tensor(), b_var.as_tensor()], 1).unwrap())
+            .backward()
+            .unwrap();
+        for v in [a.as_tensor(), b_var.as_tensor()] {
+            let (g0, g1) = (ours.get(v).unwrap(), theirs.get(v).unwrap());
+            let d = (g0 - g1).unwrap().abs().unwrap().max_all().unwrap();
+            assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0);
+        }
+        // b as a plain tensor (not a variable): no gradient for it, a's unchanged.
+        let g = loss(cat_channels(a.as_tensor(), &b).unwrap())
+            .backward()
+            .unwrap();
+        assert!(g.get(&b).is_none());
+        let d = (g.get(a.as_tensor()).unwrap() - theirs.get(a.as_tensor()).unwrap())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap();
+        assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0);
+    }
+
+    #[test]
+    fn mismatched_shapes_and_dtypes_are_typed_errors() {
+        let a = randn(&[1, 2, 3, 4], DType::F32);
+        for b in [
+            randn(&[1, 2, 3, 5], DType::F32),
+            randn(&[2, 2, 3, 4], DType::F32),
+            randn(&[1, 2, 12], DType::F32),
+        ] {
+            assert!(matches!(
+                cat_channels(&a, &b),
+                Err(KernelError::Shape { .. })
+            ));
+        }
+        assert!(matches!(
+            cat_channels(&a, &randn(&[1, 2, 3, 4], DType::F64)),
+            Err(KernelError::DType { .. })
+        ));
+        assert!(matches!(
+            cat_channels(&randn(&[4], DType::F32), &randn(&[4], DType::F32)),
+            Err(KernelError::Shape { .. })
+        ));
+    }
+
+    #[test]
+    fn other_dtypes_fall_back_to_candle() {
+        let a = Tensor::new(&[[1u32, 2], [3, 4]], &Device::Cpu).unwrap();
+        let b = Tensor::new(&[[5u32], [6]], &Device::Cpu).unwrap();
+        let y = cat_channels(&a, &b).unwrap();
+        assert_eq!(y.to_vec2::<u32>().unwrap(), [[1, 2, 5], [3, 4, 6]]);
+    }
+}
