@@ -607,6 +607,79 @@ mod tests {
         Ok(())
     }
 
+    /// Large inputs build each row task's band of the padded source in the task
+    /// (`conv_engine::banded`): forward and input gradient against the definition, with
+    /// stride 2 and asymmetric padding (zero insertion in the input gradient), dilation 2,
+    /// groups of 4 input channels, output channels not a multiple of 4.
+    #[test]
+    fn banded_sources_match_the_definition() -> Result<()> {
+        let dev = Device::Cpu;
+        // 8 × (190 + pad) × 352 f32 ≥ 2 MiB: the banded path (asserted below).
+        let (h, w) = (190, 345);
+        for (stride, dilation, padding, groups, cout) in [
+            (1, 1, [1, 1, 1, 1], 1, 9),
+            (2, 1, [1, 2, 0, 2], 2, 8),
+            (1, 2, [2, 2, 2, 2], 1, 8),
+        ] {
+            let spec = Conv2dSpec {
+                stride: [stride; 2],
+                dilation: [dilation; 2],
+                padding,
+                groups,
+            };
+            let x = Tensor::randn(0f32, 1.0, (1, 8, h, w), &dev)?;
+            let wt = Tensor::randn(0f32, 1.0, (cout, 8 / groups, 3, 3), &dev)?;
+            let g = check("test", &x, &wt, &spec)?;
+            let [oh, ow] = g.out_hw().unwrap();
+            let xs = x.flatten_all()?.to_vec1::<f32>()?;
+            let ws = wt.flatten_all()?.to_vec1::<f32>()?;
+            let dy: Vec<f32> = Tensor::randn(0f32, 1.0, (1, cout, oh, ow), &dev)?
+                .flatten_all()?
+                .to_vec1()?;
+            let [x64, w64, dy64] =
+                [&xs, &ws, &dy].map(|v| v.iter().map(|&a| f64::from(a)).collect::<Vec<_>>());
+            let yd = direct(&g, &x64, &w64);
+            // dx[c][iy][ix] = Σ w·dy over the outputs whose taps land on (iy, ix).
+            let mut dxd = vec![0f64; xs.len()];
+            let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
+            for co in 0..cout {
+                let gi = co / cout_g;
+                for (oy, ox) in (0..oh).flat_map(|a| (0..ow).map(move |b| (a, b))) {
+                    let d = dy64[(co * oh + oy) * ow + ox];
+                    for ci in 0..cin_g {
+                        for (ky, kx) in (0..3).flat_map(|a| (0..3).map(move |b| (a, b))) {
+                            let iy = (oy * stride + ky * dilation) as isize - g.pad[0];
+                            let ix = (ox * stride + kx * dilation) as isize - g.pad[2];
+                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                continue;
+                            }
+                            let c = gi * cin_g + ci;
+                            dxd[(c * h + iy as usize) * w + ix as usize] +=
+                                w64[((co * cin_g + ci) * 3 + ky) * 3 + kx] * d;
+                        }
+                    }
+                }
+            }
+            for (geom, what) in [(&g, "forward"), (&g.transposed(), "input gradient")] {
+                let layout = conv_engine::layout_of(geom);
+                assert!(
+                    conv_engine::banded(geom, layout, 4),
+                    "{what} {spec:?} not banded"
+                );
+            }
+            for level in Level::available() {
+                let y = conv_engine::forward(level, &g, &xs, &ws, None, Activation::None);
+                let dx = conv_engine::input_grad(level, &g, &dy, &ws);
+                // f32 sums of ≤ 72 products of size ~1 (random signs): 1e-4 absolute.
+                for (got, want, what) in [(&y, &yd, "y"), (&dx, &dxd, "dx")] {
+                    let err = f32_err(got, want);
+                    assert!(err <= 1e-4, "{level:?} {what} {spec:?}: {err}");
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Naive direct convolution (f64), the definition: y[n][co][oy][ox] = Σ w·x over the taps
     /// that land on input pixels.
     fn direct(g: &conv_engine::ConvGeom, x: &[f64], w: &[f64]) -> Vec<f64> {

@@ -191,6 +191,33 @@ impl ConvGeom {
         ] == [1; 6]
             && self.pad == [0; 4]
     }
+    /// The geometry of the input gradient as a forward pass ([`input_grad`]): stride 1 over
+    /// the output gradient with the strides' zeros inserted, padded so that the output is the
+    /// input's size.
+    pub(crate) fn transposed(&self) -> ConvGeom {
+        let [oh, ow] = self.out_hw().expect("validated by the caller");
+        let [ekh, ekw] = self.eff_k();
+        let pt = ekh as isize - 1 - self.pad[0];
+        let pl = ekw as isize - 1 - self.pad[2];
+        let hd = ((oh - 1) * self.stride[0] + 1) as isize;
+        let wd = ((ow - 1) * self.stride[1] + 1) as isize;
+        let pb = (self.h + ekh - 1) as isize - hd - pt;
+        let pr = (self.w + ekw - 1) as isize - wd - pl;
+        ConvGeom {
+            n: self.n,
+            cin: self.cout,
+            h: oh,
+            w: ow,
+            cout: self.cin,
+            kh: self.kh,
+            kw: self.kw,
+            stride: [1, 1],
+            dilation: self.dilation,
+            pad: [pt, pb, pl, pr],
+            groups: self.groups,
+            up: self.stride,
+        }
+    }
     fn eff_k(&self) -> [usize; 2] {
         [
             (self.kh - 1) * self.dilation[0] + 1,
@@ -222,6 +249,11 @@ impl ConvGeom {
         let [hp, wp] = self.padded();
         let sw = self.stride[1];
         let wq = (wp as usize).div_ceil(sw);
+        // Wide rows start on whole vectors (with the 64-byte aligned source of
+        // `SrcGeom::build`): a tap at column shift 0 then loads without crossing cache lines,
+        // and the other shifts cross on fewer loads. Narrow rows keep their length (the flat
+        // layout's dropped columns grow with it).
+        let wq = if wq >= 64 { wq.next_multiple_of(8) } else { wq };
         SrcGeom {
             c: self.cin,
             hin: self.h,
@@ -237,13 +269,17 @@ impl ConvGeom {
     }
     /// Source offsets of every (channel-in-group, ky, kx) tap for output row 0, column 0.
     fn offsets(&self, s: &SrcGeom) -> Vec<usize> {
+        self.offsets_with_plane(s, s.plane())
+    }
+    /// [`ConvGeom::offsets`] in a source whose channels are `plane` elements apart.
+    fn offsets_with_plane(&self, s: &SrcGeom, plane: usize) -> Vec<usize> {
         let mut offs = Vec::with_capacity(self.kg());
         for ci in 0..self.cin_g() {
             for ky in 0..self.kh {
                 for kx in 0..self.kw {
                     let c = kx * self.dilation[1];
                     offs.push(
-                        ci * s.plane()
+                        ci * plane
                             + ky * self.dilation[0] * s.rowlen()
                             + (c % s.sw) * s.wq
                             + c / s.sw,
@@ -287,14 +323,10 @@ impl SrcGeom {
         let i = r as usize / up;
         (i < n).then_some(i)
     }
-    /// Build the source of one image `data` [c][hin][win]; `slack` zeros follow the planes so
-    /// that vector loads past a row's end stay inside the buffer.
-    fn build<T: Float>(&self, data: &[T], slack: usize) -> Vec<T> {
-        let plane = self.plane();
+    /// The column and row maps of the padded source, for [`RowFill::fill`].
+    fn row_fill(&self) -> RowFill {
         let rowlen = self.rowlen();
-        // Every slot is written below: padding and slack with zeros, the rest from `data`.
-        let mut buf = uninit::<T>(self.c * plane + slack);
-        let cols: Vec<Option<usize>> = (0..rowlen)
+        let cols = (0..rowlen)
             .map(|q| {
                 let (p, j) = (q / self.wq, q % self.wq);
                 let col = j * self.sw + p;
@@ -306,47 +338,149 @@ impl SrcGeom {
             })
             .collect();
         // The input row of every padded row, once (not a division per row and plane).
-        let row_of: Vec<Option<usize>> = (0..self.hp)
+        let row_of = (0..self.hp)
             .map(|r| SrcGeom::map(r, self.pt, self.up[0], self.hin))
             .collect();
-        // Runs of consecutive input columns (the common case: stride 1, no zero insertion).
-        let contiguous = self.sw == 1 && self.up[1] == 1;
         let d0 = (self.pl.max(0) as usize).min(rowlen);
         let s0 = ((-self.pl).max(0) as usize).min(self.win);
-        let len = (self.win - s0).min(rowlen - d0);
-        let zero = |d: &mut [MaybeUninit<T>]| {
-            d.iter_mut().for_each(|d| {
-                d.write(T::ZERO);
-            })
-        };
-        let (planes, tail) = buf.split_at_mut(self.c * plane);
+        RowFill {
+            cols,
+            row_of,
+            contiguous: self.sw == 1 && self.up[1] == 1,
+            win: self.win,
+            d0,
+            s0,
+            len: (self.win - s0).min(rowlen - d0),
+        }
+    }
+
+    /// An uninitialised buffer of `len` elements starting on a 64-byte boundary: the whole
+    /// allocation and the offset of the start; the slots around the `len` are zeroed.
+    fn aligned<T: Float>(len: usize) -> (Vec<MaybeUninit<T>>, usize) {
+        let align = 64 / std::mem::size_of::<T>();
+        let mut whole = uninit::<T>(len + align);
+        let off = whole.as_ptr().align_offset(64).min(align);
+        let (head, rest) = whole.split_at_mut(off);
+        zero(head);
+        zero(&mut rest[len..]);
+        (whole, off)
+    }
+
+    /// Build the source of one image `data` [c][hin][win], starting on a 64-byte boundary;
+    /// `slack` zeros follow the planes so that vector loads past a row's end stay inside the
+    /// buffer.
+    fn build<T: Float>(&self, data: &[T], slack: usize) -> Source<T> {
+        let plane = self.plane();
+        let rowlen = self.rowlen();
+        let fill = self.row_fill();
+        let (mut whole, off) = SrcGeom::aligned::<T>(self.c * plane + slack);
+        // Every slot is written below: padding and slack with zeros, the rest from `data`.
+        let (planes, tail) = whole[off..off + self.c * plane + slack].split_at_mut(self.c * plane);
         zero(tail);
         planes
             .par_chunks_mut(plane)
             .zip(data.par_chunks(self.hin * self.win))
             .for_each(|(dst, src)| {
-                for (drow, iy) in dst.chunks_exact_mut(rowlen).zip(&row_of) {
-                    let Some(iy) = *iy else {
-                        zero(drow);
-                        continue;
-                    };
-                    let srow = &src[iy * self.win..(iy + 1) * self.win];
-                    if contiguous {
-                        zero(&mut drow[..d0]);
-                        let run = &srow[s0..s0 + len];
-                        // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
-                        let run = unsafe { &*(run as *const [T] as *const [MaybeUninit<T>]) };
-                        drow[d0..d0 + len].copy_from_slice(run);
-                        zero(&mut drow[d0 + len..]);
-                    } else {
-                        for (d, c) in drow.iter_mut().zip(&cols) {
-                            d.write(c.map_or(T::ZERO, |ix| srow[ix]));
-                        }
-                    }
+                for (r, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
+                    fill.fill(src, r, drow);
                 }
             });
-        // SAFETY: every row of every plane and the slack were written above.
-        unsafe { assume_init(buf) }
+        // SAFETY: every row of every plane and the slack were written above, the slots around
+        // them by `aligned`.
+        Source {
+            buf: unsafe { assume_init(whole) },
+            off,
+        }
+    }
+
+    /// Padded rows `r0..r0 + rows` of the planes `data` [c][hin][win] (rows past the padded
+    /// height are zeros), each plane `rows` rows long, starting on a 64-byte boundary and
+    /// followed by `slack` zeros; one thread (a task's band of a [`forward_with`] pass).
+    fn build_band<T: Float>(
+        &self,
+        fill: &RowFill,
+        data: &[T],
+        [r0, rows]: [usize; 2],
+        slack: usize,
+    ) -> Source<T> {
+        let rowlen = self.rowlen();
+        let c = data.len() / (self.hin * self.win);
+        let band = rows * rowlen;
+        let (mut whole, off) = SrcGeom::aligned::<T>(c * band + slack);
+        let (planes, tail) = whole[off..off + c * band + slack].split_at_mut(c * band);
+        zero(tail);
+        for (dst, src) in planes
+            .chunks_exact_mut(band)
+            .zip(data.chunks_exact(self.hin * self.win))
+        {
+            for (i, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
+                fill.fill(src, r0 + i, drow);
+            }
+        }
+        // SAFETY: every row of every plane, the slack and the slots around them were written.
+        Source {
+            buf: unsafe { assume_init(whole) },
+            off,
+        }
+    }
+}
+
+/// Zeros into `d`.
+fn zero<T: Float>(d: &mut [MaybeUninit<T>]) {
+    d.iter_mut().for_each(|d| {
+        d.write(T::ZERO);
+    })
+}
+
+/// How the padded source's rows are filled from one input plane ([`SrcGeom::row_fill`]).
+struct RowFill {
+    /// Input column of each source slot of a row, if it holds a pixel.
+    cols: Vec<Option<usize>>,
+    /// Input row of each padded row, if it holds pixels.
+    row_of: Vec<Option<usize>>,
+    /// Stride 1 and no zero insertion along x: one run of consecutive input columns per row.
+    contiguous: bool,
+    win: usize,
+    /// The run: source slots `d0..d0 + len` from input columns `s0..s0 + len`.
+    d0: usize,
+    s0: usize,
+    len: usize,
+}
+
+impl RowFill {
+    /// Padded row `r` of the plane `src` [hin][win] into `drow` (zeros past the padded height).
+    #[inline]
+    fn fill<T: Float>(&self, src: &[T], r: usize, drow: &mut [MaybeUninit<T>]) {
+        let Some(iy) = self.row_of.get(r).copied().flatten() else {
+            zero(drow);
+            return;
+        };
+        let srow = &src[iy * self.win..(iy + 1) * self.win];
+        if self.contiguous {
+            let (d0, len) = (self.d0, self.len);
+            zero(&mut drow[..d0]);
+            let run = &srow[self.s0..self.s0 + len];
+            // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
+            let run = unsafe { &*(run as *const [T] as *const [MaybeUninit<T>]) };
+            drow[d0..d0 + len].copy_from_slice(run);
+            zero(&mut drow[d0 + len..]);
+        } else {
+            for (d, c) in drow.iter_mut().zip(&self.cols) {
+                d.write(c.map_or(T::ZERO, |ix| srow[ix]));
+            }
+        }
+    }
+}
+
+/// A source built by [`SrcGeom::build`]: its first element is `buf[off]`.
+struct Source<T> {
+    buf: Vec<T>,
+    off: usize,
+}
+
+impl<T> Source<T> {
+    fn as_ptr(&self) -> *const T {
+        self.buf[self.off..].as_ptr()
     }
 }
 
@@ -507,15 +641,7 @@ pub(crate) fn forward<T: Float>(
     if g.is_pointwise() {
         return forward_pointwise(level, g, x, w, bias, act);
     }
-    let [oh, ow] = g.out_hw().expect("validated by the caller");
-    // Flattened runs of whole rows, up to ~2048 source elements each.
-    let run = (2048 / g.src().rowlen().max(1)).clamp(1, oh);
-    let layout = if flat_rows(g, ow, run) {
-        RowLayout::Flat(run)
-    } else {
-        RowLayout::Rows
-    };
-    forward_with(level, g, x, w, bias, act, layout)
+    forward_with(level, g, x, w, bias, act, layout_of(g))
 }
 
 /// Columns of one [`forward_pointwise`] task: a multiple of every SIMD level's widest tile
@@ -656,13 +782,17 @@ pub(crate) fn forward_with<T: Float>(
         }
     };
     let (runs, cchunks) = (oh.div_ceil(rows), cout_g.div_ceil(cchunk));
+    // Banded: each row task builds the padded rows it reads (its band) itself, from the input
+    // in cache, instead of one whole padded copy per image written to memory and read back.
+    let band_rows = (rows - 1) * g.stride[0] + (g.kh - 1) * g.dilation[0] + 1;
+    let banded = banded(g, layout, std::mem::size_of::<T>());
+    let fill = banded.then(|| s.row_fill());
+    let band_offs = g.offsets_with_plane(&s, band_rows * pitch);
     for n in 0..g.n {
-        let src = s.build(
-            &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w],
-            slack(ow),
-        );
+        let ximg = &x[n * g.cin * g.h * g.w..(n + 1) * g.cin * g.h * g.w];
+        let src = (!banded).then(|| s.build(ximg, slack(ow)));
         let yimg = SyncPtr(y[n * g.cout * oh * ow..].as_mut_ptr().cast::<T>());
-        let srcp = SyncPtr(src.as_ptr() as *mut T);
+        let srcp = SyncPtr(src.as_ref().map_or(std::ptr::null(), |s| s.as_ptr()) as *mut T);
         (0..g.groups * cchunks * runs)
             .into_par_iter()
             .for_each(|t| {
@@ -686,22 +816,36 @@ pub(crate) fn forward_with<T: Float>(
                 let bias_of = |co: usize| bias.map_or(T::ZERO, |b| b[gi * cout_g + co]);
                 // Chunks start at multiples of 4: their packing is the group's, shifted.
                 let wp = &wp[(gi * cout_g + c0) * kg..(gi * cout_g + c1) * kg];
+                // The group's first source channel (unbanded: banded tasks build their own).
                 // SAFETY: group offsets stay inside the source (cin_g planes per group).
-                let src_g = unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) };
+                let src_g = || unsafe { srcp.get().add(gi * g.cin_g() * s.plane()) };
                 match layout {
                     RowLayout::Rows => {
+                        // The band (banded) or the image's source: the first source row the
+                        // task reads, its taps' offsets and the band's first output row.
+                        let band = banded.then(|| {
+                            let plane_in = g.h * g.w;
+                            let planes =
+                                &ximg[gi * g.cin_g() * plane_in..(gi + 1) * g.cin_g() * plane_in];
+                            let fill = fill.as_ref().expect("built when banded");
+                            s.build_band(fill, planes, [oy0 * g.stride[0], band_rows], slack(ow))
+                        });
+                        let (src, offs, first) = match &band {
+                            Some(b) => (b.as_ptr(), &band_offs, oy0),
+                            None => (src_g().cast_const(), &offs, 0),
+                        };
                         let task = FwdTask {
                             kg,
                             cout_g: c1 - c0,
                             wp,
-                            src: src_g,
-                            offs: &offs,
+                            src,
+                            offs,
                             row_step: g.stride[0] * pitch,
                             ow,
-                            y: out_ptr(c0, 0),
+                            y: out_ptr(c0, first),
                             y_cstride: oh * ow,
-                            oy0,
-                            oy1,
+                            oy0: oy0 - first,
+                            oy1: oy1 - first,
                         };
                         T::fwd_task(level, &task);
                         if bias.is_some() || act != Activation::None {
@@ -722,7 +866,7 @@ pub(crate) fn forward_with<T: Float>(
                             wp,
                             // SAFETY: the run starts inside the group's source planes and reads at
                             // most as far as the last row's vectors in row-by-row order.
-                            src: unsafe { src_g.add(oy0 * pitch) },
+                            src: unsafe { src_g().add(oy0 * pitch) },
                             offs: &offs,
                             row_step: 0,
                             ow: len,
@@ -866,6 +1010,37 @@ pub(crate) fn weight_grad_rows<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
     total
 }
 
+/// Whether [`forward_with`] builds each row task's band of the padded source in the task
+/// (see [`BAND_MIN_CIN`], [`BAND_MIN_BYTES`]) for elements of `elem_bytes`.
+pub(crate) fn banded(g: &ConvGeom, layout: RowLayout, elem_bytes: usize) -> bool {
+    let s = g.src();
+    layout == RowLayout::Rows
+        && g.cin_g() >= BAND_MIN_CIN
+        && s.c * s.plane() * elem_bytes >= BAND_MIN_BYTES
+}
+
+/// The row layout [`forward`] chooses for `g` (1×1 stride-1 convolutions excepted: they take
+/// neither).
+pub(crate) fn layout_of(g: &ConvGeom) -> RowLayout {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    // Flattened runs of whole rows, up to ~2048 source elements each.
+    let run = (2048 / g.src().rowlen().max(1)).clamp(1, oh);
+    if flat_rows(g, ow, run) {
+        RowLayout::Flat(run)
+    } else {
+        RowLayout::Rows
+    }
+}
+
+/// Input channels per group from which [`forward_with`] builds each row task's band of the
+/// padded source itself (depthwise convolutions keep one whole copy per image: their tasks are
+/// too small to pay for the band's set-up).
+const BAND_MIN_CIN: usize = 4;
+
+/// Padded source bytes per image from which [`forward_with`] builds bands (a smaller source
+/// stays in cache between its build and its reads).
+const BAND_MIN_BYTES: usize = 2 << 20;
+
 /// Runs of [`weight_grad_rows`], each with its own partial sum (a constant, so that the
 /// summation order is the same on every machine).
 const WGRAD_PARTIALS: usize = 8;
@@ -934,7 +1109,6 @@ pub(crate) fn weight_grad_flat<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy
 /// Input gradient: the transposed convolution of `dy` [n][cout][oh][ow] with `w` → [n][cin][h][w],
 /// computed as a stride-1 forward pass over the zero-inserted `dy` with flipped, transposed weights.
 pub(crate) fn input_grad<T: Float>(level: Level, g: &ConvGeom, dy: &[T], w: &[T]) -> Vec<T> {
-    let [oh, ow] = g.out_hw().expect("validated by the caller");
     let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
     let (kh, kw) = (g.kh, g.kw);
     // w_t[g·cin_g + ci][co][ky][kx] = w[g·cout_g + co][ci][kh-1-ky][kw-1-kx], written in order,
@@ -953,27 +1127,7 @@ pub(crate) fn input_grad<T: Float>(level: Level, g: &ConvGeom, dy: &[T], w: &[T]
                 }
             }
         });
-    let [ekh, ekw] = g.eff_k();
-    let pt = ekh as isize - 1 - g.pad[0];
-    let pl = ekw as isize - 1 - g.pad[2];
-    let hd = ((oh - 1) * g.stride[0] + 1) as isize;
-    let wd = ((ow - 1) * g.stride[1] + 1) as isize;
-    let pb = (g.h + ekh - 1) as isize - hd - pt;
-    let pr = (g.w + ekw - 1) as isize - wd - pl;
-    let tg = ConvGeom {
-        n: g.n,
-        cin: g.cout,
-        h: oh,
-        w: ow,
-        cout: g.cin,
-        kh,
-        kw,
-        stride: [1, 1],
-        dilation: g.dilation,
-        pad: [pt, pb, pl, pr],
-        groups: g.groups,
-        up: g.stride,
-    };
+    let tg = g.transposed();
     debug_assert_eq!(tg.out_hw(), Some([g.h, g.w]));
     forward(level, &tg, dy, &wt, None, Activation::None)
 }
