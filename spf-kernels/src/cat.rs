@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
-use crate::util::data;
+use crate::util::{PairKernel, data, run_pair};
 
 /// Elements per parallel copy task (256 KiB of f32).
 const CHUNK: usize = 1 << 16;
@@ -74,6 +74,22 @@ pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
         .apply_op2(&b.contiguous()?, CatChannels { ca: da[1] })?)
 }
 
+/// The forward copy: image i's `per_image[0]` elements of a, then its `per_image[1]` of b.
+struct CatKernel {
+    n: usize,
+    per_image: [usize; 2],
+}
+
+impl PairKernel for CatKernel {
+    fn run<T: Float>(&self, a: &[T], b: &[T]) -> Vec<T> {
+        let [ka, kb] = self.per_image;
+        let parts: Vec<&[T]> = (0..self.n)
+            .flat_map(|i| [&a[i * ka..(i + 1) * ka], &b[i * kb..(i + 1) * kb]])
+            .collect();
+        concat(&parts)
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct CatChannels {
     /// Channels of the first operand.
@@ -92,42 +108,13 @@ impl CustomOp2 for CatChannels {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "cat_channels";
         let (n, ca, inner) = split_dims(l1.dims());
         let cb = l2.dims()[1];
-        fn run<T: Float + candle_core::WithDType>(
-            a: &[T],
-            b: &[T],
-            n: usize,
-            [ka, kb]: [usize; 2],
-        ) -> Vec<T> {
-            let parts: Vec<&[T]> = (0..n)
-                .flat_map(|i| [&a[i * ka..(i + 1) * ka], &b[i * kb..(i + 1) * kb]])
-                .collect();
-            concat(&parts)
-        }
-        let k = [ca * inner, cb * inner];
-        let out = match (s1, s2) {
-            (CpuStorage::F32(_), CpuStorage::F32(_)) => CpuStorage::F32(run(
-                data::<f32>(op, s1, l1)?,
-                data::<f32>(op, s2, l2)?,
-                n,
-                k,
-            )),
-            (CpuStorage::F64(_), CpuStorage::F64(_)) => CpuStorage::F64(run(
-                data::<f64>(op, s1, l1)?,
-                data::<f64>(op, s2, l2)?,
-                n,
-                k,
-            )),
-            _ => {
-                return Err(KernelError::DType {
-                    op,
-                    got: format!("{:?} and {:?}", s1.dtype(), s2.dtype()),
-                }
-                .into());
-            }
+        let k = CatKernel {
+            n,
+            per_image: [ca * inner, cb * inner],
         };
+        let out = run_pair(&k, "cat_channels", (s1, l1), (s2, l2))?;
         let mut dims = l1.dims().to_vec();
         dims[1] = ca + cb;
         Ok((out, Shape::from(dims)))

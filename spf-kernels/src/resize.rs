@@ -7,7 +7,7 @@ use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
-use crate::float::Float;
+use crate::float::{Float, assume_init, uninit};
 use crate::util::{IntoStorage, data, dims4};
 
 /// Nearest-neighbour resize to `out_h`×`out_w` (PyTorch `mode="nearest"`:
@@ -101,6 +101,9 @@ fn taps<T: Float>(mode: Mode, n_in: usize, n_out: usize) -> Vec<(usize, usize, T
 
 fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
     let ([h, w], [oh, ow]) = (in_hw, out_hw);
+    if mode == Mode::Nearest && [oh, ow] == [2 * h, 2 * w] {
+        return nearest_x2_forward(x, w);
+    }
     let ty = taps::<T>(mode, h, oh);
     let tx = taps::<T>(mode, w, ow);
     let planes = x.len() / (h * w);
@@ -159,6 +162,30 @@ fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2
             }
         });
     dx
+}
+
+/// The exact ×2 nearest upsampling (the general path's values: output (y, x) is input
+/// (y/2, x/2)): each input row of width `w` written as one doubled output row, which is then
+/// copied to the row below; one task per input row, no zero fill.
+fn nearest_x2_forward<T: Float>(x: &[T], w: usize) -> Vec<T> {
+    let ow = 2 * w;
+    // Every element is written: both output rows of every input row.
+    let mut y = uninit::<T>(4 * x.len());
+    y.par_chunks_mut(2 * ow)
+        .zip(x.par_chunks(w))
+        .for_each(|(rows, xr)| {
+            let (top, bottom) = rows.split_at_mut(ow);
+            for (d, &v) in top.chunks_exact_mut(2).zip(xr) {
+                d[0].write(v);
+                d[1].write(v);
+            }
+            // SAFETY: `top` was written in full just above; the rows do not overlap.
+            unsafe {
+                std::ptr::copy_nonoverlapping(top.as_ptr(), bottom.as_mut_ptr(), ow);
+            }
+        });
+    // SAFETY: see above.
+    unsafe { assume_init(y) }
 }
 
 /// Backward of the exact ×2 nearest upsampling: each source pixel gathers its 2×2 block,
