@@ -908,11 +908,6 @@ pub(crate) fn weight_grad<T: Float>(level: Level, g: &ConvGeom, x: &[T], dy: &[T
 fn pitched<T: Float>(dy: &[T], [c, oh, ow]: [usize; 3], pitch: usize, cstride: usize) -> Vec<T> {
     // Every slot is written: each row's values then its zeros, then the channel's tail.
     let mut out = uninit::<T>(c * cstride);
-    let zero = |d: &mut [MaybeUninit<T>]| {
-        d.iter_mut().for_each(|d| {
-            d.write(T::ZERO);
-        })
-    };
     out.par_chunks_mut(cstride)
         .zip(dy.par_chunks(oh * ow))
         .for_each(|(d, s)| {
