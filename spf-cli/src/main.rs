@@ -36,6 +36,9 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // First, before any thread exists: candle's element-wise pool parks instead of spinning
+    // on the cores the kernels run on (see spf_kernels::threads).
+    spf_kernels::threads::candle_pool_parks_early();
     // Tensor buffers are freed and re-allocated every step: keep them in the process (see
     // spf_kernels::memory) rather than page-faulting fresh zeroed memory in each time.
     spf_kernels::memory::keep_freed_memory();

@@ -219,10 +219,12 @@ impl Probe {
 }
 
 fn main() -> R<()> {
+    let parks = spf_kernels::threads::candle_pool_parks_early();
     let kept = spf_kernels::memory::keep_freed_memory();
     let level = spf_kernels::Level::detected();
     eprintln!(
-        "spf kernels SIMD level: {level:?}, rayon threads: {}, freed memory kept: {kept}",
+        "spf kernels SIMD level: {level:?}, rayon threads: {}, freed memory kept: {kept}, \
+         candle pool spin limit set: {parks}",
         rayon::current_num_threads()
     );
     let same = |k: usize, s: usize, n: [usize; 2]| {

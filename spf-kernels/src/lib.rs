@@ -34,6 +34,8 @@ pub mod pool;
 pub mod resize;
 /// SIMD level selection.
 pub mod simd;
+/// candle's own thread pool beside the kernels' ([`threads::candle_pool_parks_early`]).
+pub mod threads;
 
 mod conv_engine;
 mod conv_micro;

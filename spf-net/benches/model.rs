@@ -77,8 +77,12 @@ fn bench_threads() -> R<usize> {
 }
 
 fn main() -> R<()> {
+    let parks = spf_kernels::threads::candle_pool_parks_early();
     let kept = spf_kernels::memory::keep_freed_memory();
-    eprintln!("spf-net model bench: freed memory kept (spf_kernels::memory): {kept}");
+    eprintln!(
+        "spf-net model bench: freed memory kept (spf_kernels::memory): {kept}, candle pool \
+         spin limit set (spf_kernels::threads): {parks}"
+    );
     let threads = bench_threads()?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
