@@ -326,7 +326,7 @@ impl SrcGeom {
     /// The column and row maps of the padded source, for [`RowFill::fill`].
     fn row_fill(&self) -> RowFill {
         let rowlen = self.rowlen();
-        let cols = (0..rowlen)
+        let cols: Vec<Option<usize>> = (0..rowlen)
             .map(|q| {
                 let (p, j) = (q / self.wq, q % self.wq);
                 let col = j * self.sw + p;
@@ -341,17 +341,66 @@ impl SrcGeom {
         let row_of = (0..self.hp)
             .map(|r| SrcGeom::map(r, self.pt, self.up[0], self.hin))
             .collect();
-        let d0 = (self.pl.max(0) as usize).min(rowlen);
-        let s0 = ((-self.pl).max(0) as usize).min(self.win);
         RowFill {
+            runs: self.runs(&cols),
             cols,
             row_of,
-            contiguous: self.sw == 1 && self.up[1] == 1,
             win: self.win,
-            d0,
-            s0,
-            len: (self.win - s0).min(rowlen - d0),
         }
+    }
+
+    /// The [`RowFill::runs`] of a row whose slots hold input columns `cols`: one run per column
+    /// phase without zero insertion, one run of every `up`-th slot with it; `None` for both
+    /// together. Checked against `cols` (debug builds).
+    fn runs(&self, cols: &[Option<usize>]) -> Option<Vec<Run>> {
+        let (sw, up) = (self.sw, self.up[1]);
+        let ceil_div = |a: isize, b: usize| if a <= 0 { 0 } else { (a as usize).div_ceil(b) };
+        let runs: Vec<Run> = if up == 1 {
+            // Phase p, index j: input column j·sw + col0 (col0 = p − pl), a pixel while it is
+            // inside the input, column j·sw + p is inside the padded width and j < wq.
+            (0..sw)
+                .filter_map(|p| {
+                    let col0 = p as isize - self.pl;
+                    let j_lo = ceil_div(-col0, sw);
+                    let j_hi = ceil_div(self.wp as isize - p as isize, sw)
+                        .min(ceil_div(self.win as isize - col0, sw))
+                        .min(self.wq);
+                    (j_hi > j_lo).then(|| Run {
+                        dst: p * self.wq + j_lo,
+                        dst_step: 1,
+                        src: (j_lo as isize * sw as isize + col0) as usize,
+                        src_step: sw,
+                        len: j_hi - j_lo,
+                    })
+                })
+                .collect()
+        } else if sw == 1 {
+            // Slot pl + i·up holds input column i, for the slots inside the padded width.
+            let i_lo = ceil_div(-self.pl, up);
+            let i_hi = ceil_div(self.wp as isize - self.pl, up).min(self.win);
+            (i_hi > i_lo)
+                .then(|| Run {
+                    dst: (self.pl + (i_lo * up) as isize) as usize,
+                    dst_step: up,
+                    src: i_lo,
+                    src_step: 1,
+                    len: i_hi - i_lo,
+                })
+                .into_iter()
+                .collect()
+        } else {
+            return None;
+        };
+        if cfg!(debug_assertions) {
+            let mut want = vec![None; cols.len()];
+            for r in &runs {
+                for i in 0..r.len {
+                    want[r.dst + i * r.dst_step] = Some(r.src + i * r.src_step);
+                }
+            }
+            assert_eq!(want, cols, "source row runs of {self:?}");
+        }
+        Some(runs)
     }
 
     /// An uninitialised buffer of `len` elements starting on a 64-byte boundary: the whole
@@ -380,11 +429,7 @@ impl SrcGeom {
         planes
             .par_chunks_mut(plane)
             .zip(data.par_chunks(self.hin * self.win))
-            .for_each(|(dst, src)| {
-                for (r, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
-                    fill.fill(src, r, drow);
-                }
-            });
+            .for_each(|(dst, src)| fill.fill_rows(src, 0, dst, rowlen));
         // SAFETY: every row of every plane and the slack were written above, the slots around
         // them by `aligned`.
         Source {
@@ -413,9 +458,7 @@ impl SrcGeom {
             .chunks_exact_mut(band)
             .zip(data.chunks_exact(self.hin * self.win))
         {
-            for (i, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
-                fill.fill(src, r0 + i, drow);
-            }
+            fill.fill_rows(src, r0, dst, rowlen);
         }
         // SAFETY: every row of every plane, the slack and the slots around them were written.
         Source {
@@ -434,39 +477,88 @@ fn zero<T: Float>(d: &mut [MaybeUninit<T>]) {
 
 /// How the padded source's rows are filled from one input plane ([`SrcGeom::row_fill`]).
 struct RowFill {
-    /// Input column of each source slot of a row, if it holds a pixel.
+    /// Input column of each source slot of a row, if it holds a pixel (the general case).
     cols: Vec<Option<usize>>,
     /// Input row of each padded row, if it holds pixels.
     row_of: Vec<Option<usize>>,
-    /// Stride 1 and no zero insertion along x: one run of consecutive input columns per row.
-    contiguous: bool,
     win: usize,
-    /// The run: source slots `d0..d0 + len` from input columns `s0..s0 + len`.
-    d0: usize,
-    s0: usize,
+    /// The slots that hold pixels as strided runs, in slot order, when the row has that form
+    /// (no stride and zero insertion together: every forward and input-gradient pass); the
+    /// other slots are zeros.
+    runs: Option<Vec<Run>>,
+}
+
+/// Slots `dst + i·dst_step` of a source row hold input columns `src + i·src_step`, i < `len`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Run {
+    dst: usize,
+    dst_step: usize,
+    src: usize,
+    src_step: usize,
     len: usize,
 }
 
 impl RowFill {
-    /// Padded row `r` of the plane `src` [hin][win] into `drow` (zeros past the padded height).
-    #[inline]
-    fn fill<T: Float>(&self, src: &[T], r: usize, drow: &mut [MaybeUninit<T>]) {
-        let Some(iy) = self.row_of.get(r).copied().flatten() else {
-            zero(drow);
-            return;
-        };
-        let srow = &src[iy * self.win..(iy + 1) * self.win];
-        if self.contiguous {
-            let (d0, len) = (self.d0, self.len);
-            zero(&mut drow[..d0]);
-            let run = &srow[self.s0..self.s0 + len];
-            // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
-            let run = unsafe { &*(run as *const [T] as *const [MaybeUninit<T>]) };
-            drow[d0..d0 + len].copy_from_slice(run);
-            zero(&mut drow[d0 + len..]);
-        } else {
-            for (d, c) in drow.iter_mut().zip(&self.cols) {
-                d.write(c.map_or(T::ZERO, |ix| srow[ix]));
+    /// Padded rows `r0..` of the plane `src` [hin][win] into the rows of `dst`, `rowlen` slots
+    /// each (zeros past the padded height). The kind of row is chosen once per call, not per
+    /// row: deep layers have thousands of planes of a few short rows.
+    fn fill_rows<T: Float>(&self, src: &[T], r0: usize, dst: &mut [MaybeUninit<T>], rowlen: usize) {
+        // (input row or None, destination row) of every row.
+        let rows = dst.chunks_exact_mut(rowlen).enumerate().map(|(i, d)| {
+            let iy = self.row_of.get(r0 + i).copied().flatten();
+            (iy.map(|iy| &src[iy * self.win..(iy + 1) * self.win]), d)
+        });
+        match &self.runs {
+            None => {
+                for (srow, drow) in rows {
+                    let Some(srow) = srow else {
+                        zero(drow);
+                        continue;
+                    };
+                    for (d, c) in drow.iter_mut().zip(&self.cols) {
+                        d.write(c.map_or(T::ZERO, |ix| srow[ix]));
+                    }
+                }
+            }
+            Some(runs) if runs.iter().any(|run| run.dst_step != 1) => {
+                // Zero insertion: zeros, then every pixel into its slot.
+                for (srow, drow) in rows {
+                    zero(drow);
+                    let Some(srow) = srow else { continue };
+                    for run in runs {
+                        let slots = drow[run.dst..].iter_mut().step_by(run.dst_step);
+                        for (d, &v) in slots.zip(&srow[run.src..run.src + run.len]) {
+                            d.write(v);
+                        }
+                    }
+                }
+            }
+            Some(runs) => {
+                // Consecutive slots (one run per column phase): zeros only in the gaps.
+                for (srow, drow) in rows {
+                    let Some(srow) = srow else {
+                        zero(drow);
+                        continue;
+                    };
+                    let mut at = 0;
+                    for run in runs {
+                        zero(&mut drow[at..run.dst]);
+                        let d = &mut drow[run.dst..run.dst + run.len];
+                        if run.src_step == 1 {
+                            let s = &srow[run.src..run.src + run.len];
+                            // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
+                            let s = unsafe { &*(s as *const [T] as *const [MaybeUninit<T>]) };
+                            d.copy_from_slice(s);
+                        } else {
+                            let s = srow[run.src..].iter().step_by(run.src_step);
+                            for (d, &v) in d.iter_mut().zip(s) {
+                                d.write(v);
+                            }
+                        }
+                        at = run.dst + run.len;
+                    }
+                    zero(&mut drow[at..]);
+                }
             }
         }
     }
@@ -1176,5 +1268,57 @@ pub(crate) fn wgrad_task_portable<T: Float>(t: &WgradTask<T>, out: &mut [T]) {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The strided runs of a source row hold exactly the slots and input columns of the
+    /// per-slot map, over strides, zero insertion, crops and paddings, kernel widths, dilations
+    /// and widths (including rows padded to whole vectors).
+    #[test]
+    fn source_row_runs_equal_the_per_slot_map() {
+        let mut checked = 0;
+        for w in [1, 2, 3, 7, 16, 19, 70] {
+            for (stride, up) in [(1, 1), (2, 1), (3, 1), (1, 2), (1, 3)] {
+                for pl in -2..=3isize {
+                    for pr in -2..=3isize {
+                        for (kw, dil) in [(1, 1), (3, 1), (3, 2), (5, 1)] {
+                            let g = ConvGeom {
+                                n: 1,
+                                cin: 1,
+                                h: 4,
+                                w,
+                                cout: 1,
+                                kh: 1,
+                                kw,
+                                stride: [1, stride],
+                                dilation: [1, dil],
+                                pad: [0, 0, pl, pr],
+                                groups: 1,
+                                up: [1, up],
+                            };
+                            if g.out_hw().is_none() {
+                                continue;
+                            }
+                            let s = g.src();
+                            let fill = s.row_fill();
+                            let runs = fill.runs.as_ref().expect("runs for these geometries");
+                            let mut got = vec![None; fill.cols.len()];
+                            for r in runs {
+                                for i in 0..r.len {
+                                    got[r.dst + i * r.dst_step] = Some(r.src + i * r.src_step);
+                                }
+                            }
+                            assert_eq!(got, fill.cols, "{g:?}");
+                            checked += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 3000, "{checked} geometries");
     }
 }
