@@ -7,7 +7,8 @@
 //! - `paper`: inference forward at the preset's 1×4×540×720 frame and one training step at
 //!   batch 2 × 352×704 crops (the paper's crop; it trains at batch 6 on a GPU); tens of seconds
 //!   and minutes each on 2 cores, so medians of 3 runs (with the warm-up, ≈ 10 min in all).
-//!   The network is only built when one of them is selected.
+//!   The network is only built when one of them is selected. Training steps run on a worker
+//!   of a pool as large as the global one, as `spf train` runs them.
 //!
 //! Threads: `SPF_BENCH_THREADS` (default 2) sizes rayon's global pool, which the spf kernels
 //! run on; the PyTorch peer `spf-net/scripts/bench_model_torch.py` reads the same variable for
@@ -143,7 +144,10 @@ fn cpu_model() -> R<()> {
     }
     for (n, name) in &steps {
         if wanted(name) {
-            report(name, train_step_ms(&net, &params, &cfg, 3, *n, ch, cw)?);
+            report(
+                name,
+                on_a_worker(|| train_step_ms(&net, &params, &cfg, 3, *n, ch, cw))?,
+            );
         }
     }
     Ok(())
@@ -163,9 +167,21 @@ fn paper_model() -> R<()> {
         report(&fwd, forward_ms(&net, 3, h, w)?);
     }
     if wanted(&step) {
-        report(&step, train_step_ms(&net, &params, &cfg, 3, 2, ch, cw)?);
+        report(
+            &step,
+            on_a_worker(|| train_step_ms(&net, &params, &cfg, 3, 2, ch, cw))?,
+        );
     }
     Ok(())
+}
+
+/// `f` on a worker of a pool as large as the global one, as `spf_net::train::train` runs its
+/// loop (see there: the caller's thread would be one runnable thread more than the cores).
+fn on_a_worker(f: impl FnOnce() -> R<f64> + Send) -> R<f64> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .build()?;
+    Ok(pool.install(|| f().map_err(|e| e.to_string()))?)
 }
 
 /// Median of `runs` training steps (forward, loss, backward) on random `n`×4×`ch`×`cw` inputs.

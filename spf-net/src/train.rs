@@ -274,10 +274,32 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
 
 /// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
 /// `stop_after`).
+///
+/// The loop runs on a worker of its own rayon pool, as many threads as rayon's global one, on
+/// which the spf kernels then run too. Called from a thread outside any pool, the caller's
+/// thread would do candle's serial bookkeeping between kernels while the pool's idle workers
+/// spin and yield beside it: one runnable thread more than there are cores (measured on the
+/// `cpu` model, 2 cores, 4×4×180×160 steps: median 296 → 277 ms per step).
 pub fn train(
     run: &TrainRun,
     device: &Device,
-    on_step: &mut dyn FnMut(&StepLog),
+    on_step: &mut (dyn FnMut(&StepLog) + Send),
+) -> Result<TrainSummary> {
+    if rayon::current_thread_index().is_some() {
+        return train_on_this_thread(run, device, on_step);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .thread_name(|i| format!("spf-train-{i}"))
+        .build()
+        .map_err(|e| NetError::Device("cpu (training thread pool)".into(), e.to_string()))?;
+    pool.install(|| train_on_this_thread(run, device, on_step))
+}
+
+fn train_on_this_thread(
+    run: &TrainRun,
+    device: &Device,
+    on_step: &mut (dyn FnMut(&StepLog) + Send),
 ) -> Result<TrainSummary> {
     let dir = &run.out_dir;
     std::fs::create_dir_all(dir).map_err(|source| NetError::File {
