@@ -340,7 +340,14 @@ fn main() -> R<()> {
         let x = randn(&[2, 4, 176, 352])?;
         let target = randn(&[2, 1, 176, 352])?;
         let candle = candle_ms(3, &mut || probe.train_step(Backend::Candle, &x, &target))?;
-        let spf = median_ms(5, || probe.train_step(Backend::Spf, &x, &target))?;
+        // On a worker of a pool as large as the global one, as `spf train` runs its steps
+        // (spf_net::train::train: the caller's thread would be one runnable thread more than
+        // the cores while candle's serial bookkeeping runs).
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(rayon::current_num_threads())
+            .build()
+            .map_err(candle_core::Error::wrap)?;
+        let spf = pool.install(|| median_ms(5, || probe.train_step(Backend::Spf, &x, &target)))?;
         report(name, candle, Some(spf));
     }
     Ok(())
