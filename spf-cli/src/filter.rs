@@ -721,10 +721,16 @@ impl Worker {
     }
 }
 
-/// Runs frames on the caller's thread (one job) or on one thread per job, each with its own
-/// rayon pool, handing back finished frames in submission order.
+/// Runs frames for the caller (one job: it waits while its pool runs the frame) or on one
+/// thread per job, each with its own rayon pool, handing back finished frames in submission
+/// order.
 enum Runner {
-    Inline(Box<Worker>),
+    /// One worker on the caller's thread, its network on a pool of all cores entered from a
+    /// worker of that pool (`None`: the pool could not start, the global one serves): from the
+    /// caller's own thread, candle's serial steps between kernels ran beside the pool's idle,
+    /// spinning workers, one runnable thread more than the cores (cpu model forward on 2
+    /// cores, 6 alternated runs: median ~33 → ~26.5 ms).
+    Inline(Box<Worker>, Option<rayon::ThreadPool>),
     Pool {
         to: Vec<std::sync::mpsc::Sender<Job>>,
         from: std::sync::mpsc::Receiver<Done>,
@@ -739,10 +745,14 @@ impl Runner {
         sc: &'scope std::thread::Scope<'scope, '_>,
         mut workers: Vec<Worker>,
     ) -> Runner {
-        if workers.len() == 1 {
-            return Runner::Inline(Box::new(workers.pop().expect("one")));
-        }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if workers.len() == 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(cores)
+                .build()
+                .ok();
+            return Runner::Inline(Box::new(workers.pop().expect("one")), pool);
+        }
         let threads = (cores / workers.len()).max(1);
         let (done_tx, from) = std::sync::mpsc::channel();
         let to = workers
@@ -784,7 +794,10 @@ impl Runner {
     /// wait in a queue, so that the caller reads the next frame while n are being processed.
     fn submit(&mut self, job: Job) -> anyhow::Result<Vec<Done>> {
         match self {
-            Runner::Inline(w) => Ok(vec![w.run(job)]),
+            Runner::Inline(w, pool) => Ok(vec![match pool {
+                Some(p) => p.install(|| w.run(job)),
+                None => w.run(job),
+            }]),
             Runner::Pool { to, in_flight, .. } => {
                 let n = to.len();
                 to[job.seq % n]
@@ -811,7 +824,7 @@ impl Runner {
 
     fn in_flight(&self) -> usize {
         match self {
-            Runner::Inline(_) => 0,
+            Runner::Inline(..) => 0,
             Runner::Pool { in_flight, .. } => *in_flight,
         }
     }

@@ -7,8 +7,9 @@
 //! - `paper`: inference forward at the preset's 1×4×540×720 frame and one training step at
 //!   batch 2 × 352×704 crops (the paper's crop; it trains at batch 6 on a GPU); tens of seconds
 //!   and minutes each on 2 cores, so medians of 3 runs (with the warm-up, ≈ 10 min in all).
-//!   The network is only built when one of them is selected. Training steps run on a worker
-//!   of a pool as large as the global one, as `spf train` runs them.
+//!   The network is only built when one of them is selected. Training steps and the forward
+//!   on the bench's threads run on a worker of a pool as large as the global one, as `spf
+//!   train` and `spf filter` run them.
 //!
 //! Threads: `SPF_BENCH_THREADS` (default 2) sizes rayon's global pool, which the spf kernels
 //! run on; the PyTorch peer `spf-net/scripts/bench_model_torch.py` reads the same variable for
@@ -132,7 +133,8 @@ fn cpu_model() -> R<()> {
     }
     let (net, params) = build("cpu", &cfg)?;
     if wanted(&fwd) {
-        report(&fwd, forward_ms(&net, 7, h, w)?);
+        // On a worker of a pool, as `spf filter --jobs 1` runs its frames.
+        report(&fwd, on_a_worker(|| forward_ms(&net, 7, h, w))?);
     }
     // One frame per core: the filter's `--jobs 2` runs each frame on a one-thread pool.
     if wanted(&fwd1) {
@@ -176,7 +178,8 @@ fn paper_model() -> R<()> {
 }
 
 /// `f` on a worker of a pool as large as the global one, as `spf_net::train::train` runs its
-/// loop (see there: the caller's thread would be one runnable thread more than the cores).
+/// loop and `spf filter` its frames (see there: the caller's thread would be one runnable
+/// thread more than the cores).
 fn on_a_worker(f: impl FnOnce() -> R<f64> + Send) -> R<f64> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(rayon::current_num_threads())
