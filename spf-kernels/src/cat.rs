@@ -5,13 +5,12 @@
 //! output of image `i` is a's block `i` then b's block `i` (each contiguous in NCHW), so the
 //! forward and the two gradient slices are lists of contiguous runs, copied in parallel chunks.
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
-use crate::util::{PairKernel, data, run_pair};
+use crate::util::{OneKernel, PairKernel, run_one, run_pair};
 
 /// Elements per parallel copy task (256 KiB of f32).
 const CHUNK: usize = 1 << 16;
@@ -139,6 +138,25 @@ impl CustomOp2 for CatChannels {
     }
 }
 
+/// The backward copy: channels `lo..hi` of each of `n` images of `c` channels of `inner`.
+struct SliceKernel {
+    n: usize,
+    c: usize,
+    inner: usize,
+    lo: usize,
+    hi: usize,
+}
+
+impl OneKernel for SliceKernel {
+    fn run<T: Float>(&self, x: &[T]) -> Vec<T> {
+        let (c, inner) = (self.c, self.inner);
+        let parts: Vec<&[T]> = (0..self.n)
+            .map(|i| &x[(i * c + self.lo) * inner..(i * c + self.hi) * inner])
+            .collect();
+        concat(&parts)
+    }
+}
+
 /// Channels `lo..hi` (dim 1) of a contiguous tensor, as a new contiguous tensor.
 #[derive(Debug, Clone, Copy)]
 struct ChannelSlice {
@@ -152,38 +170,17 @@ impl CustomOp1 for ChannelSlice {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "cat_channels backward";
         let (n, c, inner) = split_dims(l.dims());
-        let (lo, hi) = (self.lo, self.hi);
-        fn run<T: Float + candle_core::WithDType>(
-            x: &[T],
-            n: usize,
-            c: usize,
-            inner: usize,
-            [lo, hi]: [usize; 2],
-        ) -> Vec<T> {
-            let parts: Vec<&[T]> = (0..n)
-                .map(|i| &x[(i * c + lo) * inner..(i * c + hi) * inner])
-                .collect();
-            concat(&parts)
-        }
-        let out = match s {
-            CpuStorage::F32(_) => {
-                CpuStorage::F32(run(data::<f32>(op, s, l)?, n, c, inner, [lo, hi]))
-            }
-            CpuStorage::F64(_) => {
-                CpuStorage::F64(run(data::<f64>(op, s, l)?, n, c, inner, [lo, hi]))
-            }
-            other => {
-                return Err(KernelError::DType {
-                    op,
-                    got: format!("{:?}", other.dtype()),
-                }
-                .into());
-            }
+        let k = SliceKernel {
+            n,
+            c,
+            inner,
+            lo: self.lo,
+            hi: self.hi,
         };
+        let out = run_one(&k, "cat_channels backward", (s, l))?;
         let mut dims = l.dims().to_vec();
-        dims[1] = hi - lo;
+        dims[1] = self.hi - self.lo;
         Ok((out, Shape::from(dims)))
     }
 }

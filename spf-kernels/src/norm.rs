@@ -19,8 +19,7 @@ use rayon::prelude::*;
 use crate::conv_engine::{Activation, per_activation};
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
-use crate::resize::dtype_err;
-use crate::util::{IntoStorage, PairKernel, data, dims4, run_pair, same_dtype};
+use crate::util::{IntoStorage, PairKernel, data, dims4, dtype_err, run_pair, same_dtype};
 
 /// The batch statistics of one [`batch_norm_act`] call, per channel.
 #[derive(Debug, Clone, PartialEq)]

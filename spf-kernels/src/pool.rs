@@ -6,8 +6,7 @@ use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
 use crate::float::Float;
-use crate::resize::dtype_err;
-use crate::util::{IntoStorage, PairKernel, data, dims4, run_pair};
+use crate::util::{OneKernel, PairKernel, dims4, run_one, run_pair};
 
 /// Window geometry of a pooling op.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,6 +197,12 @@ impl Pool {
     }
 }
 
+impl OneKernel for Pool {
+    fn run<T: Float>(&self, x: &[T]) -> Vec<T> {
+        forward(&self.win, self.max, x)
+    }
+}
+
 impl CustomOp1 for Pool {
     fn name(&self) -> &'static str {
         if self.max {
@@ -210,15 +215,7 @@ impl CustomOp1 for Pool {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let op = "pool2d";
         let (n, c) = self.check(op, l, self.win.in_hw)?;
-        let out = match s {
-            CpuStorage::F32(_) => {
-                forward(&self.win, self.max, data::<f32>(op, s, l)?).into_storage()
-            }
-            CpuStorage::F64(_) => {
-                forward(&self.win, self.max, data::<f64>(op, s, l)?).into_storage()
-            }
-            other => return Err(dtype_err(op, other).into()),
-        };
+        let out = run_one(self, op, (s, l))?;
         Ok((
             out,
             Shape::from((n, c, self.win.out_hw[0], self.win.out_hw[1])),

@@ -2,13 +2,12 @@
 //! `F.interpolate` index arithmetic (f32 source coordinates for f32 tensors), and their backward
 //! passes (scatter-add of the output gradient onto the source pixels).
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
 use crate::float::{Float, assume_init, uninit};
-use crate::util::{IntoStorage, data, dims4};
+use crate::util::{OneKernel, dims4, run_one};
 
 /// Nearest-neighbour resize to `out_h`×`out_w` (PyTorch `mode="nearest"`:
 /// src = min(⌊dst·in/out⌋, in−1), with the scale in the tensor's float type).
@@ -222,23 +221,7 @@ impl CustomOp1 for Resize {
         if [h, w] != self.in_hw {
             return Err(shape_err("resize", l, self.in_hw).into());
         }
-        let out = match s {
-            CpuStorage::F32(_) => forward(
-                self.mode,
-                data::<f32>("resize", s, l)?,
-                self.in_hw,
-                self.out_hw,
-            )
-            .into_storage(),
-            CpuStorage::F64(_) => forward(
-                self.mode,
-                data::<f64>("resize", s, l)?,
-                self.in_hw,
-                self.out_hw,
-            )
-            .into_storage(),
-            other => return Err(dtype_err("resize", other).into()),
-        };
+        let out = run_one(&Pass::Forward(*self), "resize", (s, l))?;
         Ok((out, Shape::from((n, c, self.out_hw[0], self.out_hw[1]))))
     }
 
@@ -264,16 +247,7 @@ impl CustomOp1 for ResizeGrad {
         if [h, w] != r.out_hw {
             return Err(shape_err("resize gradient", l, r.out_hw).into());
         }
-        let op = "resize gradient";
-        let out = match s {
-            CpuStorage::F32(_) => {
-                backward(r.mode, data::<f32>(op, s, l)?, r.in_hw, r.out_hw).into_storage()
-            }
-            CpuStorage::F64(_) => {
-                backward(r.mode, data::<f64>(op, s, l)?, r.in_hw, r.out_hw).into_storage()
-            }
-            other => return Err(dtype_err(op, other).into()),
-        };
+        let out = run_one(&Pass::Backward(r), "resize gradient", (s, l))?;
         Ok((out, Shape::from((n, c, r.in_hw[0], r.in_hw[1]))))
     }
 }
@@ -287,9 +261,17 @@ pub(crate) fn shape_err(op: &'static str, l: &Layout, hw: [usize; 2]) -> KernelE
     }
 }
 
-pub(crate) fn dtype_err(op: &'static str, s: &CpuStorage) -> KernelError {
-    KernelError::DType {
-        op,
-        got: format!("{:?}", s.dtype()),
+/// One pass of a [`Resize`] on its operand: the input (forward) or the output gradient.
+enum Pass {
+    Forward(Resize),
+    Backward(Resize),
+}
+
+impl OneKernel for Pass {
+    fn run<T: Float>(&self, x: &[T]) -> Vec<T> {
+        match *self {
+            Pass::Forward(r) => forward(r.mode, x, r.in_hw, r.out_hw),
+            Pass::Backward(r) => backward(r.mode, x, r.in_hw, r.out_hw),
+        }
     }
 }

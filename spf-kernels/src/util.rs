@@ -103,3 +103,30 @@ pub(crate) fn run_pair(
         }
     })
 }
+
+/// The error for a storage of a dtype the kernels do not serve.
+pub(crate) fn dtype_err(op: &'static str, s: &CpuStorage) -> KernelError {
+    use candle_core::backend::BackendStorage;
+    KernelError::DType {
+        op,
+        got: format!("{:?}", s.dtype()),
+    }
+}
+
+/// A kernel over one operand of one float type: the ops' f32/f64 dispatch is [`run_one`].
+pub(crate) trait OneKernel {
+    fn run<T: Float>(&self, x: &[T]) -> Vec<T>;
+}
+
+/// Run `k` on a CPU operand of f32 or f64.
+pub(crate) fn run_one(
+    k: &impl OneKernel,
+    op: &'static str,
+    (s, l): (&CpuStorage, &Layout),
+) -> candle_core::Result<CpuStorage> {
+    Ok(match s {
+        CpuStorage::F32(_) => k.run(data::<f32>(op, s, l)?).into_storage(),
+        CpuStorage::F64(_) => k.run(data::<f64>(op, s, l)?).into_storage(),
+        other => return Err(dtype_err(op, other).into()),
+    })
+}
