@@ -639,27 +639,7 @@ mod tests {
             let [x64, w64, dy64] =
                 [&xs, &ws, &dy].map(|v| v.iter().map(|&a| f64::from(a)).collect::<Vec<_>>());
             let yd = direct(&g, &x64, &w64);
-            // dx[c][iy][ix] = Σ w·dy over the outputs whose taps land on (iy, ix).
-            let mut dxd = vec![0f64; xs.len()];
-            let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
-            for co in 0..cout {
-                let gi = co / cout_g;
-                for (oy, ox) in (0..oh).flat_map(|a| (0..ow).map(move |b| (a, b))) {
-                    let d = dy64[(co * oh + oy) * ow + ox];
-                    for ci in 0..cin_g {
-                        for (ky, kx) in (0..3).flat_map(|a| (0..3).map(move |b| (a, b))) {
-                            let iy = (oy * stride + ky * dilation) as isize - g.pad[0];
-                            let ix = (ox * stride + kx * dilation) as isize - g.pad[2];
-                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
-                                continue;
-                            }
-                            let c = gi * cin_g + ci;
-                            dxd[(c * h + iy as usize) * w + ix as usize] +=
-                                w64[((co * cin_g + ci) * 3 + ky) * 3 + kx] * d;
-                        }
-                    }
-                }
-            }
+            let dxd = direct_input_grad(&g, &dy64, &w64);
             for (geom, what) in [(&g, "forward"), (&g.transposed(), "input gradient")] {
                 let layout = conv_engine::layout_of(geom);
                 assert!(
@@ -674,6 +654,98 @@ mod tests {
                 for (got, want, what) in [(&y, &yd, "y"), (&dx, &dxd, "dx")] {
                     let err = f32_err(got, want);
                     assert!(err <= 1e-4, "{level:?} {what} {spec:?}: {err}");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The input gradient by its definition (f64): dx[n][c][iy][ix] = Σ w·dy over the outputs
+    /// whose taps land on (iy, ix).
+    fn direct_input_grad(g: &conv_engine::ConvGeom, dy: &[f64], w: &[f64]) -> Vec<f64> {
+        let [oh, ow] = g.out_hw().unwrap();
+        let (cin_g, cout_g) = (g.cin_g(), g.cout_g());
+        let mut dx = vec![0f64; g.n * g.cin * g.h * g.w];
+        for (n, co) in (0..g.n).flat_map(|n| (0..g.cout).map(move |c| (n, c))) {
+            let gi = co / cout_g;
+            for (oy, ox) in (0..oh).flat_map(|a| (0..ow).map(move |b| (a, b))) {
+                let d = dy[((n * g.cout + co) * oh + oy) * ow + ox];
+                for ci in 0..cin_g {
+                    for (ky, kx) in (0..g.kh).flat_map(|a| (0..g.kw).map(move |b| (a, b))) {
+                        let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.pad[0];
+                        let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.pad[2];
+                        if iy < 0 || ix < 0 || iy >= g.h as isize || ix >= g.w as isize {
+                            continue;
+                        }
+                        let c = gi * cin_g + ci;
+                        dx[((n * g.cin + c) * g.h + iy as usize) * g.w + ix as usize] +=
+                            w[((co * cin_g + ci) * g.kh + ky) * g.kw + kx] * d;
+                    }
+                }
+            }
+        }
+        dx
+    }
+
+    /// The depthwise path (`conv_engine::forward_depthwise`: one padded plane at a time per
+    /// task, row by row or flattened) against the definition, forward with bias and activation
+    /// and the input gradient (zero insertion for stride 2), in f64 and at every f32 level:
+    /// 3×3 and 5×5, strides 1, 2 and (2, 1), dilation 2, asymmetric (TF SAME) padding, narrow
+    /// planes (flattened) and wide ones (row by row), channels not a multiple of the task chunk.
+    #[test]
+    fn depthwise_path_matches_the_definition() -> Result<()> {
+        let dev = Device::Cpu;
+        for (k, stride, dilation, padding, c, h, w) in [
+            (3, [1, 1], [1, 1], [1, 1, 1, 1], 37, 9, 6),
+            (5, [1, 1], [1, 1], [2, 2, 2, 2], 101, 11, 22),
+            (5, [2, 2], [1, 1], [1, 2, 1, 2], 13, 18, 35),
+            (3, [2, 2], [1, 1], [0, 1, 0, 1], 9, 16, 40),
+            (3, [2, 1], [2, 2], [2, 2, 2, 2], 5, 13, 37),
+            (3, [1, 1], [1, 1], [1, 1, 1, 1], 3, 40, 70),
+        ] {
+            let spec = Conv2dSpec {
+                stride,
+                dilation,
+                padding,
+                groups: c,
+            };
+            let x = Tensor::randn(0f64, 1.0, (2, c, h, w), &dev)?;
+            let wt = Tensor::randn(0f64, 1.0, (c, 1, k, k), &dev)?;
+            let g = check("test", &x, &wt, &spec)?;
+            assert!(g.is_depthwise() && g.transposed().is_depthwise());
+            let [oh, ow] = g.out_hw().unwrap();
+            let xs = x.flatten_all()?.to_vec1::<f64>()?;
+            let ws = wt.flatten_all()?.to_vec1::<f64>()?;
+            let dy: Vec<f64> = (0..2 * c * oh * ow)
+                .map(|i| ((i * 37 % 101) as f64 - 50.0) / 25.0)
+                .collect();
+            let bias: Vec<f64> = (0..c).map(|i| i as f64 * 0.05 - 0.4).collect();
+            let leaky = Activation::LeakyRelu(0.1);
+            let yd: Vec<f64> = direct(&g, &xs, &ws)
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| leaky.apply(v + bias[i / (oh * ow) % c]))
+                .collect();
+            let dxd = direct_input_grad(&g, &dy, &ws);
+            let y = conv_engine::forward(Level::Portable, &g, &xs, &ws, Some(&bias), leaky);
+            let dx = conv_engine::input_grad(Level::Portable, &g, &dy, &ws);
+            for (got, want, what) in [(&y, &yd, "y"), (&dx, &dxd, "dx")] {
+                let err = got
+                    .iter()
+                    .zip(want)
+                    .fold(0f64, |m, (p, q)| m.max((p - q).abs()));
+                // f64 sums of ≤ 25 products of size ~1, reordered.
+                assert!(err < 1e-12, "f64 {what} k{k} {spec:?}: {err}");
+            }
+            let [x32, w32, dy32, b32] =
+                [&xs, &ws, &dy, &bias].map(|v| v.iter().map(|&a| a as f32).collect::<Vec<_>>());
+            for level in Level::available() {
+                let y = conv_engine::forward(level, &g, &x32, &w32, Some(&b32), leaky);
+                let dx = conv_engine::input_grad(level, &g, &dy32, &w32);
+                // f32 sums of ≤ 25 products of size ~1 (random signs): 1e-4 absolute.
+                for (got, want, what) in [(&y, &yd, "y"), (&dx, &dxd, "dx")] {
+                    let err = f32_err(got, want);
+                    assert!(err <= 1e-4, "{level:?} {what} k{k} {spec:?}: {err}");
                 }
             }
         }

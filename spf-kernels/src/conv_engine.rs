@@ -191,6 +191,10 @@ impl ConvGeom {
         ] == [1; 6]
             && self.pad == [0; 4]
     }
+    /// One input and one output channel per group (and more than one group).
+    pub(crate) fn is_depthwise(&self) -> bool {
+        self.groups > 1 && self.cin == self.groups && self.cout == self.groups
+    }
     /// The geometry of the input gradient as a forward pass ([`input_grad`]): stride 1 over
     /// the output gradient with the strides' zeros inserted, padded so that the output is the
     /// input's size.
@@ -498,6 +502,53 @@ struct Run {
     len: usize,
 }
 
+impl Run {
+    /// The run's pixels of the input row `srow` into their slots of `drow`. Loops the compiler
+    /// vectorises for the steps that occur (1 and 2: copies, the phases of stride 2, the zero
+    /// insertion of a stride-2 input gradient), with no `memcpy` call for a deep layer's short
+    /// rows.
+    #[inline]
+    fn copy<T: Float>(&self, srow: &[T], drow: &mut [MaybeUninit<T>]) {
+        if self.len == 0 {
+            return;
+        }
+        let n = self.len - 1;
+        let s = &srow[self.src..=self.src + n * self.src_step];
+        let d = &mut drow[self.dst..=self.dst + n * self.dst_step];
+        match (self.src_step, self.dst_step) {
+            (1, 1) => {
+                let mut dc = d.chunks_exact_mut(8);
+                let mut sc = s.chunks_exact(8);
+                for (d, s) in (&mut dc).zip(&mut sc) {
+                    for (d, &v) in d.iter_mut().zip(s) {
+                        d.write(v);
+                    }
+                }
+                for (d, &v) in dc.into_remainder().iter_mut().zip(sc.remainder()) {
+                    d.write(v);
+                }
+            }
+            (2, 1) => {
+                for (d, p) in d[..n].iter_mut().zip(s.chunks_exact(2)) {
+                    d.write(p[0]);
+                }
+                d[n].write(s[2 * n]);
+            }
+            (1, 2) => {
+                for (p, &v) in d.chunks_exact_mut(2).zip(&s[..n]) {
+                    p[0].write(v);
+                }
+                d[2 * n].write(s[n]);
+            }
+            (ss, ds) => {
+                for i in 0..=n {
+                    d[i * ds].write(s[i * ss]);
+                }
+            }
+        }
+    }
+}
+
 impl RowFill {
     /// Padded rows `r0..` of the plane `src` [hin][win] into the rows of `dst`, `rowlen` slots
     /// each (zeros past the padded height). The kind of row is chosen once per call, not per
@@ -526,10 +577,7 @@ impl RowFill {
                     zero(drow);
                     let Some(srow) = srow else { continue };
                     for run in runs {
-                        let slots = drow[run.dst..].iter_mut().step_by(run.dst_step);
-                        for (d, &v) in slots.zip(&srow[run.src..run.src + run.len]) {
-                            d.write(v);
-                        }
+                        run.copy(srow, drow);
                     }
                 }
             }
@@ -543,22 +591,34 @@ impl RowFill {
                     let mut at = 0;
                     for run in runs {
                         zero(&mut drow[at..run.dst]);
-                        let d = &mut drow[run.dst..run.dst + run.len];
-                        if run.src_step == 1 {
-                            let s = &srow[run.src..run.src + run.len];
-                            // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both.
-                            let s = unsafe { &*(s as *const [T] as *const [MaybeUninit<T>]) };
-                            d.copy_from_slice(s);
-                        } else {
-                            let s = srow[run.src..].iter().step_by(run.src_step);
-                            for (d, &v) in d.iter_mut().zip(s) {
-                                d.write(v);
-                            }
-                        }
+                        run.copy(srow, drow);
                         at = run.dst + run.len;
                     }
                     zero(&mut drow[at..]);
                 }
+            }
+        }
+    }
+}
+
+impl RowFill {
+    /// The pixels of the plane `src` [hin][win] into their slots of `dst` (rows of `rowlen`),
+    /// leaving every other slot as it is: for a buffer whose padding is already zero. Short
+    /// runs are copied in blocks of 8 (no `memcpy` call per row of a deep layer's tiny planes).
+    fn fill_pixels<T: Float>(&self, src: &[T], dst: &mut [T], rowlen: usize) {
+        // SAFETY: `MaybeUninit<T>` has `T`'s layout, and only values are written.
+        let dst = unsafe { &mut *(dst as *mut [T] as *mut [MaybeUninit<T>]) };
+        let Some(runs) = &self.runs else {
+            // Stride and zero insertion together (not a forward or input-gradient pass).
+            return self.fill_rows(src, 0, dst, rowlen);
+        };
+        for (r, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
+            let Some(iy) = self.row_of.get(r).copied().flatten() else {
+                continue;
+            };
+            let srow = &src[iy * self.win..(iy + 1) * self.win];
+            for run in runs {
+                run.copy(srow, drow);
             }
         }
     }
@@ -733,7 +793,96 @@ pub(crate) fn forward<T: Float>(
     if g.is_pointwise() {
         return forward_pointwise(level, g, x, w, bias, act);
     }
+    if g.is_depthwise() {
+        return forward_depthwise(level, g, x, w, bias, act);
+    }
     forward_with(level, g, x, w, bias, act, layout_of(g))
+}
+
+/// Depthwise forward (one input and one output channel per group): tasks are (image, chunk of
+/// channels), and each task pads one channel's plane at a time into its own buffer, which stays
+/// in L1 between its fill and the microkernel's reads, then writes the output rows in place
+/// (row by row, or as one flattened run through a scratch row where [`flat_rows`] says so).
+///
+/// The buffer is zeroed once per task: a plane's padding slots are never written, so each
+/// channel only copies its pixels ([`RowFill::fill_pixels`]). Before, one padded copy of the
+/// whole image was built first, on the caller's thread, and the flattened run went through a
+/// scratch buffer per task.
+fn forward_depthwise<T: Float>(
+    level: Level,
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    act: Activation,
+) -> Vec<T> {
+    let [oh, ow] = g.out_hw().expect("validated by the caller");
+    let s = g.src();
+    let (pitch, plane) = (s.rowlen(), s.plane());
+    let offs = g.offsets(&s);
+    let kg = g.kg();
+    let fill = s.row_fill();
+    let flat = flat_rows(g, ow, oh);
+    let (hw_in, hw_out) = (g.h * g.w, oh * ow);
+    // Channels per task: about four tasks per thread, each of at least 2¹⁶ multiply-adds.
+    let want = tasks_for_threads().div_ceil(g.n);
+    let by_work = (g.cout * kg * hw_out) >> 16;
+    let chunks = want.min(by_work).clamp(1, g.cout);
+    let cchunk = g.cout.div_ceil(chunks);
+    let cchunks = g.cout.div_ceil(cchunk);
+    // Every output value is written once, by a microkernel or by the flat run's copy-out.
+    let mut y = uninit::<T>(g.n * g.cout * hw_out);
+    let yp = SyncPtr(y.as_mut_ptr().cast::<T>());
+    (0..g.n * cchunks).into_par_iter().for_each(|t| {
+        let (ni, cc) = (t / cchunks, t % cchunks);
+        let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(g.cout));
+        let (mut buf, off) = SrcGeom::aligned::<T>(plane + slack(ow));
+        zero(&mut buf[off..off + plane + slack(ow)]);
+        // SAFETY: every slot was zeroed above (`aligned` zeroes the slots around them).
+        let mut buf = unsafe { assume_init(buf) };
+        let len = (oh - 1) * pitch + ow;
+        let mut run = if flat { vec![T::ZERO; len] } else { Vec::new() };
+        for c in c0..c1 {
+            let xc = &x[(ni * g.cin + c) * hw_in..(ni * g.cin + c + 1) * hw_in];
+            fill.fill_pixels(xc, &mut buf[off..off + plane], pitch);
+            // SAFETY: channel c of image ni is this task's alone.
+            let yc = unsafe { yp.get().add((ni * g.cout + c) * hw_out) };
+            let mut task = FwdTask {
+                kg,
+                cout_g: 1,
+                wp: &w[c * kg..(c + 1) * kg],
+                src: buf[off..].as_ptr(),
+                offs: &offs,
+                row_step: g.stride[0] * pitch,
+                ow,
+                y: yc,
+                y_cstride: hw_out,
+                oy0: 0,
+                oy1: oh,
+            };
+            let b = bias.map_or(T::ZERO, |b| b[c]);
+            if flat {
+                (task.row_step, task.ow, task.y, task.oy1) = (0, len, run.as_mut_ptr(), 1);
+                T::fwd_task(level, &task);
+                for oy in 0..oh {
+                    // SAFETY: row oy of channel c, not written yet.
+                    let out = unsafe {
+                        std::slice::from_raw_parts_mut(yc.add(oy * ow).cast::<MaybeUninit<T>>(), ow)
+                    };
+                    act.bias_act_into(out, &run[oy * pitch..], b);
+                }
+            } else {
+                T::fwd_task(level, &task);
+                if bias.is_some() || act != Activation::None {
+                    // SAFETY: the microkernel wrote the channel's plane.
+                    let out = unsafe { std::slice::from_raw_parts_mut(yc, hw_out) };
+                    act.bias_act(out, b);
+                }
+            }
+        }
+    });
+    // SAFETY: the tasks cover every (image, channel); each writes its channel's plane.
+    unsafe { assume_init(y) }
 }
 
 /// Columns of one [`forward_pointwise`] task: a multiple of every SIMD level's widest tile
@@ -1120,8 +1269,9 @@ pub(crate) fn layout_of(g: &ConvGeom) -> RowLayout {
 }
 
 /// Input channels per group from which [`forward_with`] builds each row task's band of the
-/// padded source itself (depthwise convolutions keep one whole copy per image: their tasks are
-/// too small to pay for the band's set-up).
+/// padded source itself (groups of 2–3 channels keep one whole copy per image: their tasks are
+/// too small to pay for the band's set-up; depthwise convolutions take
+/// [`forward_depthwise`]).
 const BAND_MIN_CIN: usize = 4;
 
 /// Padded source bytes per image from which [`forward_with`] builds bands (a smaller source
