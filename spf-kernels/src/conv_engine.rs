@@ -345,12 +345,15 @@ impl SrcGeom {
         let row_of = (0..self.hp)
             .map(|r| SrcGeom::map(r, self.pt, self.up[0], self.hin))
             .collect();
-        RowFill {
+        let mut fill = RowFill {
             runs: self.runs(&cols),
             cols,
             row_of,
             win: self.win,
-        }
+            consecutive: None,
+        };
+        fill.consecutive = fill.consecutive_rows();
+        fill
     }
 
     /// The [`RowFill::runs`] of a row whose slots hold input columns `cols`: one run per column
@@ -490,6 +493,8 @@ struct RowFill {
     /// (no stride and zero insertion together: every forward and input-gradient pass); the
     /// other slots are zeros.
     runs: Option<Vec<Run>>,
+    /// [`RowFill::consecutive_rows`], once.
+    consecutive: Option<(usize, usize, usize)>,
 }
 
 /// Slots `dst + i·dst_step` of a source row hold input columns `src + i·src_step`, i < `len`.
@@ -602,16 +607,48 @@ impl RowFill {
 }
 
 impl RowFill {
+    /// The padded rows that hold input rows, when they are consecutive and hold consecutive
+    /// input rows (no zero insertion): (first padded row, its input row, count).
+    fn consecutive_rows(&self) -> Option<(usize, usize, usize)> {
+        let r0 = self.row_of.iter().position(Option::is_some)?;
+        let iy0 = self.row_of[r0]?;
+        let rows = self.row_of[r0..]
+            .iter()
+            .enumerate()
+            .take_while(|&(i, r)| *r == Some(iy0 + i))
+            .count();
+        let rest_empty = self.row_of[r0 + rows..].iter().all(Option::is_none);
+        rest_empty.then_some((r0, iy0, rows))
+    }
+
     /// The pixels of the plane `src` [hin][win] into their slots of `dst` (rows of `rowlen`),
-    /// leaving every other slot as it is: for a buffer whose padding is already zero. Short
-    /// runs are copied in blocks of 8 (no `memcpy` call per row of a deep layer's tiny planes).
-    fn fill_pixels<T: Float>(&self, src: &[T], dst: &mut [T], rowlen: usize) {
+    /// leaving every other slot as it is: for a buffer whose padding is already zero. A plane of
+    /// unit stride is one [`Float::copy_rows`] call (no `memcpy` call per row of a deep layer's
+    /// tiny planes); others go row by row through [`Run::copy`].
+    fn fill_pixels<T: Float>(&self, level: Level, src: &[T], dst: &mut [T], rowlen: usize) {
         // SAFETY: `MaybeUninit<T>` has `T`'s layout, and only values are written.
         let dst = unsafe { &mut *(dst as *mut [T] as *mut [MaybeUninit<T>]) };
         let Some(runs) = &self.runs else {
             // Stride and zero insertion together (not a forward or input-gradient pass).
             return self.fill_rows(src, 0, dst, rowlen);
         };
+        if let ([run], Some((r0, iy0, rows))) = (&runs[..], self.consecutive)
+            && (run.src_step, run.dst_step) == (1, 1)
+            && r0 + rows <= dst.len() / rowlen
+        {
+            // Unit stride, no zero insertion: one call for the plane.
+            let c = CopyRows {
+                src: src[iy0 * self.win + run.src..].as_ptr(),
+                src_pitch: self.win,
+                dst: dst[r0 * rowlen + run.dst..].as_mut_ptr().cast::<T>(),
+                dst_pitch: rowlen,
+                rows,
+                len: run.len,
+            };
+            // SAFETY: rows iy0.. of the input and r0.. of the buffer (checked above), `len`
+            // elements from the run's column: inside both.
+            return unsafe { T::copy_rows(level, c) };
+        }
         for (r, drow) in dst.chunks_exact_mut(rowlen).enumerate() {
             let Some(iy) = self.row_of.get(r).copied().flatten() else {
                 continue;
@@ -693,6 +730,60 @@ pub(crate) struct FwdTask<'a, T> {
     pub oy0: usize,
     pub oy1: usize,
 }
+
+/// One depthwise plane for the row-blocked kernel (`conv_micro::dw_block`): vertical stride
+/// and dilation 1, so output row `oy`, kernel row `ky` reads source row `oy + ky`.
+#[derive(Debug)]
+pub(crate) struct DwTask<'a, T> {
+    pub kh: usize,
+    pub kw: usize,
+    /// The channel's weights [kh][kw].
+    pub w: &'a [T],
+    /// Row 0 of the padded (phase-split) plane; [`DW_ROWS`] − 1 rows of zeros follow it, then
+    /// [`slack`] elements.
+    pub src: *const T,
+    /// Source elements between rows.
+    pub pitch: usize,
+    /// Offset of kernel column kx within a source row (its phase and shift).
+    pub cols: &'a [usize],
+    pub oh: usize,
+    pub ow: usize,
+    /// Output plane, rows `ow` apart.
+    pub y: *mut T,
+}
+
+/// Rows of `len` elements from `src` to `dst` ([`Float::copy_rows`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CopyRows<T> {
+    pub src: *const T,
+    pub src_pitch: usize,
+    pub dst: *mut T,
+    pub dst_pitch: usize,
+    pub rows: usize,
+    pub len: usize,
+}
+
+impl<T: Copy> CopyRows<T> {
+    /// Row by row with `copy_nonoverlapping`.
+    ///
+    /// # Safety
+    /// The rows lie inside both buffers and do not overlap.
+    pub(crate) unsafe fn portable(self) {
+        for r in 0..self.rows {
+            // SAFETY: the caller's.
+            unsafe {
+                std::ptr::copy_nonoverlapping(
+                    self.src.add(r * self.src_pitch),
+                    self.dst.add(r * self.dst_pitch),
+                    self.len,
+                )
+            }
+        }
+    }
+}
+
+/// Output rows of one block of the row-blocked depthwise kernel.
+pub(crate) const DW_ROWS: usize = 4;
 
 /// One weight-gradient task: rows `oy0..oy1` of one image, every group.
 #[derive(Debug)]
@@ -822,6 +913,10 @@ fn forward_depthwise<T: Float>(
     let offs = g.offsets(&s);
     let kg = g.kg();
     let fill = s.row_fill();
+    // The row-blocked kernel where it applies (f32 SIMD, kernel height 3 or 5: tried per
+    // plane), else the generic tasks, flattened for narrow planes.
+    let blocked = g.stride[0] == 1 && g.dilation[0] == 1;
+    let cols: Vec<usize> = offs[..g.kw].to_vec();
     let flat = flat_rows(g, ow, oh);
     let (hw_in, hw_out) = (g.h * g.w, oh * ow);
     // Channels per task: about four tasks per thread, each of at least 2¹⁶ multiply-adds.
@@ -836,15 +931,17 @@ fn forward_depthwise<T: Float>(
     (0..g.n * cchunks).into_par_iter().for_each(|t| {
         let (ni, cc) = (t / cchunks, t % cchunks);
         let (c0, c1) = (cc * cchunk, ((cc + 1) * cchunk).min(g.cout));
-        let (mut buf, off) = SrcGeom::aligned::<T>(plane + slack(ow));
-        zero(&mut buf[off..off + plane + slack(ow)]);
+        // The plane, the row-blocked kernel's rows below it and the slack.
+        let len_buf = plane + (DW_ROWS - 1) * pitch + slack(ow);
+        let (mut buf, off) = SrcGeom::aligned::<T>(len_buf);
+        zero(&mut buf[off..off + len_buf]);
         // SAFETY: every slot was zeroed above (`aligned` zeroes the slots around them).
         let mut buf = unsafe { assume_init(buf) };
         let len = (oh - 1) * pitch + ow;
         let mut run = if flat { vec![T::ZERO; len] } else { Vec::new() };
         for c in c0..c1 {
             let xc = &x[(ni * g.cin + c) * hw_in..(ni * g.cin + c + 1) * hw_in];
-            fill.fill_pixels(xc, &mut buf[off..off + plane], pitch);
+            fill.fill_pixels(level, xc, &mut buf[off..off + plane], pitch);
             // SAFETY: channel c of image ni is this task's alone.
             let yc = unsafe { yp.get().add((ni * g.cout + c) * hw_out) };
             let mut task = FwdTask {
@@ -861,7 +958,24 @@ fn forward_depthwise<T: Float>(
                 oy1: oh,
             };
             let b = bias.map_or(T::ZERO, |b| b[c]);
-            if flat {
+            let dw = DwTask {
+                kh: g.kh,
+                kw: g.kw,
+                w: task.wp,
+                src: task.src,
+                pitch,
+                cols: &cols,
+                oh,
+                ow,
+                y: yc,
+            };
+            if blocked && T::dw_task(level, &dw) {
+                if bias.is_some() || act != Activation::None {
+                    // SAFETY: the kernel wrote the channel's plane.
+                    let out = unsafe { std::slice::from_raw_parts_mut(yc, hw_out) };
+                    act.bias_act(out, b);
+                }
+            } else if flat {
                 (task.row_step, task.ow, task.y, task.oy1) = (0, len, run.as_mut_ptr(), 1);
                 T::fwd_task(level, &task);
                 for oy in 0..oh {

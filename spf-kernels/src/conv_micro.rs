@@ -2,7 +2,9 @@
 //! up to 4 vectors of output columns (forward), and 4 (or 1) output channels × a few taps with
 //! vector partial sums over columns (weight gradient).
 
-use crate::conv_engine::{FwdTask, WgradTask, fwd_task_portable, wgrad_task_portable};
+use crate::conv_engine::{
+    CopyRows, DW_ROWS, DwTask, FwdTask, WgradTask, fwd_task_portable, wgrad_task_portable,
+};
 use crate::simd::Level;
 #[cfg(target_arch = "x86_64")]
 use crate::simd::{Avx2, Avx512, Simd};
@@ -16,6 +18,69 @@ pub(crate) fn fwd_task_f32(level: Level, t: &FwdTask<f32>) {
         #[cfg(target_arch = "x86_64")]
         Level::Avx2 => unsafe { fwd_avx2(t) },
         _ => fwd_task_portable(t),
+    }
+}
+
+/// One depthwise plane at `level` ([`DwTask`]); false (nothing done) where no SIMD kernel
+/// covers it: the portable level, or kernel heights other than 3 and 5.
+pub(crate) fn dw_task_f32(level: Level, t: &DwTask<f32>) -> bool {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the level was detected on this CPU (Level::detected / Level::available).
+        Level::Avx512 => unsafe { dw_avx512(t) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { dw_avx2(t) },
+        _ => false,
+    }
+}
+
+/// `rows` rows of `len` elements from `src` (rows `src_pitch` apart) to `dst` (rows
+/// `dst_pitch` apart) at `level`: whole vectors and one masked vector per row, with no
+/// `memcpy` call per row (a deep layer's planes have a few rows of a few pixels).
+///
+/// Safety: the rows lie inside both buffers and do not overlap.
+pub(crate) unsafe fn copy_rows_f32(level: Level, rows: CopyRows<f32>) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the level was detected on this CPU; the rows are the caller's.
+        Level::Avx512 => unsafe { copy_rows_avx512(rows) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { copy_rows_avx2(rows) },
+        // SAFETY: as the caller's.
+        _ => unsafe { rows.portable() },
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn copy_rows_avx512(rows: CopyRows<f32>) {
+    unsafe { copy_rows_simd::<Avx512>(rows) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn copy_rows_avx2(rows: CopyRows<f32>) {
+    unsafe { copy_rows_simd::<Avx2>(rows) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn copy_rows_simd<S: Simd>(c: CopyRows<f32>) {
+    let l = S::LANES;
+    let (whole, rest) = (c.len / l * l, c.len % l);
+    for r in 0..c.rows {
+        // SAFETY: inside both rows (the caller's); the masked lanes touch nothing.
+        unsafe {
+            let (s, d) = (c.src.add(r * c.src_pitch), c.dst.add(r * c.dst_pitch));
+            let mut i = 0;
+            while i < whole {
+                S::store(d.add(i), S::load(s.add(i)));
+                i += l;
+            }
+            if rest > 0 {
+                S::store_first(d.add(whole), S::load_first(s.add(whole), rest), rest);
+            }
+        }
     }
 }
 
@@ -52,6 +117,103 @@ unsafe fn wgrad_avx512(t: &WgradTask<f32>, out: &mut [f32]) {
 #[target_feature(enable = "avx2,fma")]
 unsafe fn wgrad_avx2(t: &WgradTask<f32>, out: &mut [f32]) {
     unsafe { wgrad_simd::<Avx2>(t, out, 2) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn dw_avx512(t: &DwTask<f32>) -> bool {
+    unsafe { dw_simd::<Avx512>(t) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dw_avx2(t: &DwTask<f32>) -> bool {
+    unsafe { dw_simd::<Avx2>(t) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn dw_simd<S: Simd>(t: &DwTask<f32>) -> bool {
+    // SAFETY (both): the caller's task geometry (see DwTask).
+    match t.kh {
+        3 => unsafe { dw_plane::<S, 3>(t) },
+        5 => unsafe { dw_plane::<S, 5>(t) },
+        _ => return false,
+    }
+    true
+}
+
+/// Every output row of the plane, [`DW_ROWS`] rows × 2 (or 1) vectors of columns at a time.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn dw_plane<S: Simd, const KH: usize>(t: &DwTask<f32>) {
+    let l = S::LANES;
+    for oy0 in (0..t.oh).step_by(DW_ROWS) {
+        let mut ox0 = 0;
+        while ox0 < t.ow {
+            // SAFETY: as dw_block's.
+            if t.ow - ox0 > l {
+                unsafe { dw_block::<S, KH, DW_ROWS, 2>(t, oy0, ox0) };
+                ox0 += 2 * l;
+            } else {
+                unsafe { dw_block::<S, KH, DW_ROWS, 1>(t, oy0, ox0) };
+                ox0 += l;
+            }
+        }
+    }
+}
+
+/// Output rows `oy0..oy0 + R` (those below `oh`) × `NV` vectors of columns from `ox0` of a
+/// depthwise plane with vertical stride and dilation 1: source row `oy0 + j` serves output row
+/// `oy0 + r` through kernel row `j − r`, so each source vector is loaded once for up to `KH`
+/// rows (the generic tile loads it once per tap). Registers: `R·NV` accumulators, the `KH`
+/// weights of one kernel column, `NV` source vectors (15 of AVX2's 16 at 4 × 2 and KH = 5).
+///
+/// Safety: rows `oy0 .. oy0 + R + KH − 1` of the source, `NV` vectors past `ox0` plus the
+/// largest column offset, are inside its buffer ([`DwTask`]).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn dw_block<S: Simd, const KH: usize, const R: usize, const NV: usize>(
+    t: &DwTask<f32>,
+    oy0: usize,
+    ox0: usize,
+) {
+    let l = S::LANES;
+    unsafe {
+        let mut acc = [[S::zero(); NV]; R];
+        for kx in 0..t.kw {
+            let mut wv = [S::zero(); KH];
+            for (ky, w) in wv.iter_mut().enumerate() {
+                *w = S::splat(*t.w.get_unchecked(ky * t.kw + kx));
+            }
+            let base = t.src.add(oy0 * t.pitch + *t.cols.get_unchecked(kx) + ox0);
+            for j in 0..R + KH - 1 {
+                let mut xv = [S::zero(); NV];
+                for (v, x) in xv.iter_mut().enumerate() {
+                    *x = S::load(base.add(j * t.pitch + v * l));
+                }
+                for (r, ar) in acc.iter_mut().enumerate() {
+                    if j >= r && j - r < KH {
+                        for (a, x) in ar.iter_mut().zip(xv) {
+                            *a = S::fmadd(wv[j - r], x, *a);
+                        }
+                    }
+                }
+            }
+        }
+        let nvalid = t.ow - ox0;
+        for (r, ar) in acc.iter().enumerate().take(t.oh - oy0) {
+            let yr = t.y.add((oy0 + r) * t.ow + ox0);
+            for (v, a) in ar.iter().enumerate() {
+                let s = v * l;
+                if s + l <= nvalid {
+                    S::store(yr.add(s), *a);
+                } else if s < nvalid {
+                    S::store_first(yr.add(s), *a, nvalid - s);
+                }
+            }
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -157,9 +319,7 @@ unsafe fn tile<S: Simd, const MR: usize, const WS: usize, const NV: usize>(
                 if s + l <= nvalid {
                     S::store(yr.add(s), *a);
                 } else if s < nvalid {
-                    let mut tmp = [0f32; 16];
-                    S::store(tmp.as_mut_ptr(), *a);
-                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), yr.add(s), nvalid - s);
+                    S::store_first(yr.add(s), *a, nvalid - s);
                 }
             }
         }

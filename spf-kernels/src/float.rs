@@ -3,7 +3,7 @@
 
 use std::ops::{Add, AddAssign, Div, Mul, Sub};
 
-use crate::conv_engine::{FwdTask, WgradTask};
+use crate::conv_engine::{CopyRows, DwTask, FwdTask, WgradTask};
 use crate::simd::Level;
 
 /// f32 or f64.
@@ -33,6 +33,14 @@ pub(crate) trait Float:
     fn fwd_task(level: Level, task: &FwdTask<Self>);
     /// Weight-gradient partial sums of one task at `level`.
     fn wgrad_task(level: Level, task: &WgradTask<Self>, out: &mut [Self]);
+    /// One depthwise plane by the row-blocked SIMD kernel; false where none covers it (f64
+    /// always: the caller then runs the generic tasks).
+    fn dw_task(level: Level, task: &DwTask<Self>) -> bool;
+    /// Copy rows ([`CopyRows`]) at `level`.
+    ///
+    /// # Safety
+    /// The rows lie inside both buffers and do not overlap.
+    unsafe fn copy_rows(level: Level, rows: CopyRows<Self>);
 }
 
 impl Float for f32 {
@@ -60,6 +68,13 @@ impl Float for f32 {
     fn wgrad_task(level: Level, task: &WgradTask<f32>, out: &mut [f32]) {
         crate::conv_micro::wgrad_task_f32(level, task, out)
     }
+    fn dw_task(level: Level, task: &DwTask<f32>) -> bool {
+        crate::conv_micro::dw_task_f32(level, task)
+    }
+    unsafe fn copy_rows(level: Level, rows: CopyRows<f32>) {
+        // SAFETY: the caller's.
+        unsafe { crate::conv_micro::copy_rows_f32(level, rows) }
+    }
 }
 
 impl Float for f64 {
@@ -86,6 +101,13 @@ impl Float for f64 {
     }
     fn wgrad_task(_level: Level, task: &WgradTask<f64>, out: &mut [f64]) {
         crate::conv_engine::wgrad_task_portable(task, out)
+    }
+    fn dw_task(_level: Level, _task: &DwTask<f64>) -> bool {
+        false
+    }
+    unsafe fn copy_rows(_level: Level, rows: CopyRows<f64>) {
+        // SAFETY: the caller's.
+        unsafe { rows.portable() }
     }
 }
 

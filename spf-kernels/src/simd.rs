@@ -70,6 +70,11 @@ pub(crate) trait Simd: Copy {
     unsafe fn splat(x: f32) -> Self::V;
     unsafe fn load(p: *const f32) -> Self::V;
     unsafe fn store(p: *mut f32, v: Self::V);
+    /// The first `n` (< LANES) lanes from `p`, zeros in the others; memory past them is not
+    /// touched.
+    unsafe fn load_first(p: *const f32, n: usize) -> Self::V;
+    /// The first `n` (< LANES) lanes of `v` to `p`; memory past them is not touched.
+    unsafe fn store_first(p: *mut f32, v: Self::V, n: usize);
     /// a·b + c, fused.
     unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
     unsafe fn hsum(v: Self::V) -> f32;
@@ -82,6 +87,17 @@ pub(crate) use x86::{Avx2, Avx512};
 mod x86 {
     use super::Simd;
     use std::arch::x86_64::*;
+
+    /// Eight all-ones lanes, then eight zeros: the AVX2 mask of the first `n` lanes is the
+    /// eight lanes from index `8 − n`.
+    static MASK8: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
+
+    /// The AVX2 lane mask of the first `n` ≤ 8 lanes.
+    #[inline(always)]
+    unsafe fn mask8(n: usize) -> __m256i {
+        // SAFETY: 8 − n ∈ 0..=8, so the 8 lanes read lie inside MASK8.
+        unsafe { _mm256_loadu_si256(MASK8.as_ptr().add(8 - n).cast()) }
+    }
 
     #[derive(Debug, Clone, Copy)]
     pub(crate) struct Avx2;
@@ -108,6 +124,14 @@ mod x86 {
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: __m256) {
             unsafe { _mm256_storeu_ps(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn load_first(p: *const f32, n: usize) -> __m256 {
+            unsafe { _mm256_maskload_ps(p, mask8(n)) }
+        }
+        #[inline(always)]
+        unsafe fn store_first(p: *mut f32, v: __m256, n: usize) {
+            unsafe { _mm256_maskstore_ps(p, mask8(n), v) }
         }
         #[inline(always)]
         unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
@@ -146,6 +170,14 @@ mod x86 {
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: __m512) {
             unsafe { _mm512_storeu_ps(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn load_first(p: *const f32, n: usize) -> __m512 {
+            unsafe { _mm512_maskz_loadu_ps(((1u32 << n) - 1) as __mmask16, p) }
+        }
+        #[inline(always)]
+        unsafe fn store_first(p: *mut f32, v: __m512, n: usize) {
+            unsafe { _mm512_mask_storeu_ps(p, ((1u32 << n) - 1) as __mmask16, v) }
         }
         #[inline(always)]
         unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
