@@ -6,6 +6,7 @@
 use std::time::Instant;
 
 use candle_core::{Device, Tensor, Var};
+use spf_kernels::bench::wanted;
 use spf_kernels::{
     Activation, Conv2dSpec, bias_act, cat_channels, conv2d, conv2d_bias_act, max_pool2d,
     resize_nearest,
@@ -29,14 +30,6 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> R<()>) -> R<f64> {
         .collect::<R<_>>()?;
     t.sort_by(f64::total_cmp);
     Ok(t[t.len() / 2])
-}
-
-/// The first argument that is not a flag selects the benchmarks whose name contains it.
-fn wanted(name: &str) -> bool {
-    std::env::args()
-        .skip(1)
-        .find(|a| !a.starts_with("--"))
-        .is_none_or(|f| name.contains(&f))
 }
 
 /// With `SPF_BENCH_SPF_ONLY=1` candle's built-ins are skipped (profiling the kernels).
@@ -227,6 +220,11 @@ fn main() -> R<()> {
          candle pool spin limit set: {parks}",
         rayon::current_num_threads()
     );
+    spf_kernels::bench::run(timings)
+}
+
+/// Every timing [`wanted`] selects.
+fn timings() -> R<()> {
     let same = |k: usize, s: usize, n: [usize; 2]| {
         let pad = |n: usize| {
             let out = n.div_ceil(s);
@@ -318,17 +316,19 @@ fn main() -> R<()> {
     }
 
     let probe = Probe::new(4)?;
-    eprintln!("U-Net probe: {} parameters", probe.parameters());
     let name = "U-Net probe forward 1x4x352x704";
     if wanted(name) {
         let x = randn(&[1, 4, 352, 704])?;
-        // Same output from both back ends (sanity check of the probe itself).
-        let (yc, ys) = (
-            probe.forward(Backend::Candle, false, &x)?,
-            probe.forward(Backend::Spf, false, &x)?,
-        );
-        let diff = (yc - ys)?.abs()?.max_all()?.to_scalar::<f32>()?;
-        eprintln!("probe forward candle vs spf: max |Δ| = {diff:e}");
+        if !spf_only() {
+            // Same output from both back ends (sanity check of the probe itself).
+            eprintln!("U-Net probe: {} parameters", probe.parameters());
+            let (yc, ys) = (
+                probe.forward(Backend::Candle, false, &x)?,
+                probe.forward(Backend::Spf, false, &x)?,
+            );
+            let diff = (yc - ys)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            eprintln!("probe forward candle vs spf: max |Δ| = {diff:e}");
+        }
         let candle = candle_ms(3, &mut || {
             probe.forward(Backend::Candle, false, &x).map(|_| ())
         })?;

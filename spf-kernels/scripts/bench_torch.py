@@ -1,7 +1,8 @@
 """PyTorch peer of `cargo bench -p spf-kernels --bench kernels` (called by `cargo xtask bench
 kernels`): the same ops at the same shapes and the same U-Net probe, 2 threads, f32, NCHW.
 Prints one JSON object per line: {"name", "torch_ms"} (median of several runs).
-`bench_torch.py [FILTER]`: only the timings whose name contains FILTER (as the Rust bench)."""
+`bench_torch.py [FILTER] [--serve]`: only the timings whose name contains FILTER (as the Rust
+bench); `--serve`: filters from standard input (bench_common.run)."""
 import json
 import sys
 
@@ -9,7 +10,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from bench_common import median_ms, report
+from bench_common import median_ms, report, run, selected
 
 torch.set_num_threads(2)
 torch.manual_seed(0)
@@ -21,11 +22,11 @@ def same(k, s, n):
     return total // 2, total - total // 2
 
 
-FILTER = next((a for a in sys.argv[1:] if not a.startswith("--")), None)
+FILTER = None
 
 
 def wanted(name):
-    return FILTER is None or FILTER in name
+    return selected(FILTER, name)
 
 
 def conv(name, x, w, stride=1, pad=(0, 0, 0, 0), groups=1, runs=5):
@@ -113,5 +114,11 @@ def main():
     print(json.dumps({"name": "probe parameters", "count": sum(p.numel() for p in net.parameters())}))
 
 
-if __name__ == "__main__":
+def with_filter(filt):
+    global FILTER
+    FILTER = filt
     main()
+
+
+if __name__ == "__main__":
+    run(with_filter)

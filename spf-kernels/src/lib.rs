@@ -20,6 +20,8 @@
 //! # Ok::<(), spf_kernels::KernelError>(())
 //! ```
 
+/// What the benchmarks share: timing selection and the serving mode of `cargo xtask bench`.
+pub mod bench;
 /// Channel concatenation ([`cat_channels`]).
 pub mod cat;
 /// Convolution as candle ops: [`conv2d`], [`conv2d_bias_act`] (dense, grouped, depthwise).

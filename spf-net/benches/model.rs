@@ -26,6 +26,7 @@
 use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
+use spf_kernels::bench::wanted;
 use spf_net::config::{Ablation, Preset, SpfConfig};
 use spf_net::data::Batch;
 use spf_net::model::SpfNet;
@@ -49,13 +50,6 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> R<()>) -> R<f64> {
     }
     t.sort_by(f64::total_cmp);
     Ok(t[runs / 2])
-}
-
-fn wanted(name: &str) -> bool {
-    std::env::args()
-        .skip(1)
-        .find(|a| !a.starts_with("--"))
-        .is_none_or(|f| name.contains(&f))
 }
 
 fn report(name: &str, spf_ms: f64) {
@@ -93,8 +87,10 @@ fn main() -> R<()> {
         "spf-net model bench: {} rayon threads (SPF_BENCH_THREADS)",
         rayon::current_num_threads()
     );
-    cpu_model()?;
-    paper_model()
+    spf_kernels::bench::run(|| {
+        cpu_model()?;
+        paper_model()
+    })
 }
 
 /// Build the network of `cfg` with seeded random weights; prints its parameter count.

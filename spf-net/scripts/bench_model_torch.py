@@ -18,9 +18,10 @@ autograd, batch 1 at the preset's frame size (cpu 180×240, and on one thread; p
 Train step: train mode (batch statistics), cross-entropy + 0.02 · squared range error,
 backward; cpu at batch 4 and 2 × 180×160, paper at batch 2 × 352×704 (its training crop).
 
-    python spf-net/scripts/bench_model_torch.py [FILTER]
+    python spf-net/scripts/bench_model_torch.py [FILTER] [--serve]
 
-runs the timings whose name contains FILTER (all without one; `cpu` skips the slow paper ones).
+runs the timings whose name contains FILTER (all without one; `cpu` skips the slow paper ones);
+`--serve` reads filters from standard input (bench_common.run).
 Prints one JSON object per line: {"name", "torch_ms"} (median; paper: of 3 runs)."""
 import os
 import sys
@@ -34,7 +35,7 @@ import efficientnet_lite_pytorch as lite_pkg
 import efficientnet_pytorch as b_pkg
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "spf-kernels" / "scripts"))
-from bench_common import median_ms, report  # noqa: E402
+from bench_common import median_ms, report, run, selected  # noqa: E402
 
 THREADS = int(os.environ.get("SPF_BENCH_THREADS", "2"))
 torch.set_num_threads(THREADS)
@@ -135,15 +136,10 @@ def bench(preset, wanted):
         report(name, median_ms(step_runs, step))
 
 
-def main():
-    filt = next((a for a in sys.argv[1:] if not a.startswith("--")), None)
-
-    def wanted(name):
-        return filt is None or filt in name
-
+def main(filt):
     for preset in PRESETS:
-        bench(preset, wanted)
+        bench(preset, lambda name: selected(filt, name))
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -11,14 +11,18 @@
 //! model).
 //!
 //! A listing pass runs the Rust benches once, with candle's built-ins (their only timing). Then
-//! `--rounds N` (default 3) rounds time each op on both sides back to back, seconds apart (the
-//! Rust bench filtered to the op, then its peer; the other way round in odd rounds): this
-//! machine's speed drifts by tens of percent between minutes, and a pair timed minutes apart
-//! is not a ratio. The table shows the median and range of the per-round ratios.
+//! the four benches start once each in their serving mode (`--serve`, `spf_kernels::bench` and
+//! `bench_common.run`: one filter per line of standard input), and `--rounds N` (default 7)
+//! rounds time each op on both sides back to back, about a second apart (the Rust bench, then
+//! its peer; the other way round in odd rounds): this machine's speed drifts by tens of percent
+//! between minutes, and a pair timed minutes apart is not a ratio. Without a process start per
+//! timing a round takes about as long as its timings. The table shows the median and range of
+//! the per-round ratios.
 
 use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, bail};
 use serde_json::Value;
@@ -99,28 +103,81 @@ fn rust_bench(root: &Path, b: usize, filter: &[String], candle: bool) -> anyhow:
     Ok(rust_rows(&capture(&mut cmd)?))
 }
 
-/// PyTorch peer of bench `b` on the timings whose name contains `filter`: torch ms by name.
-fn torch_bench(
-    root: &Path,
-    python: &str,
-    b: usize,
-    filter: &str,
-) -> anyhow::Result<BTreeMap<String, f64>> {
-    let out = capture(
-        Command::new(python)
-            .arg(root.join(BENCHES[b].2))
-            .arg(filter),
-    )?;
-    Ok(json_lines(&out)
-        .iter()
-        .filter_map(|v| Some((v["name"].as_str()?.to_owned(), v["torch_ms"].as_f64()?)))
-        .collect())
+/// A bench in its serving mode: one filter per request on its standard input, JSON lines back
+/// until `{"end": true}`.
+struct Server {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl Server {
+    fn start(mut cmd: Command) -> anyhow::Result<Server> {
+        cmd.arg("--serve")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        eprintln!("$ {cmd:?} (serving)");
+        let mut child = cmd.spawn().with_context(|| format!("starting {cmd:?}"))?;
+        let stdin = child.stdin.take().context("the server's standard input")?;
+        let stdout = BufReader::new(child.stdout.take().context("its standard output")?);
+        Ok(Server {
+            child,
+            stdin: Some(stdin),
+            stdout,
+        })
+    }
+
+    /// The JSON objects the bench prints for the timings `filter` selects.
+    fn query(&mut self, filter: &str) -> anyhow::Result<Vec<Value>> {
+        let stdin = self.stdin.as_mut().context("server closed")?;
+        writeln!(stdin, "{filter}")?;
+        stdin.flush()?;
+        let mut rows = Vec::new();
+        let mut line = String::new();
+        loop {
+            line.clear();
+            if self.stdout.read_line(&mut line)? == 0 {
+                bail!("a bench server ended while timing {filter:?}");
+            }
+            let Ok(v) = serde_json::from_str::<Value>(line.trim()) else {
+                continue;
+            };
+            if v.get("end").is_some() {
+                return Ok(rows);
+            }
+            if v.is_object() {
+                rows.push(v);
+            }
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        // End of input ends the serving loop.
+        drop(self.stdin.take());
+        let _ = self.child.wait();
+    }
+}
+
+/// The serving Rust bench `b` (spf kernels only) and its serving PyTorch peer.
+fn servers(root: &Path, python: &str, b: usize) -> anyhow::Result<(Server, Server)> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let (krate, bench, peer) = BENCHES[b];
+    let mut rust = Command::new(&cargo);
+    rust.current_dir(root)
+        .args(["bench", "-p", krate, "--bench", bench, "--"])
+        .env("SPF_BENCH_SPF_ONLY", "1");
+    let mut torch = Command::new(python);
+    torch.arg(root.join(peer));
+    Ok((Server::start(rust)?, Server::start(torch)?))
 }
 
 pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut python = std::env::var("SPF_PYTHON").unwrap_or_else(|_| "python3".into());
     let mut model_filter: Vec<String> = Vec::new();
-    let mut rounds = 3usize;
+    let mut rounds = 7usize;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -161,17 +218,26 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut spf_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut torch_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut ratios: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut serving: Vec<(Server, Server)> = (0..BENCHES.len())
+        .map(|b| servers(root, &python, b))
+        .collect::<anyhow::Result<_>>()?;
     for r in 0..rounds {
         eprintln!("round {} of {rounds}", r + 1);
         for (name, b) in &order {
-            let spf_of = || -> anyhow::Result<Option<f64>> {
-                Ok(rust_bench(root, *b, std::slice::from_ref(name), false)?
-                    .into_iter()
-                    .find(|(n, _, _)| n == name)
-                    .and_then(|(_, _, s)| s))
+            let (rust, torch) = &mut serving[*b];
+            let mut spf_of = || -> anyhow::Result<Option<f64>> {
+                Ok(rust
+                    .query(name)?
+                    .iter()
+                    .find(|v| v["name"].as_str() == Some(name))
+                    .and_then(|v| v["spf_ms"].as_f64()))
             };
-            let torch_of = || -> anyhow::Result<Option<f64>> {
-                Ok(torch_bench(root, &python, *b, name)?.get(name).copied())
+            let mut torch_of = || -> anyhow::Result<Option<f64>> {
+                Ok(torch
+                    .query(name)?
+                    .iter()
+                    .find(|v| v["name"].as_str() == Some(name))
+                    .and_then(|v| v["torch_ms"].as_f64()))
             };
             let (s, t) = if r % 2 == 0 {
                 let s = spf_of()?;
