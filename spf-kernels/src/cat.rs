@@ -8,12 +8,19 @@
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
+use crate::conv_micro::stream_copy;
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
+use crate::simd::Level;
 use crate::util::{OneKernel, PairKernel, run_one, run_pair};
 
 /// Elements per parallel copy task (256 KiB of f32).
 const CHUNK: usize = 1 << 16;
+
+/// Outputs from this size on are written with streaming stores (`conv_micro::stream_copy`): half
+/// the 32 MiB L3 cache of the machines measured, so they would leave the caches before the next
+/// op reads them anyway, and a plain store first reads every line it writes.
+const STREAM_MIN_BYTES: usize = 16 << 20;
 
 /// The concatenation of `parts` in order, copied in parallel chunks of [`CHUNK`] elements.
 fn concat<T: Float>(parts: &[&[T]]) -> Vec<T> {
@@ -30,9 +37,24 @@ fn concat<T: Float>(parts: &[&[T]]) -> Vec<T> {
     // Every element is written by exactly one piece.
     let mut out = uninit::<T>(total);
     let dst = SyncPtr(out.as_mut_ptr().cast::<T>());
+    let size = std::mem::size_of::<T>();
+    let stream = total * size >= STREAM_MIN_BYTES;
+    let level = Level::detected();
     pieces.par_iter().for_each(|&(o, src)| {
         // SAFETY: pieces tile the output without overlap; `src` has `src.len()` elements.
-        unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), dst.get().add(o), src.len()) };
+        unsafe {
+            let d = dst.get().add(o);
+            if stream {
+                stream_copy(
+                    level,
+                    d.cast(),
+                    src.as_ptr().cast(),
+                    std::mem::size_of_val(src),
+                );
+            } else {
+                std::ptr::copy_nonoverlapping(src.as_ptr(), d, src.len());
+            }
+        }
     });
     // SAFETY: see above.
     unsafe { assume_init(out) }
@@ -218,6 +240,19 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// An output of at least [`STREAM_MIN_BYTES`] goes through the streaming copy; part
+    /// boundaries off the 32-byte grid (planes of 1401 elements) exercise its head and tail.
+    #[test]
+    fn large_outputs_are_streamed_and_equal_candle_cat() {
+        let (sa, sb) = ([1, 3, 1024, 1401], [1, 1, 1024, 1401]);
+        const { assert!(4 * 1024 * 1401 * 4 >= STREAM_MIN_BYTES) };
+        let (a, b) = (randn(&sa, DType::F32), randn(&sb, DType::F32));
+        let ours = cat_channels(&a, &b).unwrap();
+        let theirs = Tensor::cat(&[&a, &b], 1).unwrap();
+        let d = (ours - theirs).unwrap().abs().unwrap().max_all().unwrap();
+        assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0);
     }
 
     #[test]

@@ -84,6 +84,45 @@ unsafe fn copy_rows_simd<S: Simd>(c: CopyRows<f32>) {
     }
 }
 
+/// `bytes` bytes from `src` to `dst` with non-temporal (streaming) stores at `level`, so that
+/// an output larger than the caches is written without first being read into them; a plain
+/// copy at the portable level.
+///
+/// Safety: both ranges are valid and do not overlap.
+pub(crate) unsafe fn stream_copy(level: Level, dst: *mut u8, src: *const u8, bytes: usize) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 was detected (AVX-512F CPUs have it too); the ranges are the caller's.
+        Level::Avx2 | Level::Avx512 => unsafe { stream_copy_avx2(dst, src, bytes) },
+        // SAFETY: the caller's.
+        _ => unsafe { std::ptr::copy_nonoverlapping(src, dst, bytes) },
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn stream_copy_avx2(dst: *mut u8, src: *const u8, bytes: usize) {
+    use std::arch::x86_64::*;
+    // SAFETY (whole body): inside both ranges; streaming stores go to 32-byte aligned
+    // addresses (the head up to the first one is a plain copy).
+    unsafe {
+        let head = dst.align_offset(32).min(bytes);
+        std::ptr::copy_nonoverlapping(src, dst, head);
+        let (mut d, mut s) = (dst.add(head), src.add(head));
+        let mut left = bytes - head;
+        while left >= 128 {
+            for k in 0..4 {
+                let v = _mm256_loadu_si256(s.add(32 * k).cast());
+                _mm256_stream_si256(d.add(32 * k).cast(), v);
+            }
+            (d, s, left) = (d.add(128), s.add(128), left - 128);
+        }
+        std::ptr::copy_nonoverlapping(s, d, left);
+        // Streaming stores are weakly ordered: make them visible before the task ends.
+        _mm_sfence();
+    }
+}
+
 /// Weight-gradient partial sums of one task at `level`.
 pub(crate) fn wgrad_task_f32(level: Level, t: &WgradTask<f32>, out: &mut [f32]) {
     match level {
@@ -413,6 +452,40 @@ unsafe fn wtile<S: Simd, const MR: usize, const NK: usize>(
         for m in 0..MR {
             for j in 0..NK {
                 *out.add(m * out_stride + j) += S::hsum(acc[m][j]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The streaming copy at every level equals the source for every head misalignment and
+    /// length around its 128-byte blocks, and writes nothing outside the destination range.
+    #[test]
+    fn stream_copy_copies_exactly_the_range() {
+        let src: Vec<u8> = (0..1200u32).map(|i| (i * 7 + 3) as u8).collect();
+        for level in Level::available() {
+            for off in 0..40 {
+                for len in [0, 1, 31, 32, 33, 127, 128, 129, 300, 1000] {
+                    let mut dst = vec![0xAAu8; 1100];
+                    // SAFETY: off + len ≤ 1040 < 1100 and 3 + len ≤ 1003 < 1200; two buffers.
+                    unsafe {
+                        stream_copy(level, dst.as_mut_ptr().add(off), src[3..].as_ptr(), len)
+                    };
+                    assert_eq!(
+                        &dst[off..off + len],
+                        &src[3..3 + len],
+                        "{level:?} {off} {len}"
+                    );
+                    assert!(
+                        dst[..off]
+                            .iter()
+                            .chain(&dst[off + len..])
+                            .all(|&b| b == 0xAA)
+                    );
+                }
             }
         }
     }
