@@ -511,7 +511,7 @@ impl Run {
     /// The run's pixels of the input row `srow` into their slots of `drow`. Loops the compiler
     /// vectorises for the steps that occur (1 and 2: copies, the phases of stride 2, the zero
     /// insertion of a stride-2 input gradient), with no `memcpy` call for a deep layer's short
-    /// rows.
+    /// rows (long unit-stride rows do call it).
     #[inline]
     fn copy<T: Float>(&self, srow: &[T], drow: &mut [MaybeUninit<T>]) {
         if self.len == 0 {
@@ -521,6 +521,12 @@ impl Run {
         let s = &srow[self.src..=self.src + n * self.src_step];
         let d = &mut drow[self.dst..=self.dst + n * self.dst_step];
         match (self.src_step, self.dst_step) {
+            (1, 1) if self.len >= 64 => {
+                // SAFETY: `MaybeUninit<T>` has `T`'s layout; `len` slots in both (a long row:
+                // libc's `memcpy`, wider than these loops compiled without AVX).
+                let s = unsafe { &*(s as *const [T] as *const [MaybeUninit<T>]) };
+                d.copy_from_slice(s);
+            }
             (1, 1) => {
                 let mut dc = d.chunks_exact_mut(8);
                 let mut sc = s.chunks_exact(8);
