@@ -227,6 +227,10 @@ pub struct TrainConfig {
     pub eps: f64,
     /// AdamW decoupled weight decay.
     pub weight_decay: f64,
+    /// Learning rate of the encoder's parameters (names `encoder.*`) relative to the schedule's
+    /// (1 = the paper's single rate). Below 1 the pretrained encoder moves less than the fresh
+    /// decoder: the usual discriminative fine-tuning, not in the paper.
+    pub encoder_lr_scale: f64,
     /// Global gradient-norm clip (0 = off).
     pub clip_grad_norm: f64,
     /// w of L = L_seg + w·L_de (paper eq. 4: 0.02).
@@ -282,6 +286,7 @@ impl Default for TrainConfig {
             beta2: 0.999,
             eps: 1e-8,
             weight_decay: 0.1,
+            encoder_lr_scale: 1.0,
             clip_grad_norm: 0.1,
             range_loss_weight: 0.02,
             variance_floor_m2: 1e-3,
@@ -480,6 +485,12 @@ impl SpfConfig {
             return bad(
                 "train.steps",
                 "steps and batch_size must be positive".into(),
+            );
+        }
+        if !(t.encoder_lr_scale.is_finite() && t.encoder_lr_scale >= 0.0) {
+            return bad(
+                "train.encoder_lr_scale",
+                format!("{} is not a finite scale ≥ 0", t.encoder_lr_scale),
             );
         }
         if !(t.max_lr > 0.0 && t.div_factor > 0.0 && t.final_div_factor > 0.0) {

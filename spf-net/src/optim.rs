@@ -117,9 +117,14 @@ impl AdamW {
         // Bias correction uses the step's β1, as PyTorch does under momentum cycling.
         let c1 = 1.0 - b1.powf(k);
         let c2 = 1.0 - b2.powf(k);
-        for (i, (_, var)) in self.vars.iter().enumerate() {
+        for (i, (name, var)) in self.vars.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
+            };
+            let lr = if name.starts_with("encoder.") {
+                lr * t.encoder_lr_scale
+            } else {
+                lr
             };
             let g = (g * scale).ctx(ctx)?;
             let m =
@@ -246,5 +251,39 @@ mod tests {
             assert!((*g as f64 - w).abs() < 1e-6, "{g} vs {w}");
         }
         assert!((rep.grad_norm - (9.25f64).sqrt()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn encoder_parameters_step_at_the_scaled_rate() {
+        // The same first step as above (−lr·sign(g), decay −lr·wd·x) with the encoder's lr
+        // scaled by 0.25 and the decoder's not; 0 freezes the encoder.
+        let dev = Device::Cpu;
+        for scale in [0.25, 0.0] {
+            let enc = Var::from_slice(&[1f32], 1, &dev).unwrap();
+            let dec = Var::from_slice(&[1f32], 1, &dev).unwrap();
+            let loss = ((enc.as_tensor() * 3.0).unwrap() + (dec.as_tensor() * 3.0).unwrap())
+                .unwrap()
+                .sum_all()
+                .unwrap();
+            let grads = loss.backward().unwrap();
+            let t = TrainConfig {
+                steps: 10,
+                clip_grad_norm: 0.0,
+                weight_decay: 0.1,
+                encoder_lr_scale: scale,
+                ..TrainConfig::default()
+            };
+            let vars = vec![
+                ("encoder.stem.weight".into(), enc.clone()),
+                ("decoder.head.weight".into(), dec.clone()),
+            ];
+            let mut opt = AdamW::new(vars).unwrap();
+            let lr = opt.step(&grads, &t).unwrap().lr;
+            for (v, lr) in [(&enc, lr * scale), (&dec, lr)] {
+                let got = v.as_tensor().to_vec1::<f32>().unwrap()[0] as f64;
+                let want = (1.0 - lr * 0.1) - lr;
+                assert!((got - want).abs() < 1e-7, "scale {scale}: {got} vs {want}");
+            }
+        }
     }
 }
