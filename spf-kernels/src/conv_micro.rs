@@ -242,14 +242,27 @@ unsafe fn dw_block<S: Simd, const KH: usize, const R: usize, const NV: usize>(
         }
         let nvalid = t.ow - ox0;
         for (r, ar) in acc.iter().enumerate().take(t.oh - oy0) {
-            let yr = t.y.add((oy0 + r) * t.ow + ox0);
-            for (v, a) in ar.iter().enumerate() {
-                let s = v * l;
-                if s + l <= nvalid {
-                    S::store(yr.add(s), *a);
-                } else if s < nvalid {
-                    S::store_first(yr.add(s), *a, nvalid - s);
-                }
+            store_row::<S, NV>(t.y.add((oy0 + r) * t.ow + ox0), ar, nvalid);
+        }
+    }
+}
+
+/// The first `nvalid` columns of the vectors `row` to `y` (a masked store for a partial last
+/// vector, nothing past `nvalid`).
+///
+/// Safety: `y` holds `nvalid` elements.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn store_row<S: Simd, const NV: usize>(y: *mut f32, row: &[S::V; NV], nvalid: usize) {
+    let l = S::LANES;
+    for (v, a) in row.iter().enumerate() {
+        let s = v * l;
+        // SAFETY: columns s.. below nvalid (the caller's).
+        unsafe {
+            if s + l <= nvalid {
+                S::store(y.add(s), *a);
+            } else if s < nvalid {
+                S::store_first(y.add(s), *a, nvalid - s);
             }
         }
     }
@@ -352,15 +365,7 @@ unsafe fn tile<S: Simd, const MR: usize, const WS: usize, const NV: usize>(
             }
         }
         for (m, am) in acc.iter().enumerate() {
-            let yr = y.add(m * y_cstride);
-            for (v, a) in am.iter().enumerate() {
-                let s = v * l;
-                if s + l <= nvalid {
-                    S::store(yr.add(s), *a);
-                } else if s < nvalid {
-                    S::store_first(yr.add(s), *a, nvalid - s);
-                }
-            }
+            store_row::<S, NV>(y.add(m * y_cstride), am, nvalid);
         }
     }
 }

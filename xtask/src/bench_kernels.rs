@@ -128,6 +128,15 @@ impl Server {
         })
     }
 
+    /// The timing `name` as the bench reports it under `key` (ms).
+    fn time(&mut self, name: &str, key: &str) -> anyhow::Result<Option<f64>> {
+        Ok(self
+            .query(name)?
+            .iter()
+            .find(|v| v["name"].as_str() == Some(name))
+            .and_then(|v| v[key].as_f64()))
+    }
+
     /// The JSON objects the bench prints for the timings `filter` selects.
     fn query(&mut self, filter: &str) -> anyhow::Result<Vec<Value>> {
         let stdin = self.stdin.as_mut().context("server closed")?;
@@ -225,26 +234,12 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
         eprintln!("round {} of {rounds}", r + 1);
         for (name, b) in &order {
             let (rust, torch) = &mut serving[*b];
-            let mut spf_of = || -> anyhow::Result<Option<f64>> {
-                Ok(rust
-                    .query(name)?
-                    .iter()
-                    .find(|v| v["name"].as_str() == Some(name))
-                    .and_then(|v| v["spf_ms"].as_f64()))
-            };
-            let mut torch_of = || -> anyhow::Result<Option<f64>> {
-                Ok(torch
-                    .query(name)?
-                    .iter()
-                    .find(|v| v["name"].as_str() == Some(name))
-                    .and_then(|v| v["torch_ms"].as_f64()))
-            };
             let (s, t) = if r % 2 == 0 {
-                let s = spf_of()?;
-                (s, torch_of()?)
+                let s = rust.time(name, "spf_ms")?;
+                (s, torch.time(name, "torch_ms")?)
             } else {
-                let t = torch_of()?;
-                (spf_of()?, t)
+                let t = torch.time(name, "torch_ms")?;
+                (rust.time(name, "spf_ms")?, t)
             };
             if let Some(s) = s {
                 spf_ms.entry(name.clone()).or_default().push(s);
