@@ -943,8 +943,9 @@ fn forward_depthwise<T: Float>(
         zero(&mut buf[off..off + len_buf]);
         // SAFETY: every slot was zeroed above (`aligned` zeroes the slots around them).
         let mut buf = unsafe { assume_init(buf) };
+        // The flattened run's scratch row, allocated when first used.
         let len = (oh - 1) * pitch + ow;
-        let mut run = if flat { vec![T::ZERO; len] } else { Vec::new() };
+        let mut run = Vec::new();
         for c in c0..c1 {
             let xc = &x[(ni * g.cin + c) * hw_in..(ni * g.cin + c + 1) * hw_in];
             fill.fill_pixels(level, xc, &mut buf[off..off + plane], pitch);
@@ -975,13 +976,9 @@ fn forward_depthwise<T: Float>(
                 ow,
                 y: yc,
             };
-            if blocked && T::dw_task(level, &dw) {
-                if bias.is_some() || act != Activation::None {
-                    // SAFETY: the kernel wrote the channel's plane.
-                    let out = unsafe { std::slice::from_raw_parts_mut(yc, hw_out) };
-                    act.bias_act(out, b);
-                }
-            } else if flat {
+            let blocked_done = blocked && T::dw_task(level, &dw);
+            if !blocked_done && flat {
+                run.resize(len, T::ZERO);
                 (task.row_step, task.ow, task.y, task.oy1) = (0, len, run.as_mut_ptr(), 1);
                 T::fwd_task(level, &task);
                 for oy in 0..oh {
@@ -991,13 +988,15 @@ fn forward_depthwise<T: Float>(
                     };
                     act.bias_act_into(out, &run[oy * pitch..], b);
                 }
-            } else {
+                continue;
+            }
+            if !blocked_done {
                 T::fwd_task(level, &task);
-                if bias.is_some() || act != Activation::None {
-                    // SAFETY: the microkernel wrote the channel's plane.
-                    let out = unsafe { std::slice::from_raw_parts_mut(yc, hw_out) };
-                    act.bias_act(out, b);
-                }
+            }
+            if bias.is_some() || act != Activation::None {
+                // SAFETY: a kernel wrote the channel's plane.
+                let out = unsafe { std::slice::from_raw_parts_mut(yc, hw_out) };
+                act.bias_act(out, b);
             }
         }
     });
