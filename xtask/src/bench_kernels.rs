@@ -17,7 +17,7 @@
 //! its peer; the other way round in odd rounds): this machine's speed drifts by tens of percent
 //! between minutes, and a pair timed minutes apart is not a ratio. Without a process start per
 //! timing a round takes about as long as its timings. The table shows the median and range of
-//! the per-round ratios.
+//! the per-round ratios and in how many rounds spf was at least as fast.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Write};
@@ -255,10 +255,10 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
     println!(
         "{rounds} rounds, each op's spf and PyTorch timings back to back (alternating which goes \
          first); medians over the rounds, spf/torch the median of the per-round ratios (min-max \
-         in brackets)"
+         in brackets, then the rounds in which spf was as fast or faster)"
     );
     println!(
-        "{:<44} {:>10} {:>9} {:>9} {:>21} {:>10}",
+        "{:<44} {:>10} {:>9} {:>9} {:>27} {:>10}",
         "op", "candle ms", "spf ms", "torch ms", "spf/torch", "candle/spf"
     );
     let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
@@ -269,9 +269,11 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
         let ratio = ratios.get(name).map_or("-".into(), |v| {
             let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = v.iter().copied().fold(0.0, f64::max);
+            let wins = v.iter().filter(|&&r| r <= 1.0).count();
             format!(
-                "{:.2}x [{lo:.2}-{hi:.2}]",
-                median(v.clone()).unwrap_or(f64::NAN)
+                "{:.2}x [{lo:.2}-{hi:.2}] {wins}/{}",
+                median(v.clone()).unwrap_or(f64::NAN),
+                v.len()
             )
         });
         let cs = match (c, s) {
@@ -279,7 +281,7 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
             _ => "-".into(),
         };
         println!(
-            "{name:<44} {:>10} {:>9} {:>9} {:>21} {:>10}",
+            "{name:<44} {:>10} {:>9} {:>9} {:>27} {:>10}",
             f(c),
             f(s),
             f(t),
