@@ -922,14 +922,11 @@ fn forward_depthwise<T: Float>(
     // The row-blocked kernel where it applies (f32 SIMD, kernel height 3 or 5: tried per
     // plane), else the generic tasks, flattened for narrow planes.
     let blocked = g.stride[0] == 1 && g.dilation[0] == 1;
-    let cols: Vec<usize> = offs[..g.kw].to_vec();
+    // Kernel row 0's taps: each column's offset within a source row.
+    let cols = &offs[..g.kw];
     let flat = flat_rows(g, ow, oh);
     let (hw_in, hw_out) = (g.h * g.w, oh * ow);
-    // Channels per task: about four tasks per thread, each of at least 2¹⁶ multiply-adds.
-    let want = tasks_for_threads().div_ceil(g.n);
-    let by_work = (g.cout * kg * hw_out) >> 16;
-    let chunks = want.min(by_work).clamp(1, g.cout);
-    let cchunk = g.cout.div_ceil(chunks);
+    let cchunk = channel_chunk(g.cout, kg * hw_out, g.n);
     let cchunks = g.cout.div_ceil(cchunk);
     // Every output value is written once, by a microkernel or by the flat run's copy-out.
     let mut y = uninit::<T>(g.n * g.cout * hw_out);
@@ -971,7 +968,7 @@ fn forward_depthwise<T: Float>(
                 w: task.wp,
                 src: task.src,
                 pitch,
-                cols: &cols,
+                cols,
                 oh,
                 ow,
                 y: yc,

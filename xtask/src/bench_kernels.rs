@@ -86,17 +86,14 @@ fn rust_rows(out: &[u8]) -> Vec<Row> {
         .collect()
 }
 
-/// Rust bench `b` of [`BENCHES`] on the timings whose name contains `filter` (all when empty);
-/// candle's built-ins are timed only when `candle`.
-fn rust_bench(root: &Path, b: usize, filter: &[String], candle: bool) -> anyhow::Result<Vec<Row>> {
+/// Rust bench `b` of [`BENCHES`] on the timings whose name contains `filter` (all when empty),
+/// candle's built-ins included (the listing pass).
+fn rust_bench(root: &Path, b: usize, filter: &[String]) -> anyhow::Result<Vec<Row>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let (krate, bench, _) = BENCHES[b];
     let mut cmd = Command::new(&cargo);
     cmd.current_dir(root)
         .args(["bench", "-p", krate, "--bench", bench]);
-    if !candle {
-        cmd.env("SPF_BENCH_SPF_ONLY", "1");
-    }
     if !filter.is_empty() {
         cmd.arg("--").args(filter);
     }
@@ -214,7 +211,7 @@ pub fn run(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut candle_ms: BTreeMap<String, f64> = BTreeMap::new();
     for b in 0..BENCHES.len() {
         let filter = if b == 1 { &model_filter[..] } else { &[][..] };
-        for (name, c, _) in rust_bench(root, b, filter, true)? {
+        for (name, c, _) in rust_bench(root, b, filter)? {
             if let Some(c) = c {
                 candle_ms.insert(name.clone(), c);
             }
