@@ -24,6 +24,12 @@ pub struct HeightField {
     z: Vec<f32>,
     /// Per block: maximum node height (f32 rounded up).
     block_max: Vec<f32>,
+    /// Per block: an upper bounding plane `z ≤ a + b (x − x_c) + c (y − y_c)` around the block
+    /// centre (x_c, y_c), `[a, b, c]`: the least-squares plane of the block's nodes raised by
+    /// their largest residual. Over a cell, plane minus bilinear patch is bilinear, so its minimum
+    /// is at a node: the plane bounds the whole surface of the block, and is far tighter than
+    /// `block_max` on slopes (rays skimming a slope or a canopy skip most of its cells).
+    block_plane: Vec<[f64; 3]>,
     /// Per cell (`j * (nx − 1) + i`): maximum of its four nodes (the bilinear patch's maximum).
     cell_max: Vec<f32>,
     bnx: usize,
@@ -95,6 +101,9 @@ impl HeightField {
                 }
             }
         }
+        let block_plane = (0..bnx * bny)
+            .map(|k| block_plane(&z, nx, ny, k % bnx, k / bnx, cell_m))
+            .collect();
         let cell_max: Vec<f32> = (0..(ny - 1) * (nx - 1))
             .map(|k| {
                 let (i, j) = (k % (nx - 1), k / (nx - 1));
@@ -113,6 +122,7 @@ impl HeightField {
             ny,
             z,
             block_max,
+            block_plane,
             cell_max,
             bnx,
             bny,
@@ -234,6 +244,189 @@ impl HeightField {
         t_min: f64,
         t_max: f64,
     ) -> Option<SurfaceHit> {
+        let (ta, tb) = self.clip(origin, dir, t_min, t_max)?;
+        // Started below the surface?
+        let p = origin + dir * ta;
+        if p.z <= self.height(p.x, p.y) {
+            let (_, g0) = self.height_gradient(p.x, p.y);
+            return Some(SurfaceHit {
+                t: ta,
+                gradient: g0,
+            });
+        }
+        let bsize = self.cell * BLOCK as f64;
+        let mut found = None;
+        dda(
+            self.origin,
+            bsize,
+            self.bnx,
+            self.bny,
+            origin,
+            dir,
+            ta,
+            tb,
+            |bi, bj, t0, t1| {
+                let Some((t0, t1)) = self.below_block(bi, bj, origin, dir, t0, t1) else {
+                    return false;
+                };
+                dda(
+                    self.origin,
+                    self.cell,
+                    self.nx - 1,
+                    self.ny - 1,
+                    origin,
+                    dir,
+                    t0,
+                    t1,
+                    |i, j, c0, c1| {
+                        if let Some(t) = self.cell_hit(i, j, origin, dir, c0, c1) {
+                            found = Some(self.hit_at(origin, dir, t));
+                            true
+                        } else {
+                            false
+                        }
+                    },
+                )
+            },
+        );
+        found
+    }
+
+    /// The hit at ray parameter `t`, with the surface gradient there.
+    #[inline]
+    fn hit_at(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64) -> SurfaceHit {
+        let p = origin + dir * t;
+        let (_, gradient) = self.height_gradient(p.x, p.y);
+        SurfaceHit { t, gradient }
+    }
+
+    /// Two casts in one walk: the first crossing of `self` (an upper layer, e.g. a canopy top)
+    /// and the first crossing of `lower` after it, for `t` in `[t_min, t_max]`. `lower` must
+    /// share this field's grid and lie nowhere above it, so that it cannot be met first; the
+    /// results equal `self.cast(..)` and `lower.cast(o, d, entry, t_max)`, without the second
+    /// cast's set-up and block walk.
+    pub(crate) fn cast_layered(
+        &self,
+        lower: &HeightField,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> (Option<f64>, Option<SurfaceHit>) {
+        debug_assert!(
+            self.origin == lower.origin
+                && self.cell == lower.cell
+                && (self.nx, self.ny) == (lower.nx, lower.ny),
+            "layers on different grids"
+        );
+        let Some((ta, tb)) = self.clip(origin, dir, t_min, t_max) else {
+            return (None, None);
+        };
+        let p = origin + dir * ta;
+        let mut entry = (p.z <= self.height(p.x, p.y)).then_some(ta);
+        if entry.is_some() && p.z <= lower.height(p.x, p.y) {
+            return (entry, Some(lower.hit_at(origin, dir, ta)));
+        }
+        let bsize = self.cell * BLOCK as f64;
+        let mut found = None;
+        dda(
+            self.origin,
+            bsize,
+            self.bnx,
+            self.bny,
+            origin,
+            dir,
+            ta,
+            tb,
+            |bi, bj, t0, t1| {
+                // Before the entry the upper layer's block bounds the search, after it the lower
+                // one's. An entry inside the block hands the rest of the block to the lower
+                // layer, whose plane may lie elsewhere: the walk then goes on to the block's end.
+                let before_entry = entry.is_none();
+                let layer = if before_entry { self } else { lower };
+                let Some((ts, te)) = layer.below_block(bi, bj, origin, dir, t0, t1) else {
+                    return false;
+                };
+                dda(
+                    self.origin,
+                    self.cell,
+                    self.nx - 1,
+                    self.ny - 1,
+                    origin,
+                    dir,
+                    ts,
+                    if before_entry { t1 } else { te },
+                    |i, j, c0, c1| {
+                        let from = match entry {
+                            Some(_) => c0,
+                            // Past the upper plane's span of the block, unentered: no entry here.
+                            None if c0 > te => return true,
+                            None => match self.cell_hit(i, j, origin, dir, c0, c1) {
+                                Some(te) => {
+                                    entry = Some(te);
+                                    te
+                                }
+                                None => return false,
+                            },
+                        };
+                        if let Some(t) = lower.cell_hit(i, j, origin, dir, from, c1) {
+                            found = Some(lower.hit_at(origin, dir, t));
+                            true
+                        } else {
+                            false
+                        }
+                    },
+                );
+                found.is_some()
+            },
+        );
+        (entry, found)
+    }
+
+    /// The part of `[t0, t1]` (the ray's span over block (bi, bj)) where the ray is not above
+    /// the block's maximum and bounding plane, or `None` when there is none: the surface of the
+    /// block can only be met there.
+    #[inline(always)]
+    fn below_block(
+        &self,
+        bi: usize,
+        bj: usize,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t0: f64,
+        t1: f64,
+    ) -> Option<(f64, f64)> {
+        let k = bj * self.bnx + bi;
+        if fmin(o.z + d.z * t0, o.z + d.z * t1) > f64::from(self.block_max[k]) {
+            return None;
+        }
+        let [a, b, c] = self.block_plane[k];
+        let half = BLOCK as f64 / 2.0;
+        let xc = self.origin[0] + (bi as f64 * BLOCK as f64 + half) * self.cell;
+        let yc = self.origin[1] + (bj as f64 * BLOCK as f64 + half) * self.cell;
+        // Height of the ray over the plane, linear in t.
+        let f0 = o.z - a - b * (o.x - xc) - c * (o.y - yc);
+        let f1 = d.z - b * d.x - c * d.y;
+        let (fa, fb) = (f0 + f1 * t0, f0 + f1 * t1);
+        if fa > 0.0 && fb > 0.0 {
+            return None;
+        }
+        let crossing = || fmin(fmax(t0 + (t1 - t0) * (fa / (fa - fb)), t0), t1);
+        let ts = if fa > 0.0 { crossing() } else { t0 };
+        let te = if fb > 0.0 { crossing() } else { t1 };
+        Some((ts, te))
+    }
+
+    /// The part of `[t_min, t_max]` where the ray is over the grid's (x, y) box and not above
+    /// the highest node, or `None` when that is empty.
+    #[inline]
+    fn clip(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<(f64, f64)> {
         let [[x0, y0], [x1, y1]] = self.bounds();
         // Clip to the grid's xy box and to the slab below z_max.
         let (mut ta, mut tb) = (t_min, t_max);
@@ -258,57 +451,7 @@ impl HeightField {
         } else if origin.z > self.z_max {
             return None;
         }
-        if ta > tb {
-            return None;
-        }
-        // Started below the surface?
-        let p = origin + dir * ta;
-        if p.z <= self.height(p.x, p.y) {
-            let (_, g0) = self.height_gradient(p.x, p.y);
-            return Some(SurfaceHit {
-                t: ta,
-                gradient: g0,
-            });
-        }
-        let bsize = self.cell * BLOCK as f64;
-        let mut found = None;
-        dda(
-            self.origin,
-            bsize,
-            self.bnx,
-            self.bny,
-            origin,
-            dir,
-            ta,
-            tb,
-            |bi, bj, t0, t1| {
-                let zmin = fmin(origin.z + dir.z * t0, origin.z + dir.z * t1);
-                if zmin > f64::from(self.block_max[bj * self.bnx + bi]) {
-                    return false;
-                }
-                dda(
-                    self.origin,
-                    self.cell,
-                    self.nx - 1,
-                    self.ny - 1,
-                    origin,
-                    dir,
-                    t0,
-                    t1,
-                    |i, j, c0, c1| {
-                        if let Some(t) = self.cell_hit(i, j, origin, dir, c0, c1) {
-                            let p = origin + dir * t;
-                            let (_, g) = self.height_gradient(p.x, p.y);
-                            found = Some(SurfaceHit { t, gradient: g });
-                            true
-                        } else {
-                            false
-                        }
-                    },
-                )
-            },
-        );
-        found
+        (ta <= tb).then_some((ta, tb))
     }
 
     /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`.
@@ -345,6 +488,56 @@ impl HeightField {
         Some(t0 + root.min(len))
     }
 }
+
+/// The upper bounding plane of block (bi, bj) (see `HeightField::block_plane`).
+fn block_plane(z: &[f32], nx: usize, ny: usize, bi: usize, bj: usize, cell: f64) -> [f64; 3] {
+    let (i0, j0) = (bi * BLOCK, bj * BLOCK);
+    let (i1, j1) = ((i0 + BLOCK).min(nx - 1), (j0 + BLOCK).min(ny - 1));
+    let centre = BLOCK as f64 / 2.0;
+    let nodes = || {
+        (j0..=j1).flat_map(move |j| {
+            (i0..=i1).map(move |i| {
+                (
+                    (i as f64 - i0 as f64 - centre) * cell,
+                    (j as f64 - j0 as f64 - centre) * cell,
+                    f64::from(z[j * nx + i]),
+                )
+            })
+        })
+    };
+    // Normal equations of z ≈ a + b x + c y.
+    let (mut m, mut r) = (
+        nalgebra::Matrix3::<f64>::zeros(),
+        nalgebra::Vector3::<f64>::zeros(),
+    );
+    for (x, y, h) in nodes() {
+        let v = nalgebra::Vector3::new(1.0, x, y);
+        m += v * v.transpose();
+        r += v * h;
+    }
+    let [a, b, c] = match m.lu().solve(&r) {
+        Some(s) if s.iter().all(|v| v.is_finite()) => [s[0], s[1], s[2]],
+        _ => [f64::NEG_INFINITY, 0.0, 0.0],
+    };
+    let lift = nodes()
+        .map(|(x, y, h)| h - (a + b * x + c * y))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let a = if lift.is_finite() {
+        a + lift
+    } else {
+        f64::NEG_INFINITY
+    };
+    if !a.is_finite() {
+        // Degenerate fit: the flat plane at the block's maximum.
+        let top = nodes().map(|(_, _, h)| h).fold(f64::NEG_INFINITY, f64::max);
+        return [top + PLANE_MARGIN_M, 0.0, 0.0];
+    }
+    // A margin far above the rounding of the ray–plane test (|z| ≲ 10³ m, ε ≈ 1e-16).
+    [a + PLANE_MARGIN_M, b, c]
+}
+
+/// Height margin of the block planes above every node, metres.
+const PLANE_MARGIN_M: f64 = 1e-6;
 
 /// Smallest root `s ∈ [0, s_max]` of `A s² + B s + C` with `C > 0`.
 #[inline]
@@ -428,7 +621,8 @@ pub(crate) fn dda(
             j += sy;
             tmy += tdy;
         }
-        if i < 0 || j < 0 || i >= nx as i64 || j >= ny as i64 {
+        // One unsigned comparison per axis also rejects negative indices.
+        if i as u64 >= nx as u64 || j as u64 >= ny as u64 {
             return false;
         }
         t = t_next;
@@ -485,6 +679,72 @@ mod tests {
             }
         }
         assert!(n > 150, "only {n} hits");
+    }
+
+    #[test]
+    fn layered_cast_equals_the_two_casts() {
+        // An upper layer over `wavy`: a canopy 0–0.6 m tall with gaps (height 0) and steep
+        // edges, on the same grid, so that block planes and entries inside blocks both occur.
+        let lower = wavy();
+        let upper = HeightField::from_fn([-5.0, -5.0], 0.1, 101, 101, |x, y| {
+            let h = 0.6 * (1.3 * x + 0.4).sin().max(0.0) * (0.8 * y).cos().abs();
+            lower.height(x, y) + if h > 0.1 { h } else { 0.0 }
+        });
+        let (mut entries, mut hits) = (0, 0);
+        for k in 0..2000 {
+            let a = k as f64 * 0.0311;
+            let o = Vector3::new(
+                -4.5 + (k % 13) as f64 * 0.7,
+                -4.0 + (k % 7) as f64 * 1.1,
+                0.4 + (k % 5) as f64 * 0.3,
+            );
+            let d =
+                Vector3::new(a.cos(), a.sin(), -0.02 - 0.5 * ((k % 17) as f64 / 17.0)).normalize();
+            let (entry, hit) = upper.cast_layered(&lower, &o, &d, 0.0, 30.0);
+            // The same roots, solved from other cell-entry parameters: equal to rounding.
+            let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+                (Some(a), Some(b)) => (a - b).abs() < 1e-9,
+                (a, b) => a.is_none() && b.is_none(),
+            };
+            let entry_2 = upper.cast(&o, &d, 0.0, 30.0).map(|h| h.t);
+            assert!(close(entry, entry_2), "ray {k}: {entry:?} vs {entry_2:?}");
+            let hit_2 = entry_2
+                .and_then(|t| lower.cast(&o, &d, t, 30.0))
+                .map(|h| h.t);
+            assert!(
+                close(hit.map(|h| h.t), hit_2),
+                "ray {k}: {hit:?} vs {hit_2:?}"
+            );
+            entries += usize::from(entry.is_some());
+            hits += usize::from(hit.is_some());
+        }
+        assert!(
+            entries > 1000 && hits > 800,
+            "{entries} entries, {hits} hits"
+        );
+    }
+
+    #[test]
+    fn block_planes_bound_every_node() {
+        let hf = wavy();
+        for j in 0..hf.ny {
+            for i in 0..hf.nx {
+                let (x, y) = (-5.0 + i as f64 * 0.1, -5.0 + j as f64 * 0.1);
+                // Every block touching the node.
+                for bj in j.saturating_sub(1) / BLOCK..=(j / BLOCK).min(hf.bny - 1) {
+                    for bi in i.saturating_sub(1) / BLOCK..=(i / BLOCK).min(hf.bnx - 1) {
+                        let [a, b, c] = hf.block_plane[bj * hf.bnx + bi];
+                        let xc = -5.0 + (bi * BLOCK) as f64 * 0.1 + 0.4;
+                        let yc = -5.0 + (bj * BLOCK) as f64 * 0.1 + 0.4;
+                        let plane = a + b * (x - xc) + c * (y - yc);
+                        assert!(
+                            plane >= hf.node(i, j),
+                            "node ({i}, {j}), block ({bi}, {bj})"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -170,20 +170,20 @@ impl World {
         dir: &Vector3<f64>,
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
-        let entry = self.vegetation.canopy_entry(origin, dir, 0.0, max_range_m);
-        let hit = self.cast_from(origin, dir, entry, max_range_m);
-        (hit, entry)
+        // The support surface lies under the canopy top: no entry, no support hit.
+        let (entry, ground) =
+            self.vegetation
+                .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m);
+        (self.cast_from(origin, dir, ground, max_range_m), entry)
     }
 
     fn cast_from(
         &self,
         origin: &Vector3<f64>,
         dir: &Vector3<f64>,
-        canopy_entry: Option<f64>,
+        ground: Option<heightfield::SurfaceHit>,
         max_range_m: f64,
     ) -> Option<Hit> {
-        // The support surface lies under the canopy top: no entry, no support hit.
-        let ground = canopy_entry.and_then(|t0| self.terrain.cast(origin, dir, t0, max_range_m));
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         if let Some((id, t, normal)) = self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim) {
             return Some(Hit {

@@ -247,6 +247,20 @@ impl Vegetation {
         self.canopy_top.cast(o, d, t_min, t_max).map(|h| h.t)
     }
 
+    /// [`Vegetation::canopy_entry`] and the first support-surface hit after it (`ground`: the
+    /// support surface this vegetation was built on), in one walk of the shared grid.
+    #[inline]
+    pub fn canopy_entry_and_support(
+        &self,
+        ground: &HeightField,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> (Option<f64>, Option<super::heightfield::SurfaceHit>) {
+        self.canopy_top.cast_layered(ground, o, d, t_min, t_max)
+    }
+
     /// Extinction coefficient (1/m of ray) at `p` for direction `d`, given the support height
     /// `ground_z` below `p`. Zero above the canopy and below the ground.
     #[inline]
@@ -411,6 +425,14 @@ impl Vegetation {
         // A virtual unbounded grid: its corner lies far outside any world.
         let corner = [-1.0e4, -1.0e4];
         let ncell = (2.0e4 / s) as usize;
+        // A blade's axis lies in its cell's central half square, so the ray can only meet it
+        // where its line passes within `0.25 s (|n_x| + |n_y|) + r_eff` of the cell centre
+        // (n: the line's unit normal in the sheared plane): a test without the cell's hash. The
+        // margin keeps it conservative under rounding (a culled cell has `disc < 0`).
+        let inv_len = 1.0 / a.sqrt();
+        let (nx_s, ny_s) = (ds.y * inv_len, -ds.x * inv_len);
+        let line_k = os.x * nx_s + os.y * ny_s;
+        let reach0 = 0.25 * s * (nx_s.abs() + ny_s.abs()) + self.blade_radius_m + 1e-9;
         let mut t_cur = t_min;
         let mut cells = 0usize;
         let mut first = true;
@@ -456,6 +478,13 @@ impl Vegetation {
                             resume = Some(t1);
                             return true;
                         }
+                    }
+                    let cx = corner[0] + (ci as i64 as f64 + 0.5) * s;
+                    let cy = corner[1] + (cj as i64 as f64 + 0.5) * s;
+                    if (cx * nx_s + cy * ny_s - line_k).abs()
+                        > reach0 + 0.5 * footprint_per_m * fmax(t0, 0.0)
+                    {
+                        return false;
                     }
                     // One hash per blade cell, read as four 16-bit uniforms: presence (against
                     // the density), height, and the axis jitter in x and y.
