@@ -11,7 +11,7 @@ use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
 use crate::rng::{Rng, hash2, mix64};
 use crate::texture::{grass_albedo, surface_albedo};
-use crate::world::World;
+use crate::world::{BladeRay, BladeScratch, VegetationHit, World};
 
 /// One rendered camera frame with its ground truth.
 ///
@@ -120,40 +120,103 @@ impl ToneCurve {
     }
 }
 
+/// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
+const TILE: usize = 8;
+
+/// A pixel's casts against the opaque scene and the canopy (before its blades are known).
+struct PixelCast {
+    /// The pixel's ray, camera frame (vignetting) and world frame.
+    ray_camera: Vector3<f64>,
+    d: Vector3<f64>,
+    hit: Option<crate::hit::Hit>,
+    /// Where the ray enters the canopy.
+    entry: Option<f64>,
+    /// The stretch of the ray searched for blades (`t_min ≥ t_max`: none), when in the canopy.
+    blades: Option<BladeRay>,
+    rng_seed: u64,
+}
+
 impl RenderJob<'_> {
-    fn shade_pixel(&self, idx: usize, rng_seed: u64) -> (Rgb, f32, u8) {
+    fn cast_pixel(&self, idx: usize) -> PixelCast {
         let w = self.world;
         let r = self.rays[idx];
-        let rc = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+        let ray_camera = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
         let o = self.odom_from_camera.translation.vector;
-        let d = self.odom_from_camera.rotation * rc;
+        let d = self.odom_from_camera.rotation * ray_camera;
         let (hit, entry) = w.cast_with_canopy(&o, &d, self.cfg.max_range_m);
+        let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
+        let rng_seed = hash2(self.seed, idx as i64, 0x9e1);
+        let blades = entry.map(|entry| BladeRay {
+            d,
+            t_min: entry.max(self.cfg.vegetation_near_clip_m),
+            t_max: t_opaque.min(self.blade_far()),
+            pixel_seed: rng_seed,
+        });
+        PixelCast {
+            ray_camera,
+            d,
+            hit,
+            entry,
+            blades,
+            rng_seed,
+        }
+    }
+
+    /// End of the exact blade range (beyond it, the blades' free path), metres.
+    fn blade_far(&self) -> f64 {
+        self.cfg.blade_range_m.max(self.cfg.vegetation_near_clip_m)
+    }
+
+    /// The first blades of every pixel of a band of rows (`casts`, row-major, `width` wide),
+    /// searched tile by tile.
+    fn band_blades(&self, casts: &[PixelCast], width: usize) -> Vec<Option<VegetationHit>> {
+        let w = self.world;
+        let o = self.odom_from_camera.translation.vector;
+        let footprint = 1.0 / self.camera.fx;
+        let rows = casts.len() / width;
+        let mut found = vec![None; casts.len()];
+        let (mut bundle, mut index, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        let mut scratch = BladeScratch::default();
+        for col0 in (0..width).step_by(TILE) {
+            bundle.clear();
+            index.clear();
+            for row in 0..rows {
+                for k in row * width + col0..row * width + (col0 + TILE).min(width) {
+                    if let Some(b) = casts[k].blades {
+                        bundle.push(b);
+                        index.push(k);
+                    }
+                }
+            }
+            if bundle.is_empty() {
+                continue;
+            }
+            out.resize(bundle.len(), None);
+            w.vegetation()
+                .blade_hits(w.terrain(), &o, &bundle, footprint, &mut out, &mut scratch);
+            for (&k, h) in index.iter().zip(&out) {
+                found[k] = *h;
+            }
+        }
+        found
+    }
+
+    fn shade_pixel(&self, px: &PixelCast, blade: Option<VegetationHit>) -> (Rgb, f32, u8) {
+        let w = self.world;
+        let o = self.odom_from_camera.translation.vector;
+        let (d, hit) = (px.d, px.hit);
         let (gt_r, gt_c) = hit.map_or((f32::NAN, MASK_NONE), |h| {
             (h.range_m as f32, h.class.mask_code())
         });
         let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
-        let footprint = 1.0 / self.camera.fx;
-        let (near, blade_far) = (
-            self.cfg.vegetation_near_clip_m,
-            self.cfg.blade_range_m.max(self.cfg.vegetation_near_clip_m),
-        );
-        let veg = entry.and_then(|entry| {
-            let start = entry.max(near);
-            let vg = w.vegetation();
-            vg.blade_hit(
-                w.terrain(),
-                &o,
-                &d,
-                start,
-                t_opaque.min(blade_far),
-                footprint,
-                rng_seed,
-            )
-            .or_else(|| {
+        let blade_far = self.blade_far();
+        let veg = px.entry.and_then(|entry| {
+            let start = entry.max(self.cfg.vegetation_near_clip_m);
+            blade.or_else(|| {
                 // Beyond the blade range: the same blades' free path (memoryless, so it joins on).
                 (t_opaque > blade_far).then(|| {
-                    let tau = -(1.0 - crate::rng::unit_f64(mix64(rng_seed ^ 0x7a0))).ln();
-                    vg.free_path_hit(
+                    let tau = -(1.0 - crate::rng::unit_f64(mix64(px.rng_seed ^ 0x7a0))).ln();
+                    w.vegetation().free_path_hit(
                         w.terrain(),
                         &o,
                         &d,
@@ -247,7 +310,7 @@ impl RenderJob<'_> {
             radiance
         };
         // Vignetting by the angle from the optical axis.
-        let cos_t = rc.z.clamp(0.0, 1.0);
+        let cos_t = px.ray_camera.z.clamp(0.0, 1.0);
         let vig = 1.0 - self.cfg.vignetting * (1.0 - cos_t * cos_t);
         (
             [radiance[0] * vig, radiance[1] * vig, radiance[2] * vig],
@@ -271,23 +334,38 @@ impl RenderJob<'_> {
                     * (0.6 * (self.t_s * 0.83).sin() + 0.4 * frng.normal().clamp(-2.0, 2.0) * 0.5));
         let (read, shot) = (self.cfg.read_noise_dn, self.cfg.shot_noise_dn);
         let tone = ToneCurve::get();
-        rgb.par_chunks_mut(wd * 3)
-            .zip(range.par_chunks_mut(wd))
-            .zip(class.par_chunks_mut(wd))
+        // Bands of TILE rows: every pixel's casts, then the blades tile by tile, then shading
+        // and the sensor row by row.
+        rgb.par_chunks_mut(wd * 3 * TILE)
+            .zip(range.par_chunks_mut(wd * TILE))
+            .zip(class.par_chunks_mut(wd * TILE))
             .enumerate()
-            .for_each(|(row, ((rgb_row, range_row), class_row))| {
-                let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
-                for col in 0..wd {
-                    let idx = row * wd + col;
-                    let (rad, r, c) = self.shade_pixel(idx, hash2(self.seed, idx as i64, 0x9e1));
-                    range_row[col] = r;
-                    class_row[col] = c;
-                    for ch in 0..3 {
-                        // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
-                        let dn = tone.dn(exposure * rad[ch]);
-                        let sd = (read * read + shot * shot * dn / 255.0).sqrt();
-                        rgb_row[col * 3 + ch] =
-                            (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
+            .for_each(|(band, ((rgb_band, range_band), class_band))| {
+                let first = band * TILE * wd;
+                let casts: Vec<PixelCast> = (first..first + range_band.len())
+                    .map(|idx| self.cast_pixel(idx))
+                    .collect();
+                let blades = self.band_blades(&casts, wd);
+                for (r, ((rgb_row, range_row), class_row)) in rgb_band
+                    .chunks_mut(wd * 3)
+                    .zip(range_band.chunks_mut(wd))
+                    .zip(class_band.chunks_mut(wd))
+                    .enumerate()
+                {
+                    let row = band * TILE + r;
+                    let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
+                    for col in 0..wd {
+                        let k = r * wd + col;
+                        let (rad, r, c) = self.shade_pixel(&casts[k], blades[k]);
+                        range_row[col] = r;
+                        class_row[col] = c;
+                        for ch in 0..3 {
+                            // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
+                            let dn = tone.dn(exposure * rad[ch]);
+                            let sd = (read * read + shot * shot * dn / 255.0).sqrt();
+                            rgb_row[col * 3 + ch] =
+                                (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
+                        }
                     }
                 }
             });

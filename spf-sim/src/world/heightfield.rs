@@ -10,8 +10,9 @@ use nalgebra::Vector3;
 use crate::noise::ffloor;
 use spf_types::float::{max as fmax, min as fmin};
 
-/// Cells per acceleration block along each axis.
-const BLOCK: usize = 8;
+/// Cells per acceleration block along each axis (16: fewest instructions per meadow frame of 4, 8, 16
+/// and 32, with the block planes).
+const BLOCK: usize = 16;
 
 /// A height field: `nx × ny` nodes spaced `cell_m`, node (0, 0) at `origin_xy_m`.
 #[derive(Debug, Clone)]
@@ -734,8 +735,8 @@ mod tests {
                 for bj in j.saturating_sub(1) / BLOCK..=(j / BLOCK).min(hf.bny - 1) {
                     for bi in i.saturating_sub(1) / BLOCK..=(i / BLOCK).min(hf.bnx - 1) {
                         let [a, b, c] = hf.block_plane[bj * hf.bnx + bi];
-                        let xc = -5.0 + (bi * BLOCK) as f64 * 0.1 + 0.4;
-                        let yc = -5.0 + (bj * BLOCK) as f64 * 0.1 + 0.4;
+                        let xc = -5.0 + (bi * BLOCK) as f64 * 0.1 + BLOCK as f64 / 2.0 * 0.1;
+                        let yc = -5.0 + (bj * BLOCK) as f64 * 0.1 + BLOCK as f64 / 2.0 * 0.1;
                         let plane = a + b * (x - xc) + c * (y - yc);
                         assert!(
                             plane >= hf.node(i, j),

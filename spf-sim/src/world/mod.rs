@@ -21,7 +21,7 @@ pub use desc::{PRESETS, WorldDesc};
 pub use heightfield::HeightField;
 pub use obstacles::{Obstacle, Shape};
 pub use path::{PathPose, RobotPath};
-pub use vegetation::{Vegetation, VegetationHit, VegetationSample};
+pub use vegetation::{BladeRay, BladeScratch, Vegetation, VegetationHit, VegetationSample};
 
 use crate::hit::{Hit, HitClass, Material};
 use crate::noise::{value_fbm2, value_noise2};

@@ -14,9 +14,13 @@
 
 use nalgebra::Vector3;
 
-use super::heightfield::{HeightField, dda};
+use super::heightfield::HeightField;
 use crate::rng::{hash2, mix64, unit_f64};
 use spf_types::float::{max as fmax, min as fmin};
+
+mod blades;
+
+pub use blades::{BladeRay, BladeScratch};
 
 /// Vegetation fields and blade geometry.
 #[derive(Debug, Clone)]
@@ -394,170 +398,6 @@ impl Vegetation {
             t += dt;
         }
         None
-    }
-
-    /// First blade met by a camera ray in `[t_min, t_max]`, intersecting the blades exactly.
-    /// `footprint_per_m` is the pixel's angular size (rad): blades are widened to cover the pixel
-    /// footprint and accepted with probability `r / r_eff` (hashed with `pixel_seed`), which keeps
-    /// the mean extinction σ and anti-aliases.
-    pub fn blade_hit(
-        &self,
-        ground: &HeightField,
-        o: &Vector3<f64>,
-        d: &Vector3<f64>,
-        t_min: f64,
-        t_max: f64,
-        footprint_per_m: f64,
-        pixel_seed: u64,
-    ) -> Option<VegetationHit> {
-        if self.n_max <= 0.0 || t_min >= t_max {
-            return None;
-        }
-        let [lx, ly] = self.lean;
-        // The ray in the sheared frame (same t).
-        let os = Vector3::new(o.x - lx * o.z, o.y - ly * o.z, o.z);
-        let ds = Vector3::new(d.x - lx * d.z, d.y - ly * d.z, d.z);
-        let a = ds.x * ds.x + ds.y * ds.y;
-        if a < 1e-18 {
-            return None;
-        }
-        let s = self.blade_cell_m;
-        // A virtual unbounded grid: its corner lies far outside any world.
-        let corner = [-1.0e4, -1.0e4];
-        let ncell = (2.0e4 / s) as usize;
-        // A blade's axis lies in its cell's central half square, so the ray can only meet it
-        // where its line passes within `0.25 s (|n_x| + |n_y|) + r_eff` of the cell centre
-        // (n: the line's unit normal in the sheared plane): a test without the cell's hash. The
-        // margin keeps it conservative under rounding (a culled cell has `disc < 0`).
-        let inv_len = 1.0 / a.sqrt();
-        let (nx_s, ny_s) = (ds.y * inv_len, -ds.x * inv_len);
-        let line_k = os.x * nx_s + os.y * ny_s;
-        let reach0 = 0.25 * s * (nx_s.abs() + ny_s.abs()) + self.blade_radius_m + 1e-9;
-        let mut t_cur = t_min;
-        let mut cells = 0usize;
-        let mut first = true;
-        // Ground under the ray, refreshed every few cells (blade bases are placed with it).
-        let p0 = o + d * t_min;
-        let mut g_ray = ground.height(p0.x, p0.y);
-        // Canopy state under the ray, refreshed with the ground (it varies over metres).
-        let mut s_ray = self.sample_nearest(p0.x, p0.y);
-        loop {
-            // The first pass starts at t_min (the caller's canopy entry); later passes re-enter.
-
-            let entry = if first {
-                t_min
-            } else {
-                self.canopy_top.cast(o, d, t_cur, t_max)?.t
-            };
-            first = false;
-            let mut result: Option<VegetationHit> = None;
-            let mut resume: Option<f64> = None;
-            dda(
-                corner,
-                s,
-                ncell,
-                ncell,
-                &os,
-                &ds,
-                entry,
-                t_max,
-                |ci, cj, t0, t1| {
-                    cells += 1;
-                    if cells % 4 == 1 {
-                        // A guard against endless walks, checked with the refresh.
-                        if cells > 20_000 {
-                            return true;
-                        }
-                        let pa = o + d * t0;
-                        let ga = ground.height(pa.x, pa.y);
-                        g_ray = ga;
-                        let sa = self.sample_nearest(pa.x, pa.y);
-                        s_ray = sa;
-                        if fmin(pa.z, o.z + d.z * t1) > ga + sa.height_m + SKIM_M {
-                            // Left the canopy: re-enter through the canopy cast.
-                            resume = Some(t1);
-                            return true;
-                        }
-                    }
-                    let cx = corner[0] + (ci as i64 as f64 + 0.5) * s;
-                    let cy = corner[1] + (cj as i64 as f64 + 0.5) * s;
-                    if (cx * nx_s + cy * ny_s - line_k).abs()
-                        > reach0 + 0.5 * footprint_per_m * fmax(t0, 0.0)
-                    {
-                        return false;
-                    }
-                    // One hash per blade cell, read as four 16-bit uniforms: presence (against
-                    // the density), height, and the axis jitter in x and y.
-                    let h = hash2(self.seed, ci as i64, cj as i64);
-                    let u = |k: u32| unit_u16(h >> (16 * k));
-                    // Density and height from the canopy state under the ray nearby (fields vary
-                    // over metres).
-                    let vs = s_ray;
-                    let hb = (0.5 + 0.5 * u(1)) * vs.height_m;
-                    // Blade axis in the sheared frame, jittered in the cell's central half.
-                    let bx = corner[0] + (ci as i64 as f64 + 0.25 + 0.5 * u(2)) * s;
-                    let by = corner[1] + (cj as i64 as f64 + 0.25 + 0.5 * u(3)) * s;
-                    // Cone tracing: widen by half the pixel footprint at this distance.
-                    let r = self.blade_radius_m;
-                    let r_eff = r + 0.5 * footprint_per_m * fmax(t0, 0.0);
-                    let (px, py) = (os.x - bx, os.y - by);
-                    let b = px * ds.x + py * ds.y;
-                    let c = px * px + py * py - r_eff * r_eff;
-                    let disc = b * b - a * c;
-                    // The blade exists, the ray does not pass above its tip (2 cm cover the
-                    // ground's change across a cell), and its line meets the blade's circle: all
-                    // tested at once, without a branch each (they fail at random).
-                    let z_low = fmin(o.z + d.z * t0, o.z + d.z * t1);
-                    let candidate = (u(0) < vs.density)
-                        & (vs.height_m > 1e-3)
-                        & (z_low <= g_ray + hb + 0.02)
-                        & (disc >= 0.0);
-                    if !candidate {
-                        return false;
-                    }
-                    // Its base on the ground: base = b + L·ground(base), with the ground height under
-                    // the ray nearby (the lean offset error is L·Δg, sub-millimetre here).
-                    let (wx, wy) = (bx + lx * g_ray, by + ly * g_ray);
-                    let sq = disc.sqrt();
-                    let (ta, tb) = ((-b - sq) / a, (-b + sq) / a);
-                    let gb = ground.height(wx, wy);
-                    let top = gb + hb;
-                    // Interval of t inside the chord, the cell and the blade's height span.
-                    let (mut lo, mut hi) = (ta.max(t0), tb.min(t1));
-                    if d.z.abs() > 1e-12 {
-                        let (za, zb) = ((gb - o.z) / d.z, (top - o.z) / d.z);
-                        lo = lo.max(za.min(zb));
-                        hi = hi.min(za.max(zb));
-                    } else if o.z < gb || o.z > top {
-                        return false;
-                    }
-                    if lo > hi || unit_f64(hash2(pixel_seed, ci as i64, cj as i64)) * r_eff >= r {
-                        return false;
-                    }
-                    let ph = o + d * lo;
-                    let z_rel = ((ph.z - gb) / vs.height_m).clamp(0.0, 1.0);
-                    let (nx, ny) = (px + ds.x * lo, py + ds.y * lo);
-                    let nn = (nx * nx + ny * ny).sqrt().max(1e-12);
-                    result = Some(VegetationHit {
-                        t: lo,
-                        z_rel,
-                        sample: vs,
-                        // Appearance bits independent of the cell's geometry bits.
-                        blade: mix64(h),
-                        along_blade: ((ph.z - gb) / (top - gb).max(1e-6)).clamp(0.0, 1.0),
-                        normal: Vector3::new(nx / nn, ny / nn, 0.0),
-                    });
-                    true
-                },
-            );
-            if result.is_some() {
-                return result;
-            }
-            match resume {
-                Some(t) if t < t_max => t_cur = t,
-                _ => return None,
-            }
-        }
     }
 }
 
