@@ -203,6 +203,8 @@ pub(crate) fn scan(
             (a.cos(), a.sin())
         })
         .collect();
+    // The obstacles near the sensor, listed once for the scan's rays (most returns are near).
+    let from = world.cast_origin(o, 4.0);
     let rows: Vec<BeamRow> = (0..nb)
         .into_par_iter()
         .map(|b| {
@@ -218,7 +220,7 @@ pub(crate) fn scan(
                 let dl = Vector3::new(ce * ca, ce * sa, se);
                 let d = rot * dl;
                 let (u_path, u_noise, u_int) = (rng.uniform(), rng.normal(), rng.uniform());
-                let (hit, entry) = world.cast_with_canopy(&o, &d, cfg.max_range_m);
+                let (hit, entry) = world.cast_with_canopy_from(&from, &d, cfg.max_range_m);
                 let t_opaque = hit.map_or(cfg.max_range_m, |h| h.range_m);
                 let tau = -(1.0 - u_path).ln();
                 let veg = entry.and_then(|e| {

@@ -11,7 +11,7 @@ use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
 use crate::rng::{Rng, hash2, mix64};
 use crate::texture::{grass_albedo, surface_albedo};
-use crate::world::{BladeRay, BladeScratch, VegetationHit, World};
+use crate::world::{BladeRay, BladeScratch, CastOrigin, VegetationHit, World};
 
 /// One rendered camera frame with its ground truth.
 ///
@@ -123,6 +123,10 @@ impl ToneCurve {
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
 const TILE: usize = 8;
 
+/// Radius around the camera within which the obstacles are listed for every ray (most of a
+/// frame's opaque hits are closer), metres.
+const NEAR_OBSTACLES_M: f64 = 4.0;
+
 /// A pixel's casts against the opaque scene and the canopy (before its blades are known).
 struct PixelCast {
     /// The pixel's ray, camera frame (vignetting) and world frame.
@@ -137,13 +141,12 @@ struct PixelCast {
 }
 
 impl RenderJob<'_> {
-    fn cast_pixel(&self, idx: usize) -> PixelCast {
+    fn cast_pixel(&self, from: &CastOrigin, idx: usize) -> PixelCast {
         let w = self.world;
         let r = self.rays[idx];
         let ray_camera = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
-        let o = self.odom_from_camera.translation.vector;
         let d = self.odom_from_camera.rotation * ray_camera;
-        let (hit, entry) = w.cast_with_canopy(&o, &d, self.cfg.max_range_m);
+        let (hit, entry) = w.cast_with_canopy_from(from, &d, self.cfg.max_range_m);
         let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
         let rng_seed = hash2(self.seed, idx as i64, 0x9e1);
         let blades = entry.map(|entry| BladeRay {
@@ -334,6 +337,10 @@ impl RenderJob<'_> {
                     * (0.6 * (self.t_s * 0.83).sin() + 0.4 * frng.normal().clamp(-2.0, 2.0) * 0.5));
         let (read, shot) = (self.cfg.read_noise_dn, self.cfg.shot_noise_dn);
         let tone = ToneCurve::get();
+        // Most pixels see the ground within a few metres: the obstacles near the camera, once.
+        let from = self
+            .world
+            .cast_origin(self.odom_from_camera.translation.vector, NEAR_OBSTACLES_M);
         // Bands of TILE rows: every pixel's casts, then the blades tile by tile, then shading
         // and the sensor row by row.
         rgb.par_chunks_mut(wd * 3 * TILE)
@@ -343,7 +350,7 @@ impl RenderJob<'_> {
             .for_each(|(band, ((rgb_band, range_band), class_band))| {
                 let first = band * TILE * wd;
                 let casts: Vec<PixelCast> = (first..first + range_band.len())
-                    .map(|idx| self.cast_pixel(idx))
+                    .map(|idx| self.cast_pixel(&from, idx))
                     .collect();
                 let blades = self.band_blades(&casts, wd);
                 for (r, ((rgb_row, range_row), class_row)) in rgb_band

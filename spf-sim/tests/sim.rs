@@ -319,3 +319,33 @@ fn joint_state_and_odometry_follow_the_trot() {
     }
     assert!(lf_rh && rf_lh);
 }
+
+#[test]
+fn casts_from_a_prepared_origin_equal_plain_casts() {
+    // Forest: trunks within a few metres of most origins, so the near-obstacle list is used
+    // for hits inside its radius and the grid walk beyond it.
+    let w = World::build(&small_desc("forest")).unwrap();
+    let mut rng = spf_sim::rng::Rng::new(5);
+    let (mut rigid_near, mut rays) = (0, 0);
+    for _ in 0..40 {
+        let (x, y) = (rng.range(-12.0, 12.0), rng.range(-12.0, 12.0));
+        let o = Vector3::new(x, y, w.support_height(x, y) + rng.range(0.3, 1.5));
+        let from = w.cast_origin(o, 4.0);
+        for _ in 0..400 {
+            let d = Vector3::new(rng.normal(), rng.normal(), 0.6 * rng.normal()).normalize();
+            let plain = w.cast_with_canopy(&o, &d, 60.0);
+            let prepared = w.cast_with_canopy_from(&from, &d, 60.0);
+            assert_eq!(plain, prepared, "origin {o:?}, direction {d:?}");
+            rigid_near += usize::from(
+                plain
+                    .0
+                    .is_some_and(|h| h.class == HitClass::Rigid && h.range_m < 4.0),
+            );
+            rays += 1;
+        }
+    }
+    assert!(
+        rigid_near > rays / 100,
+        "{rigid_near} near rigid hits of {rays}"
+    );
+}

@@ -19,6 +19,8 @@ const BLOCK: usize = 16;
 pub struct HeightField {
     origin: [f64; 2],
     cell: f64,
+    /// 1 / `cell`.
+    inv_cell: f64,
     nx: usize,
     ny: usize,
     /// Node heights, row-major (`j * nx + i`), metres.
@@ -119,6 +121,7 @@ impl HeightField {
         HeightField {
             origin: origin_xy_m,
             cell: cell_m,
+            inv_cell: 1.0 / cell_m,
             nx,
             ny,
             z,
@@ -174,11 +177,11 @@ impl HeightField {
         // Clamped to the grid (a NaN coordinate lands on 0); `as i64` is one conversion
         // where `as usize` takes a dozen instructions on x86-64.
         let gx = fmin(
-            fmax((x - self.origin[0]) / self.cell, 0.0),
+            fmax((x - self.origin[0]) * self.inv_cell, 0.0),
             (self.nx - 1) as f64,
         );
         let gy = fmin(
-            fmax((y - self.origin[1]) / self.cell, 0.0),
+            fmax((y - self.origin[1]) * self.inv_cell, 0.0),
             (self.ny - 1) as f64,
         );
         let i = (gx as i64 as usize).min(self.nx - 2);
@@ -211,7 +214,7 @@ impl HeightField {
         let [a, b, c, d] = self.coeffs(i, j);
         (
             a + b * u + c * v + d * u * v,
-            [(b + d * v) / self.cell, (c + d * u) / self.cell],
+            [(b + d * v) * self.inv_cell, (c + d * u) * self.inv_cell],
         )
     }
 
@@ -245,7 +248,8 @@ impl HeightField {
         t_min: f64,
         t_max: f64,
     ) -> Option<SurfaceHit> {
-        let (ta, tb) = self.clip(origin, dir, t_min, t_max)?;
+        let inv_d = inv_xy(dir);
+        let (ta, tb) = self.clip(origin, dir, inv_d, t_min, t_max)?;
         // Started below the surface?
         let p = origin + dir * ta;
         if p.z <= self.height(p.x, p.y) {
@@ -264,6 +268,7 @@ impl HeightField {
             self.bny,
             origin,
             dir,
+            inv_d,
             ta,
             tb,
             |bi, bj, t0, t1| {
@@ -277,6 +282,7 @@ impl HeightField {
                     self.ny - 1,
                     origin,
                     dir,
+                    inv_d,
                     t0,
                     t1,
                     |i, j, c0, c1| {
@@ -320,7 +326,8 @@ impl HeightField {
                 && (self.nx, self.ny) == (lower.nx, lower.ny),
             "layers on different grids"
         );
-        let Some((ta, tb)) = self.clip(origin, dir, t_min, t_max) else {
+        let inv_d = inv_xy(dir);
+        let Some((ta, tb)) = self.clip(origin, dir, inv_d, t_min, t_max) else {
             return (None, None);
         };
         let p = origin + dir * ta;
@@ -337,6 +344,7 @@ impl HeightField {
             self.bny,
             origin,
             dir,
+            inv_d,
             ta,
             tb,
             |bi, bj, t0, t1| {
@@ -355,6 +363,7 @@ impl HeightField {
                     self.ny - 1,
                     origin,
                     dir,
+                    inv_d,
                     ts,
                     if before_entry { t1 } else { te },
                     |i, j, c0, c1| {
@@ -425,19 +434,23 @@ impl HeightField {
         &self,
         origin: &Vector3<f64>,
         dir: &Vector3<f64>,
+        inv_d: [f64; 2],
         t_min: f64,
         t_max: f64,
     ) -> Option<(f64, f64)> {
         let [[x0, y0], [x1, y1]] = self.bounds();
         // Clip to the grid's xy box and to the slab below z_max.
         let (mut ta, mut tb) = (t_min, t_max);
-        for (o, d, lo, hi) in [(origin.x, dir.x, x0, x1), (origin.y, dir.y, y0, y1)] {
+        for (o, d, inv, lo, hi) in [
+            (origin.x, dir.x, inv_d[0], x0, x1),
+            (origin.y, dir.y, inv_d[1], y0, y1),
+        ] {
             if d.abs() < 1e-300 {
                 if o < lo || o > hi {
                     return None;
                 }
             } else {
-                let (t0, t1) = ((lo - o) / d, (hi - o) / d);
+                let (t0, t1) = ((lo - o) * inv, (hi - o) * inv);
                 ta = ta.max(t0.min(t1));
                 tb = tb.min(t0.max(t1));
             }
@@ -473,9 +486,9 @@ impl HeightField {
         }
         let [a, b, c, dd] = self.coeffs(i, j);
         // Local coordinates at t0, and their rates per unit t.
-        let u0 = (o.x + d.x * t0 - self.origin[0]) / self.cell - i as i64 as f64;
-        let v0 = (o.y + d.y * t0 - self.origin[1]) / self.cell - j as i64 as f64;
-        let (du, dv) = (d.x / self.cell, d.y / self.cell);
+        let u0 = (o.x + d.x * t0 - self.origin[0]) * self.inv_cell - i as i64 as f64;
+        let v0 = (o.y + d.y * t0 - self.origin[1]) * self.inv_cell - j as i64 as f64;
+        let (du, dv) = (d.x * self.inv_cell, d.y * self.inv_cell);
         // f(s) = z(t0 + s) − h(u0 + s du, v0 + s dv) = C + B s + A s².
         let cc = za - (a + b * u0 + c * v0 + dd * u0 * v0);
         let bb = d.z - (b * du + c * dv + dd * (u0 * dv + v0 * du));
@@ -569,9 +582,19 @@ fn smallest_root_in(a: f64, b: f64, c: f64, s_max: f64) -> Option<f64> {
     }
 }
 
+/// `[1 / d.x, 1 / d.y]` for [`dda`] (±∞ for a zero component, which the walk never uses).
+#[inline]
+pub(crate) fn inv_xy(d: &Vector3<f64>) -> [f64; 2] {
+    [1.0 / d.x, 1.0 / d.y]
+}
+
 /// 2-D DDA over a grid of `nx × ny` cells of edge `cell` with corner `origin`: calls
 /// `visit(i, j, t_enter, t_exit)` for each cell the ray crosses within `[ta, tb]`, in order, until
 /// it returns `true`. Returns whether a visit returned `true`.
+///
+/// `inv_d` is `[1 / d.x, 1 / d.y]` (see [`inv_xy`]), computed once per ray by the caller: the
+/// walk's set-up then multiplies where it divided.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn dda(
     origin: [f64; 2],
     cell: f64,
@@ -579,6 +602,7 @@ pub(crate) fn dda(
     ny: usize,
     o: &Vector3<f64>,
     d: &Vector3<f64>,
+    inv_d: [f64; 2],
     ta: f64,
     tb: f64,
     mut visit: impl FnMut(usize, usize, f64, f64) -> bool,
@@ -591,21 +615,17 @@ pub(crate) fn dda(
     let gy = (p[1] - origin[1]) / cell;
     let mut i = (ffloor(gx) as i64).clamp(0, nx as i64 - 1);
     let mut j = (ffloor(gy) as i64).clamp(0, ny as i64 - 1);
-    let axis = |g: i64, dcomp: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
+    let axis = |g: i64, dcomp: f64, inv: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
         if dcomp > 0.0 {
-            (
-                1,
-                (org + (g + 1) as f64 * cell - o_comp) / dcomp,
-                cell / dcomp,
-            )
+            (1, (org + (g + 1) as f64 * cell - o_comp) * inv, cell * inv)
         } else if dcomp < 0.0 {
-            (-1, (org + g as f64 * cell - o_comp) / dcomp, -cell / dcomp)
+            (-1, (org + g as f64 * cell - o_comp) * inv, -cell * inv)
         } else {
             (0, f64::INFINITY, f64::INFINITY)
         }
     };
-    let (sx, mut tmx, tdx) = axis(i, d.x, o.x, origin[0]);
-    let (sy, mut tmy, tdy) = axis(j, d.y, o.y, origin[1]);
+    let (sx, mut tmx, tdx) = axis(i, d.x, inv_d[0], o.x, origin[0]);
+    let (sy, mut tmy, tdy) = axis(j, d.y, inv_d[1], o.y, origin[1]);
     let mut t = ta;
     loop {
         let t_next = fmax(fmin(fmin(tmx, tmy), tb), t);

@@ -38,6 +38,15 @@ pub(crate) fn crown_noise(seed: u64, wavelength_m: f64, x: f64, y: f64) -> f64 {
 }
 use obstacle_grid::ObstacleGrid;
 
+/// An origin prepared for many casts ([`World::cast_origin`]).
+#[derive(Debug, Clone)]
+pub struct CastOrigin {
+    origin: Vector3<f64>,
+    radius_m: f64,
+    /// Ids of the obstacles whose bounding boxes may reach within `radius_m` of the origin.
+    near: Vec<u32>,
+}
+
 /// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -170,22 +179,63 @@ impl World {
         dir: &Vector3<f64>,
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
+        self.cast_with_canopy_from(&self.cast_origin(*origin, 0.0), dir, max_range_m)
+    }
+
+    /// Many casts from one origin (a camera or a LiDAR at one instant): the rigid obstacles
+    /// near it, within `radius_m`, are listed once, so that a ray whose opaque hit comes
+    /// within that radius tests them directly instead of walking the obstacle grid.
+    pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64) -> CastOrigin {
+        CastOrigin {
+            origin,
+            radius_m,
+            near: if radius_m > 0.0 {
+                self.grid.ids_near(origin.x, origin.y, radius_m)
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// [`World::cast_with_canopy`] from a prepared origin; the same hits.
+    pub fn cast_with_canopy_from(
+        &self,
+        from: &CastOrigin,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+    ) -> (Option<Hit>, Option<f64>) {
+        let origin = &from.origin;
         // The support surface lies under the canopy top: no entry, no support hit.
         let (entry, ground) =
             self.vegetation
                 .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m);
-        (self.cast_from(origin, dir, ground, max_range_m), entry)
+        (self.cast_from(from, dir, ground, max_range_m), entry)
     }
 
     fn cast_from(
         &self,
-        origin: &Vector3<f64>,
+        from: &CastOrigin,
         dir: &Vector3<f64>,
         ground: Option<heightfield::SurfaceHit>,
         max_range_m: f64,
     ) -> Option<Hit> {
+        let origin = &from.origin;
         let t_lim = ground.map_or(max_range_m, |g| g.t);
-        if let Some((id, t, normal)) = self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim) {
+        // A hit before `t_lim < radius` lies within the radius, on an obstacle of the list.
+        let rigid = if t_lim < from.radius_m {
+            from.near
+                .iter()
+                .filter_map(|&id| {
+                    let (t, n) = self.obstacles[id as usize]
+                        .shape
+                        .intersect(origin, dir, 0.0, t_lim)?;
+                    Some((id as usize, t, n))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        } else {
+            self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim)
+        };
+        if let Some((id, t, normal)) = rigid {
             return Some(Hit {
                 range_m: t,
                 point: origin + dir * t,

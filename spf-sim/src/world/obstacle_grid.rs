@@ -129,6 +129,29 @@ impl ObstacleGrid {
         mask
     }
 
+    /// Ids of the obstacles whose bounding boxes overlap a cell that overlaps the square of
+    /// half-edge `r_m` around (x, y), sorted and without repeats.
+    pub fn ids_near(&self, x: f64, y: f64, r_m: f64) -> Vec<u32> {
+        let c =
+            |v: f64, o: f64, n: usize| (((v - o) / self.cell).floor().max(0.0) as usize).min(n - 1);
+        let (i0, i1) = (
+            c(x - r_m, self.origin[0], self.nx),
+            c(x + r_m, self.origin[0], self.nx),
+        );
+        let (j0, j1) = (
+            c(y - r_m, self.origin[1], self.ny),
+            c(y + r_m, self.origin[1], self.ny),
+        );
+        let mut ids: Vec<u32> = (j0..=j1)
+            .flat_map(|j| (i0..=i1).map(move |i| j * self.nx + i))
+            .flat_map(|k| &self.ids[self.start[k] as usize..self.start[k + 1] as usize])
+            .copied()
+            .collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+
     /// Ids of the obstacles whose bounding boxes overlap the cell containing (x, y).
     pub fn ids_at(&self, x: f64, y: f64) -> &[u32] {
         let i = (x - self.origin[0]) / self.cell;
@@ -180,6 +203,7 @@ impl ObstacleGrid {
         // Two levels: coarse blocks of COARSE × COARSE cells (skipped when empty or below the
         // ray), then the cells inside.
         let bsize = self.cell * COARSE as f64;
+        let inv_d = super::heightfield::inv_xy(d);
         dda(
             self.origin,
             bsize,
@@ -187,6 +211,7 @@ impl ObstacleGrid {
             self.bny,
             o,
             d,
+            inv_d,
             ta,
             tb,
             |bi, bj, b0, b1| {
@@ -201,6 +226,7 @@ impl ObstacleGrid {
                     self.ny,
                     o,
                     d,
+                    inv_d,
                     b0,
                     b1,
                     |i, j, t0, t1| {

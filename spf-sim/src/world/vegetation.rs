@@ -28,7 +28,8 @@ pub struct Vegetation {
     /// Per terrain node: canopy height (m), relative density (0..1), bushiness (0..1), dryness (0..1).
     nodes: Vec<[f32; 4]>,
     origin: [f64; 2],
-    cell: f64,
+    /// 1 / the node spacing (m).
+    inv_cell: f64,
     nx: usize,
     ny: usize,
     /// Per node: support height, canopy height, relative density (the free path's per-step
@@ -151,7 +152,7 @@ impl Vegetation {
             nodes,
             steps,
             origin: [x0, y0],
-            cell,
+            inv_cell: 1.0 / cell,
             nx,
             ny,
             canopy_top,
@@ -169,11 +170,11 @@ impl Vegetation {
     fn cell_nodes(&self, fields: &[[f32; 4]], x: f64, y: f64) -> ([[f32; 4]; 4], f64, f64) {
         // As `HeightField::locate`: clamped, one conversion each.
         let gx = fmin(
-            fmax((x - self.origin[0]) / self.cell, 0.0),
+            fmax((x - self.origin[0]) * self.inv_cell, 0.0),
             (self.nx - 1) as i64 as f64,
         );
         let gy = fmin(
-            fmax((y - self.origin[1]) / self.cell, 0.0),
+            fmax((y - self.origin[1]) * self.inv_cell, 0.0),
             (self.ny - 1) as i64 as f64,
         );
         let i = (gx as i64 as usize).min(self.nx - 2);
@@ -208,10 +209,10 @@ impl Vegetation {
     /// [`Vegetation::sample`], and constant per blade).
     #[inline]
     pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
-        let i =
-            (fmax((x - self.origin[0]) / self.cell + 0.5, 0.0) as i64 as usize).min(self.nx - 1);
-        let j =
-            (fmax((y - self.origin[1]) / self.cell + 0.5, 0.0) as i64 as usize).min(self.ny - 1);
+        let i = (fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
+            .min(self.nx - 1);
+        let j = (fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
+            .min(self.ny - 1);
         let n = self.nodes[j * self.nx + i];
         VegetationSample {
             height_m: f64::from(n[0]),
@@ -232,7 +233,7 @@ impl Vegetation {
         let (b, c) = (f64::from(n10[0]) - h00, f64::from(n01[0]) - h00);
         let dd = h00 - f64::from(n10[0]) - f64::from(n01[0]) + f64::from(n11[0]);
         let g = h00 + b * u + c * v + dd * u * v;
-        let grad = [(b + dd * v) / self.cell, (c + dd * u) / self.cell];
+        let grad = [(b + dd * v) * self.inv_cell, (c + dd * u) * self.inv_cell];
         // Vegetation: the sample's lerp form.
         let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
         (g, grad, f(1), f(2))
