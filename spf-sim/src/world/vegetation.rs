@@ -317,15 +317,14 @@ impl Vegetation {
             let tm = t + 0.5 * dt;
             let pm = o + d * tm;
             let (g, grad, s_height, s_density) = self.step_fields(pm.x, pm.y);
-            let k = if s_height > 1e-3 {
-                (d.z - grad[0] * d.x - grad[1] * d.y) / s_height
+            let (k, zm) = if s_height > 1e-3 {
+                let inv_h = 1.0 / s_height;
+                (
+                    (d.z - grad[0] * d.x - grad[1] * d.y) * inv_h,
+                    (pm.z - g) * inv_h,
+                )
             } else {
-                0.0
-            };
-            let zm = if s_height > 1e-3 {
-                (pm.z - g) / s_height
-            } else {
-                f64::INFINITY
+                (0.0, f64::INFINITY)
             };
             let (za, zb) = (zm - 0.5 * k * dt, zm + 0.5 * k * dt);
             if za.min(zb) >= 1.0 {
@@ -344,10 +343,14 @@ impl Vegetation {
                 t += dt;
                 continue;
             }
-            let dtau = if k.abs() > 1e-9 {
-                c * (profile_integral(zb) - profile_integral(za)) / k
-            } else {
+            // ∫ P over [za, zb] / k. Where both ends lie on one linear piece of P (below 0.5,
+            // or in [0.5, 1]) that is P at the midpoint times dt, without the division.
+            let (z_lo, z_hi) = (za.min(zb), za.max(zb));
+            let one_piece = z_lo >= 0.0 && (z_hi <= 0.5 || (z_lo >= 0.5 && z_hi <= 1.0));
+            let dtau = if one_piece || k.abs() <= 1e-9 {
                 c * taller_fraction(zm) * dt
+            } else {
+                c * (profile_integral(zb) - profile_integral(za)) / k
             };
             if tau + dtau >= tau_star {
                 let need = (tau_star - tau) / c;
