@@ -88,8 +88,10 @@ pub(crate) struct VegetationParams {
 }
 
 /// Height above the canopy top below which a ray keeps stepping instead of re-casting the
-/// canopy (a cast costs about as much as a dozen steps), metres.
-const SKIM_M: f64 = 0.3;
+/// canopy, metres. With the height field's block planes a cast costs a few steps, and rays
+/// skimming the canopy towards the far ground would otherwise step for metres (meadow frame:
+/// 0.3 m → 0.05 m, 3 % fewer instructions; 0 gives no more).
+const SKIM_M: f64 = 0.05;
 
 /// Blades reach `U[0.5, 1]` of the canopy height: probability that a blade reaches `z_rel`.
 #[inline]
