@@ -113,7 +113,8 @@ impl ToneCurve {
         if g >= Self::STEPS as f64 {
             return Self::exact(x);
         }
-        let k = g as usize;
+        // `as i64` is one conversion instruction where `as usize` takes a dozen on x86-64.
+        let k = g as i64 as usize;
         let f = g - k as f64;
         let (a, b) = (f64::from(self.dn[k]), f64::from(self.dn[k + 1]));
         a + f * (b - a)
@@ -336,6 +337,8 @@ impl RenderJob<'_> {
                 + var
                     * (0.6 * (self.t_s * 0.83).sin() + 0.4 * frng.normal().clamp(-2.0, 2.0) * 0.5));
         let (read, shot) = (self.cfg.read_noise_dn, self.cfg.shot_noise_dn);
+        // Noise variance: read² + shot² · dn / 255.
+        let (read_var, shot_var_per_dn) = (read * read, shot * shot / 255.0);
         let tone = ToneCurve::get();
         // Most pixels see the ground within a few metres: the obstacles near the camera, once.
         let from = self
@@ -369,7 +372,7 @@ impl RenderJob<'_> {
                         for ch in 0..3 {
                             // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
                             let dn = tone.dn(exposure * rad[ch]);
-                            let sd = (read * read + shot * shot * dn / 255.0).sqrt();
+                            let sd = (read_var + shot_var_per_dn * dn).sqrt();
                             rgb_row[col * 3 + ch] =
                                 (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
                         }

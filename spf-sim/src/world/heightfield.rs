@@ -189,6 +189,16 @@ impl HeightField {
         (i, j, gx - i as f64, gy - j as f64)
     }
 
+    /// Index (`j * nx + i`) of the node nearest to (x, y), clamped to the grid.
+    #[inline]
+    pub(crate) fn nearest_node(&self, x: f64, y: f64) -> usize {
+        let i = (fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
+            .min(self.nx - 1);
+        let j = (fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
+            .min(self.ny - 1);
+        j * self.nx + i
+    }
+
     /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
     #[inline]
     fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
@@ -469,7 +479,7 @@ impl HeightField {
     }
 
     /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`.
-    #[inline]
+    #[inline(always)]
     fn cell_hit(
         &self,
         i: usize,

@@ -146,13 +146,7 @@ impl World {
 
     /// Material of the support surface at (x, y) (nearest node).
     pub fn ground_material(&self, x: f64, y: f64) -> Material {
-        let [[x0, y0], [x1, y1]] = self.terrain.bounds();
-        let c = self.terrain.cell_m();
-        let nx = ((x1 - x0) / c).round() as usize + 1;
-        let ny = ((y1 - y0) / c).round() as usize + 1;
-        let i = (((x - x0) / c + 0.5).max(0.0) as usize).min(nx - 1);
-        let j = (((y - y0) / c + 0.5).max(0.0) as usize).min(ny - 1);
-        GROUND_MATERIALS[self.ground_material[j * nx + i] as usize]
+        GROUND_MATERIALS[self.ground_material[self.terrain.nearest_node(x, y)] as usize]
     }
 
     /// Top of the rigid obstacles on the vertical line through (x, y), metres, if any.
