@@ -57,6 +57,8 @@ struct Blade {
 #[derive(Debug, Default)]
 pub struct BladeScratch {
     blades: Vec<Blade>,
+    /// Per blade (in `blades`' order): α and the axis, what the rays' first test reads.
+    keys: Vec<[f64; 3]>,
     rays: Vec<Prepared>,
 }
 
@@ -64,8 +66,9 @@ pub struct BladeScratch {
 #[derive(Debug, Clone, Copy)]
 struct Prepared {
     ds: [f64; 2],
-    /// |ds_xy|².
+    /// |ds_xy|² and its inverse.
     a: f64,
+    inv_a: f64,
     /// dα/dt (0: the ray is not searched).
     alpha_rate: f64,
 }
@@ -141,6 +144,7 @@ impl Vegetation {
             prep.push(Prepared {
                 ds,
                 a,
+                inv_a: 1.0 / a,
                 alpha_rate: if live { 1.0 } else { 0.0 },
             });
         }
@@ -233,6 +237,9 @@ impl Vegetation {
         if wedge {
             blades.sort_unstable_by(|a, b| a.alpha.total_cmp(&b.alpha));
         }
+        let keys = &mut scratch.keys;
+        keys.clear();
+        keys.extend(blades.iter().map(|b| [b.alpha, b.axis[0], b.axis[1]]));
         for ((p, ray), slot) in prep.iter().zip(rays).zip(out.iter_mut()) {
             if p.alpha_rate == 0.0 {
                 continue;
@@ -241,18 +248,23 @@ impl Vegetation {
             // the best hit so far (by more than its reach) cannot be met earlier.
             let first = if wedge {
                 let a_min = ray.t_min * p.alpha_rate - reach;
-                blades.partition_point(|b| b.alpha < a_min)
+                keys.partition_point(|k| k[0] < a_min)
             } else {
                 0
             };
             let mut best: Option<(f64, usize)> = None;
             let mut t_end = ray.t_max;
-            for (k, b) in blades.iter().enumerate().skip(first) {
-                if wedge && b.alpha - reach > t_end * p.alpha_rate {
+            for (k, &[alpha, ax, ay]) in keys.iter().enumerate().skip(first) {
+                if wedge && alpha - reach > t_end * p.alpha_rate {
                     break;
                 }
+                // Most blades are passed at a distance: the chord's discriminant first, from
+                // the compact keys.
+                if self.chord(ax, ay, os, p, footprint_per_m).0 < 0.0 {
+                    continue;
+                }
                 if let Some(t) = self.blade_ray_t(
-                    b,
+                    &blades[k],
                     o,
                     os,
                     &ray.d,
@@ -317,18 +329,16 @@ impl Vegetation {
         footprint_per_m: f64,
         pixel_seed: u64,
     ) -> Option<f64> {
-        let (px, py) = (os[0] - b.axis[0], os[1] - b.axis[1]);
-        let bq = px * p.ds[0] + py * p.ds[1];
-        // Cone tracing: widen by half the pixel footprint at the closest approach.
-        let r = self.blade_radius_m;
-        let r_eff = r + 0.5 * footprint_per_m * fmax(-bq / p.a, 0.0);
-        let c = px * px + py * py - r_eff * r_eff;
-        let disc = bq * bq - p.a * c;
+        let (disc, bq, r_eff) = self.chord(b.axis[0], b.axis[1], os, p, footprint_per_m);
         if disc < 0.0 {
             return None;
         }
+        let r = self.blade_radius_m;
         let sq = disc.sqrt();
-        let (mut lo, mut hi) = (fmax((-bq - sq) / p.a, t_lo), fmin((-bq + sq) / p.a, t_hi));
+        let (mut lo, mut hi) = (
+            fmax((-bq - sq) * p.inv_a, t_lo),
+            fmin((-bq + sq) * p.inv_a, t_hi),
+        );
         // Within the blade's height span.
         if d.z.abs() > 1e-12 {
             let (za, zb) = ((b.z_base - o.z) / d.z, (b.z_top - o.z) / d.z);
@@ -341,6 +351,26 @@ impl Vegetation {
             return None;
         }
         Some(lo)
+    }
+
+    /// The ray's line against the (widened) circle of the blade with axis (ax, ay) in the
+    /// sheared plane: the quadratic's discriminant (negative: no meeting), its half linear
+    /// coefficient and the widened radius.
+    #[inline(always)]
+    fn chord(
+        &self,
+        ax: f64,
+        ay: f64,
+        os: [f64; 2],
+        p: &Prepared,
+        footprint_per_m: f64,
+    ) -> (f64, f64, f64) {
+        let (px, py) = (os[0] - ax, os[1] - ay);
+        let bq = px * p.ds[0] + py * p.ds[1];
+        // Cone tracing: widen by half the pixel footprint at the closest approach.
+        let r_eff = self.blade_radius_m + 0.5 * footprint_per_m * fmax(-bq * p.inv_a, 0.0);
+        let c = px * px + py * py - r_eff * r_eff;
+        (bq * bq - p.a * c, bq, r_eff)
     }
 
     /// The hit record of blade `b` at ray parameter `t`.
@@ -444,9 +474,11 @@ mod tests {
         let [lx, ly] = v.lean;
         let os = [o.x - lx * o.z, o.y - ly * o.z];
         let ds = [ray.d.x - lx * ray.d.z, ray.d.y - ly * ray.d.z];
+        let a = ds[0] * ds[0] + ds[1] * ds[1];
         let p = Prepared {
             ds,
-            a: ds[0] * ds[0] + ds[1] * ds[1],
+            a,
+            inv_a: 1.0 / a,
             alpha_rate: 1.0,
         };
         let ends = [ray.t_min, ray.t_max].map(|t| [os[0] + t * ds[0], os[1] + t * ds[1]]);
