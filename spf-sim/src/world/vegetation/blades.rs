@@ -77,24 +77,28 @@ impl Vegetation {
     /// The blade in blade cell (ci, cj), if the cell has one: its presence, height and axis
     /// jitter come from one hash of the cell (four 16-bit uniforms), its density and canopy
     /// height from the vegetation at its base.
+    ///
+    /// `z_ref` is a guess of the ground height there (the ground under the bundle's origin):
+    /// the base, where the leaning axis `(x' + L_x z, y' + L_y z)` meets the ground, is the
+    /// fixed point `z = g(x' + L_x z, y' + L_y z)`, which contracts by |L| · slope (< 0.15 on
+    /// the presets' 25° slopes) per step: four steps from a guess a metre off put it within a
+    /// fraction of a millimetre.
     #[inline]
-    fn blade_in(&self, ground: &HeightField, ci: i64, cj: i64) -> Option<Blade> {
+    fn blade_in(&self, ground: &HeightField, ci: i64, cj: i64, z_ref: f64) -> Option<Blade> {
         let s = self.blade_cell_m;
         let h = hash2(self.seed, ci, cj);
         let u = |k: u32| unit_u16(h >> (16 * k));
         let bx = CORNER + (ci as f64 + 0.25 + 0.5 * u(2)) * s;
         let by = CORNER + (cj as f64 + 0.25 + 0.5 * u(3)) * s;
-        // The base, where the leaning axis (x' + L_x z, y' + L_y z) meets the ground: one
-        // fixed-point step from the ground under the sheared axis (the error is L·Δg, well
-        // under a millimetre for these slopes and leans).
         let [lx, ly] = self.lean;
-        let g0 = ground.height(bx, by);
-        let (wx, wy) = (bx + lx * g0, by + ly * g0);
-        let sample = self.sample_nearest(wx, wy);
+        let mut z_base = z_ref;
+        for _ in 0..4 {
+            z_base = ground.height(bx + lx * z_base, by + ly * z_base);
+        }
+        let sample = self.sample_nearest(bx + lx * z_base, by + ly * z_base);
         if u(0) >= sample.density || sample.height_m <= 1e-3 {
             return None;
         }
-        let z_base = ground.height(wx, wy);
         Some(Blade {
             axis: [bx, by],
             z_base,
@@ -228,8 +232,9 @@ impl Vegetation {
         let blades = &mut scratch.blades;
         blades.clear();
         let x_major = ux.abs() >= uy.abs();
+        let z_ref = ground.height(o.x, o.y);
         for_cell_centres(&region, s, x_major, |ci, cj| {
-            if let Some(mut b) = self.blade_in(ground, ci, cj) {
+            if let Some(mut b) = self.blade_in(ground, ci, cj, z_ref) {
                 b.alpha = (b.axis[0] - os[0]) * ux + (b.axis[1] - os[1]) * uy;
                 blades.push(b);
             }
@@ -489,7 +494,7 @@ mod tests {
             for cj in
                 cell(ends[0][1].min(ends[1][1]) - 1.0)..=cell(ends[0][1].max(ends[1][1]) + 1.0)
             {
-                let Some(b) = v.blade_in(ground, ci, cj) else {
+                let Some(b) = v.blade_in(ground, ci, cj, ground.height(o.x, o.y)) else {
                     continue;
                 };
                 let t_hi = best.map_or(ray.t_max, |(t, _)| t);
@@ -510,6 +515,37 @@ mod tests {
             }
         }
         best.map(|(t, b)| v.blade_vegetation_hit(&b, o, os, &ray.d, &p, t))
+    }
+
+    #[test]
+    fn blade_bases_sit_on_the_ground_under_their_leaning_axes() {
+        // Hillside: 25° slopes and heights of metres, where the sheared axis position is far
+        // from the base; the guess is the ground a few metres away.
+        let w = World::preset("hillside").unwrap();
+        let (v, g) = (w.vegetation(), w.terrain());
+        let [lx, ly] = v.lean;
+        let mut rng = Rng::new(8);
+        let mut n = 0;
+        for _ in 0..3000 {
+            let (x, y) = (rng.range(-40.0, 40.0), rng.range(-40.0, 40.0));
+            let z_ref = g.height(x + rng.range(-2.0, 2.0), y + rng.range(-2.0, 2.0));
+            let z = g.height(x, y);
+            let s = v.blade_cell_m;
+            let cell = |c: f64| ((c - CORNER) / s).floor() as i64;
+            let (ci, cj) = (cell(x - lx * z), cell(y - ly * z));
+            if let Some(b) = v.blade_in(g, ci, cj, z_ref) {
+                let (wx, wy) = (b.axis[0] + lx * b.z_base, b.axis[1] + ly * b.z_base);
+                // 1 mm: after four steps the residual is (|L| · slope)⁴ ≈ 5e-4 of the guess's error.
+                assert!(
+                    (b.z_base - g.height(wx, wy)).abs() < 1e-3,
+                    "{x} {y}: {} vs {}, ref {z_ref}, lean {lx} {ly}",
+                    b.z_base,
+                    g.height(wx, wy)
+                );
+                n += 1;
+            }
+        }
+        assert!(n > 1000, "{n} blades");
     }
 
     #[test]
