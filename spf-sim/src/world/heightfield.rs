@@ -258,55 +258,8 @@ impl HeightField {
         t_min: f64,
         t_max: f64,
     ) -> Option<SurfaceHit> {
-        let inv_d = inv_xy(dir);
-        let (ta, tb) = self.clip(origin, dir, inv_d, t_min, t_max)?;
-        // Started below the surface?
-        let p = origin + dir * ta;
-        if p.z <= self.height(p.x, p.y) {
-            let (_, g0) = self.height_gradient(p.x, p.y);
-            return Some(SurfaceHit {
-                t: ta,
-                gradient: g0,
-            });
-        }
-        let bsize = self.cell * BLOCK as f64;
-        let mut found = None;
-        dda(
-            self.origin,
-            bsize,
-            self.bnx,
-            self.bny,
-            origin,
-            dir,
-            inv_d,
-            ta,
-            tb,
-            |bi, bj, t0, t1| {
-                let Some((t0, t1)) = self.below_block(bi, bj, origin, dir, t0, t1) else {
-                    return false;
-                };
-                dda(
-                    self.origin,
-                    self.cell,
-                    self.nx - 1,
-                    self.ny - 1,
-                    origin,
-                    dir,
-                    inv_d,
-                    t0,
-                    t1,
-                    |i, j, c0, c1| {
-                        if let Some(t) = self.cell_hit(i, j, origin, dir, c0, c1) {
-                            found = Some(self.hit_at(origin, dir, t));
-                            true
-                        } else {
-                            false
-                        }
-                    },
-                )
-            },
-        );
-        found
+        // One layer: its own lower layer is met where it is entered.
+        self.cast_layered(self, origin, dir, t_min, t_max).1
     }
 
     /// The hit at ray parameter `t`, with the surface gradient there.
@@ -746,6 +699,31 @@ mod tests {
                 close(hit.map(|h| h.t), hit_2),
                 "ray {k}: {hit:?} vs {hit_2:?}"
             );
+            // Independently of `cast`: each hit lies on its surface, with no crossing before
+            // it (dense samples of the ray: before the entry above the upper layer, between
+            // the entry and the hit above the lower one).
+            let at = |t: f64| o + d * t;
+            if let Some(te) = entry {
+                let p = at(te);
+                assert!(
+                    (p.z - upper.height(p.x, p.y)).abs() < 1e-6 || te == 0.0,
+                    "ray {k}"
+                );
+                // (An origin under the upper layer enters at 0.)
+                for q in (1..200)
+                    .filter(|_| te > 0.0)
+                    .map(|s| at(te * s as f64 / 200.0))
+                {
+                    assert!(q.z > upper.height(q.x, q.y) - 1e-9, "ray {k}: early entry");
+                }
+                if let Some(h) = hit {
+                    let p = at(h.t);
+                    assert!((p.z - lower.height(p.x, p.y)).abs() < 1e-6, "ray {k}");
+                    for q in (1..200).map(|s| at(te + (h.t - te) * s as f64 / 200.0)) {
+                        assert!(q.z > lower.height(q.x, q.y) - 1e-9, "ray {k}: early hit");
+                    }
+                }
+            }
             entries += usize::from(entry.is_some());
             hits += usize::from(hit.is_some());
         }
