@@ -11,7 +11,7 @@ use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
 use crate::rng::{Rng, hash2, mix64};
 use crate::texture::{grass_albedo, surface_albedo};
-use crate::world::{BladeRay, BladeScratch, CastOrigin, VegetationHit, World};
+use crate::world::{BladeRay, BladeScratch, CastOrigin, NEAR_OBSTACLES_M, VegetationHit, World};
 
 /// One rendered camera frame with its ground truth.
 ///
@@ -123,10 +123,6 @@ impl ToneCurve {
 
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
 const TILE: usize = 8;
-
-/// Radius around the camera within which the obstacles are listed for every ray (most of a
-/// frame's opaque hits are closer), metres.
-const NEAR_OBSTACLES_M: f64 = 4.0;
 
 /// A pixel's casts against the opaque scene and the canopy (before its blades are known).
 struct PixelCast {
@@ -356,16 +352,16 @@ impl RenderJob<'_> {
                     .map(|idx| self.cast_pixel(&from, idx))
                     .collect();
                 let blades = self.band_blades(&casts, wd);
-                for (r, ((rgb_row, range_row), class_row)) in rgb_band
+                for (in_band, ((rgb_row, range_row), class_row)) in rgb_band
                     .chunks_mut(wd * 3)
                     .zip(range_band.chunks_mut(wd))
                     .zip(class_band.chunks_mut(wd))
                     .enumerate()
                 {
-                    let row = band * TILE + r;
+                    let row = band * TILE + in_band;
                     let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
                     for col in 0..wd {
-                        let k = r * wd + col;
+                        let k = in_band * wd + col;
                         let (rad, r, c) = self.shade_pixel(&casts[k], blades[k]);
                         range_row[col] = r;
                         class_row[col] = c;

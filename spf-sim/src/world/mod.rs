@@ -38,6 +38,11 @@ pub(crate) fn crown_noise(seed: u64, wavelength_m: f64, x: f64, y: f64) -> f64 {
 }
 use obstacle_grid::ObstacleGrid;
 
+/// Radius around a sensor within which the obstacles are listed for its rays
+/// ([`World::cast_origin`]; most of a camera frame's and a LiDAR scan's opaque hits are closer),
+/// metres.
+pub(crate) const NEAR_OBSTACLES_M: f64 = 4.0;
+
 /// An origin prepared for many casts ([`World::cast_origin`]).
 #[derive(Debug, Clone)]
 pub struct CastOrigin {

@@ -241,21 +241,10 @@ impl Vegetation {
         (g, grad, f(1), f(2))
     }
 
-    /// First crossing of the canopy top (support + canopy height + 1 cm) in `[t_min, t_max]`.
-    /// The support surface lies below it everywhere, so no support hit comes earlier.
-    #[inline]
-    pub fn canopy_entry(
-        &self,
-        o: &Vector3<f64>,
-        d: &Vector3<f64>,
-        t_min: f64,
-        t_max: f64,
-    ) -> Option<f64> {
-        self.canopy_top.cast(o, d, t_min, t_max).map(|h| h.t)
-    }
-
-    /// [`Vegetation::canopy_entry`] and the first support-surface hit after it (`ground`: the
-    /// support surface this vegetation was built on), in one walk of the shared grid.
+    /// The first crossing of the canopy top (support + canopy height + 1 cm) in
+    /// `[t_min, t_max]`, and the first support-surface hit after it (`ground`: the support
+    /// surface this vegetation was built on; it lies below the canopy top everywhere, so no
+    /// support hit comes earlier), in one walk of the shared grid.
     #[inline]
     pub fn canopy_entry_and_support(
         &self,
