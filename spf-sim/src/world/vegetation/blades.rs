@@ -23,7 +23,8 @@ use spf_types::float::{max as fmax, min as fmin};
 const CORNER: f64 = -1.0e4;
 
 /// One camera ray of a bundle: the blade it meets first in `[t_min, t_max]` is wanted
-/// (`t_min ≥ t_max`: none). `pixel_seed` draws the footprint acceptance per blade.
+/// (`t_min ≥ t_max`, or a bound that is not finite: none; the camera searches its first
+/// metre and a half). `pixel_seed` draws the footprint acceptance per blade.
 #[derive(Debug, Clone, Copy)]
 pub struct BladeRay {
     /// Unit direction, world frame.
@@ -138,7 +139,9 @@ impl Vegetation {
         for r in rays {
             let ds = [r.d.x - lx * r.d.z, r.d.y - ly * r.d.z];
             let a = ds[0] * ds[0] + ds[1] * ds[1];
-            let live = a >= 1e-18 && r.t_min < r.t_max;
+            // A stretch must be finite: its blades are listed cell by cell.
+            let live =
+                a >= 1e-18 && r.t_min < r.t_max && r.t_min.is_finite() && r.t_max.is_finite();
             if live {
                 let n = a.sqrt();
                 ux += ds[0] / n;
@@ -600,6 +603,14 @@ mod tests {
                 rays_n += 1;
             }
         }
+        // A stretch without a finite end is not searched (rather than listing endless cells).
+        let d = Vector3::new(0.6, 0.0, -0.8);
+        let o = Vector3::new(0.0, 0.0, g.height(0.0, 0.0) + 0.5);
+        assert_eq!(
+            v.blade_hit(g, &o, &d, 0.0, f64::INFINITY, footprint, 1),
+            None
+        );
+        assert_eq!(v.blade_hit(g, &o, &d, f64::NAN, 1.0, footprint, 1), None);
         // Many stretches end above the canopy (shallow rays, or t_max = 0.1): about a quarter
         // of the rays meet a blade, enough to exercise the search.
         assert!(hits > rays_n / 8 && hits < rays_n, "{hits} of {rays_n}");
