@@ -37,9 +37,7 @@ impl ObstacleGrid {
         let mut z_top = vec![f64::NEG_INFINITY; nx * ny];
         for (k, ob) in obstacles.iter().enumerate() {
             let [lo, hi] = ob.shape.aabb();
-            let c = |v: f64, o: f64, n: usize| {
-                (((v - o) / cell_m).floor().max(0.0) as usize).min(n - 1)
-            };
+            let c = |v: f64, o: f64, n: usize| clamped_index(v, o, cell_m, n);
             for j in c(lo[1], bounds[0][1], ny)..=c(hi[1], bounds[0][1], ny) {
                 for i in c(lo[0], bounds[0][0], nx)..=c(hi[0], bounds[0][0], nx) {
                     lists[j * nx + i].push(k as u32);
@@ -108,9 +106,7 @@ impl ObstacleGrid {
             for q in 0..=steps {
                 let f = drop * q as f64 / steps as f64;
                 let (ox, oy) = (k[0] * f, k[1] * f);
-                let c = |v: f64, o: f64, n: usize| {
-                    (((v - o) / self.cell).floor().max(0.0) as usize).min(n - 1)
-                };
+                let c = |v: f64, o: f64, n: usize| clamped_index(v, o, self.cell, n);
                 let (i0, i1) = (
                     c(lo[0] + ox - 0.1, self.origin[0], self.nx),
                     c(hi[0] + ox + 0.1, self.origin[0], self.nx),
@@ -132,8 +128,7 @@ impl ObstacleGrid {
     /// Ids of the obstacles whose bounding boxes overlap a cell that overlaps the square of
     /// half-edge `r_m` around (x, y), sorted and without repeats.
     pub fn ids_near(&self, x: f64, y: f64, r_m: f64) -> Vec<u32> {
-        let c =
-            |v: f64, o: f64, n: usize| (((v - o) / self.cell).floor().max(0.0) as usize).min(n - 1);
+        let c = |v: f64, o: f64, n: usize| clamped_index(v, o, self.cell, n);
         let (i0, i1) = (
             c(x - r_m, self.origin[0], self.nx),
             c(x + r_m, self.origin[0], self.nx),
@@ -251,6 +246,12 @@ impl ObstacleGrid {
         );
         best
     }
+}
+
+/// Index of the cell of edge `cell` containing coordinate `v` on an axis starting at `o` with
+/// `n` cells, clamped to the axis.
+fn clamped_index(v: f64, o: f64, cell: f64, n: usize) -> usize {
+    (((v - o) / cell).floor().max(0.0) as usize).min(n - 1)
 }
 
 #[cfg(test)]
