@@ -53,6 +53,38 @@ pub struct ModelConfig {
     pub lidar_stem_init: LidarStemInit,
     /// How the decoder's stride-2 output is brought to the input size (reference: nearest).
     pub output_upsample: OutputUpsample,
+    /// What the range channel of the head means (paper: the absolute range).
+    pub range_output: RangeOutput,
+}
+
+/// What the head's range channel predicts.
+///
+/// The LiDAR-covered pixels are the ones the filter moves and the ones Table I scores. Where
+/// the LiDAR already saw the support surface (bare soil, a path, leaf litter, short lawn) the
+/// best output is the return itself, which a decoder ending at stride 2 cannot copy from a
+/// sparse input channel: it predicts a smooth range field and loses the exact returns. With
+/// [`RangeOutput::LidarResidual`] the head predicts the correction to the pixel's LiDAR return
+/// instead (the reference code's off-by-default `sprase_traj_mask` option, reference notes
+/// C2): ŷ = x_d + Δ where x_d > 0, trained on the labelled pixels that have a return only.
+/// Pixels without a return get no range (NaN from `predict`); the fused output (eq. 3, the
+/// deploy node's LiDAR coverage) never uses them. A model that does not see the LiDAR (the
+/// only-rgb ablation, or a training view whose LiDAR image is blanked) predicts the absolute
+/// range, as there is no return to correct.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangeOutput {
+    /// The range along the pixel ray, m (paper).
+    #[default]
+    Absolute,
+    /// The correction to the pixel's LiDAR return, m.
+    LidarResidual,
+    /// A gated choice between the return and an absolute range: the head gives the range y and
+    /// a fourth channel, a gate logit s, and ŷ = y + σ(s)·(x_d − y) where x_d > 0 (y elsewhere,
+    /// so every labelled pixel trains y). The gate learns where the return is the support
+    /// surface (σ → 1: the exact return is kept) and where it is not (σ → 0: the absolute,
+    /// spatially smoothed prediction, which also averages the canopy returns' scatter). Not in
+    /// the paper or the reference code. Ignored (ŷ = y) by a model that does not see the LiDAR.
+    LidarGate,
 }
 
 /// Resampling of the decoder's stride-2 output (logits and range) to the input size.
@@ -106,6 +138,7 @@ impl Default for ModelConfig {
             image_size: [540, 720],
             lidar_stem_init: LidarStemInit::Glorot,
             output_upsample: OutputUpsample::Nearest,
+            range_output: RangeOutput::Absolute,
         }
     }
 }

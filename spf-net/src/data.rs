@@ -218,6 +218,45 @@ pub struct Batch {
     pub range_pixels: usize,
 }
 
+impl Batch {
+    /// Keep the range targets only on pixels whose input has a LiDAR return (range > 0 after
+    /// the view's modality dropout): the training targets of a
+    /// [`crate::config::RangeOutput::LidarResidual`] head, whose range at the other pixels is
+    /// not defined. The segmentation targets stay.
+    pub fn keep_range_targets_on_lidar_pixels(&mut self) -> Result<()> {
+        let ctx = "range targets on LiDAR pixels";
+        let (n, _, h, w) = self.input.dims4().ctx(ctx)?;
+        let lidar: Vec<f32> = self
+            .input
+            .narrow(1, 3, 1)
+            .and_then(|t| t.flatten_all())
+            .and_then(|t| t.to_dtype(candle_core::DType::F32))
+            .and_then(|t| t.to_vec1())
+            .ctx(ctx)?;
+        let dtype = self.range_weight.dtype();
+        let mut weight: Vec<f32> = self
+            .range_weight
+            .flatten_all()
+            .and_then(|t| t.to_dtype(candle_core::DType::F32))
+            .and_then(|t| t.to_vec1())
+            .ctx(ctx)?;
+        let mut kept = 0usize;
+        for (wt, &x) in weight.iter_mut().zip(&lidar) {
+            if x > 0.0 {
+                kept += usize::from(*wt > 0.0);
+            } else {
+                *wt = 0.0;
+            }
+        }
+        let device = self.input.device();
+        self.range_weight = Tensor::from_vec(weight, (n, 1, h, w), device)
+            .and_then(|t| t.to_dtype(dtype))
+            .ctx(ctx)?;
+        self.range_pixels = kept;
+        Ok(())
+    }
+}
+
 /// How a batch is cut from its frames.
 #[derive(Debug, Clone, Copy)]
 pub struct View {
@@ -568,6 +607,36 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    /// The LiDAR-residual head's targets: range labels only where the input has a return.
+    #[test]
+    fn range_targets_can_be_kept_on_lidar_pixels_only() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        let t = TrainConfig::default();
+        let flat = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut b =
+            make_batch(&[&f], &[View::IDENTITY], [6, 8], &t, [1.0; 2], &Device::Cpu).unwrap();
+        let (seg, weight) = (flat(&b.seg_onehot), flat(&b.range_weight));
+        b.keep_range_targets_on_lidar_pixels().unwrap();
+        // Valid labels at i = 1..=39 (see above); the example has no return at i % 3 = 0,
+        // which removes the 13 multiples of 3 among them: 26 left.
+        assert_eq!(b.range_pixels, 26);
+        let kept = flat(&b.range_weight);
+        for (i, (&k, &w)) in kept.iter().zip(&weight).enumerate() {
+            assert_eq!(k, if i % 3 == 0 { 0.0 } else { w }, "pixel {i}");
+        }
+        assert_eq!(flat(&b.seg_onehot), seg, "segmentation targets changed");
+        // A view whose LiDAR image is blanked has no return, so no range target.
+        let blank = View {
+            blank: [false, true],
+            ..View::IDENTITY
+        };
+        let mut b = make_batch(&[&f], &[blank], [6, 8], &t, [1.0; 2], &Device::Cpu).unwrap();
+        b.keep_range_targets_on_lidar_pixels().unwrap();
+        assert_eq!(b.range_pixels, 0);
+        assert!(flat(&b.range_weight).iter().all(|&w| w == 0.0));
     }
 
     #[test]

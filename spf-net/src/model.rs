@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use candle_core::{D, Device, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::config::{Ablation, EncoderConfig, ModelConfig, OutputUpsample};
+use crate::config::{Ablation, EncoderConfig, ModelConfig, OutputUpsample, RangeOutput};
 use crate::efficientnet::{EfficientNetConfig, EfficientNetEncoder, EfficientNetVariant};
 use crate::encoder::{Encoder, PlainEncoder};
 use crate::error::{CandleContext, NetError, Result};
@@ -74,7 +74,7 @@ impl Decoder {
             bottleneck,
             stages,
             head_conv: conv(vb.pp("head_conv"), c, cfg.head_width, 3)?,
-            head_out: conv(vb.pp("head_out"), cfg.head_width, 3, 1)?,
+            head_out: conv(vb.pp("head_out"), cfg.head_width, head_channels(cfg), 1)?,
             act: Activation::LeakyRelu(cfg.leaky_slope),
         })
     }
@@ -95,6 +95,41 @@ impl Decoder {
             .head_conv
             .forward_act(&x, Activation::Identity, train)?;
         self.head_out.forward_act(&x, Activation::Identity, train)
+    }
+}
+
+/// Output channels of the head: two mask logits, the range, and the gate logit of
+/// [`RangeOutput::LidarGate`].
+fn head_channels(cfg: &ModelConfig) -> usize {
+    match cfg.range_output {
+        RangeOutput::Absolute | RangeOutput::LidarResidual => 3,
+        RangeOutput::LidarGate => 4,
+    }
+}
+
+/// The range ŷ [N, 1, H, W] from the head's output `y` [N, 3 or 4, H, W] (mask logits, range,
+/// gate logit) and the input's raw LiDAR channel `x_d` [N, 1, H, W] (0 where there is no
+/// return), as [`RangeOutput`] says.
+fn range_from_head(mode: RangeOutput, y: &Tensor, x_d: &Tensor) -> Result<Tensor> {
+    let ctx = "network head";
+    let head_range = y.narrow(1, 2, 1).ctx(ctx)?;
+    match mode {
+        RangeOutput::Absolute => Ok(head_range),
+        RangeOutput::LidarResidual => (head_range + x_d).ctx(ctx),
+        RangeOutput::LidarGate => {
+            // σ(s)·[x_d > 0], differentiable in s.
+            let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
+            let gate = y
+                .narrow(1, 3, 1)
+                .and_then(|s| s.neg())
+                .and_then(|s| s.exp())
+                .and_then(|e| e.affine(1.0, 1.0))
+                .and_then(|d| d.recip())
+                .and_then(|g| g.mul(&has_return))
+                .ctx(ctx)?;
+            let step = (x_d - &head_range).and_then(|d| d.mul(&gate)).ctx(ctx)?;
+            (head_range + step).ctx(ctx)
+        }
     }
 }
 
@@ -259,10 +294,39 @@ impl SpfNet {
             OutputUpsample::Bilinear => ops::resize_bilinear(&y, h, w, false)?,
         };
         let ctx = "network head";
+        let mode = if self.sees_lidar() {
+            self.config.range_output
+        } else {
+            RangeOutput::Absolute
+        };
+        let range_m = range_from_head(mode, &y, &x.narrow(1, 3, 1).ctx(ctx)?)?;
         Ok(NetForward {
             logits: y.narrow(1, 0, 2).ctx(ctx)?,
-            range_m: y.narrow(1, 2, 1).ctx(ctx)?,
+            range_m,
         })
+    }
+
+    /// Whether the range channel is a correction to the LiDAR return
+    /// ([`RangeOutput::LidarResidual`] on a model that sees the LiDAR): its range is defined
+    /// only where the input has a return.
+    pub fn lidar_residual(&self) -> bool {
+        self.config.range_output == RangeOutput::LidarResidual && self.sees_lidar()
+    }
+
+    fn sees_lidar(&self) -> bool {
+        self.ablation != Ablation::OnlyRgb
+    }
+
+    /// Set the range of the pixels without a LiDAR return (`lidar_range_m` ≤ 0 or not finite)
+    /// to NaN where the range channel is not defined there ([`SpfNet::lidar_residual`]).
+    pub fn clear_undefined_range(&self, range_m: &mut [f32], lidar_range_m: &[f32]) {
+        if self.lidar_residual() {
+            for (r, &x) in range_m.iter_mut().zip(lidar_range_m) {
+                if !(x > 0.0 && x.is_finite()) {
+                    *r = f32::NAN;
+                }
+            }
+        }
     }
 }
 
@@ -410,5 +474,106 @@ mod tests {
             let yc = net.forward_t(&scaled(kept), false).unwrap();
             assert!(max_diff(&ya.range_m, &yc.range_m) > 0.0, "{ablation:?}");
         }
+    }
+
+    /// `LidarResidual` adds the input's LiDAR channel (un-normalised, 0 without a return) to
+    /// the head's range: with the same weights, the two heads differ by exactly x_d; the
+    /// only-rgb ablation, which does not see the LiDAR, keeps the absolute head; `predict`
+    /// leaves the pixels without a return without a range.
+    #[test]
+    fn lidar_residual_head_adds_the_lidar_return() {
+        let dev = Device::Cpu;
+        let (h, w) = (64, 88);
+        let rgb: Vec<f32> = (0..3 * h * w).map(|i| (i % 17) as f32 / 17.0).collect();
+        // Returns at every third pixel, 1–4 m.
+        let lidar: Vec<f32> = (0..h * w)
+            .map(|i| {
+                if i % 3 == 0 {
+                    1.0 + (i % 31) as f32 / 10.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut cfg = Preset::Quick.config().model;
+        for ablation in [Ablation::None, Ablation::OnlyLidar, Ablation::OnlyRgb] {
+            let params = ParamStore::new(4);
+            let mut run = |out| {
+                cfg.range_output = out;
+                let net = SpfNet::new(&cfg, ablation, &params, &dev).unwrap();
+                (
+                    net.lidar_residual(),
+                    net.predict(&rgb, &lidar, [h, w], &dev).unwrap(),
+                )
+            };
+            let (abs_flag, abs) = run(RangeOutput::Absolute);
+            let (res_flag, res) = run(RangeOutput::LidarResidual);
+            assert!(!abs_flag);
+            assert_eq!(res_flag, ablation != Ablation::OnlyRgb, "{ablation:?}");
+            assert_eq!(abs.support_probability, res.support_probability);
+            for (i, &x) in lidar.iter().enumerate() {
+                let (a, r) = (abs.range_m[i], res.range_m[i]);
+                assert!(a.is_finite());
+                if !res_flag {
+                    assert_eq!(a, r, "{ablation:?} pixel {i}");
+                } else if x > 0.0 {
+                    assert!(
+                        (r - (a + x)).abs() < 1e-5,
+                        "{ablation:?} pixel {i}: {r} vs {a} + {x}"
+                    );
+                } else {
+                    assert!(
+                        r.is_nan(),
+                        "{ablation:?} pixel {i} has no return but a range {r}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// `LidarGate`: ŷ = y + σ(s)·(x_d − y) where x_d > 0, y elsewhere; `LidarResidual`:
+    /// y + x_d; `Absolute`: y (hand-computed values).
+    #[test]
+    fn range_from_head_follows_its_formulas() {
+        let dev = Device::Cpu;
+        // Three pixels: (y, s, x_d) = (2, 0, 3), (1, ln 3, 5), (4, 9, 0).
+        let y = Tensor::from_slice(
+            &[
+                0f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                2.0,
+                1.0,
+                4.0,
+                0.0,
+                3f32.ln(),
+                9.0,
+            ],
+            (1, 4, 1, 3),
+            &dev,
+        )
+        .unwrap();
+        let x_d = Tensor::from_slice(&[3f32, 5.0, 0.0], (1, 1, 1, 3), &dev).unwrap();
+        let got = |m| {
+            range_from_head(m, &y, &x_d)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        let close = |a: Vec<f32>, b: [f32; 3]| {
+            assert!(
+                a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-6),
+                "{a:?} vs {b:?}"
+            )
+        };
+        close(got(RangeOutput::Absolute), [2.0, 1.0, 4.0]);
+        close(got(RangeOutput::LidarResidual), [5.0, 6.0, 4.0]);
+        // σ(0) = 1/2: 2 + (3 − 2)/2; σ(ln 3) = 3/4: 1 + 3/4·4; no return: y whatever s.
+        close(got(RangeOutput::LidarGate), [2.5, 4.0, 4.0]);
     }
 }

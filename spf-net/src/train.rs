@@ -117,11 +117,12 @@ pub fn validate(
             device,
         )?;
         let out = net.forward_t(&b.input, false)?;
-        let pred: Vec<f32> = out
+        let mut pred: Vec<f32> = out
             .range_m
             .flatten_all()
             .and_then(|t| t.to_vec1())
             .ctx("validate")?;
+        net.clear_undefined_range(&mut pred, &f.lidar_range_m);
         errors.add(&f.label_range_m, &pred, &f.label_variance_m2, &filter)?;
         if let Some(seg) = &f.seg_label {
             let mask: Vec<u8> = out
@@ -388,7 +389,10 @@ fn train_on_this_thread(
             .map(|_| View::random(&mut rng, size, t.crop, t))
             .collect();
         let batch_frames: Vec<&Frame> = idx.iter().map(|&i| train_frames[i]).collect();
-        let batch = data::make_batch(&batch_frames, &views, t.crop, t, seg_weights, device)?;
+        let mut batch = data::make_batch(&batch_frames, &views, t.crop, t, seg_weights, device)?;
+        if net.lidar_residual() {
+            batch.keep_range_targets_on_lidar_pixels()?;
+        }
         let out = net.forward_t(&batch.input, true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
         let grads = l.total.backward().ctx("backward")?;
@@ -474,7 +478,8 @@ fn train_on_this_thread(
 /// One frame's prediction at the frame's size.
 #[derive(Debug, Clone)]
 pub struct Prediction {
-    /// Support-surface range, m.
+    /// Support-surface range, m (NaN where the model has none: a LiDAR-residual head at
+    /// pixels without a return).
     pub range_m: Vec<f32>,
     /// P(support).
     pub support_probability: Vec<f32>,
@@ -509,12 +514,14 @@ impl SpfNet {
         let input = Tensor::from_vec(x, (1, 4, h, w), device).ctx("predict")?;
         let out = self.forward_t(&input, false)?;
         let ctx = "predict";
+        let mut range_m: Vec<f32> = out
+            .range_m
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .ctx(ctx)?;
+        self.clear_undefined_range(&mut range_m, lidar_range_m);
         Ok(Prediction {
-            range_m: out
-                .range_m
-                .flatten_all()
-                .and_then(|t| t.to_vec1())
-                .ctx(ctx)?,
+            range_m,
             support_probability: out
                 .support_probability()?
                 .flatten_all()

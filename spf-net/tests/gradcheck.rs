@@ -34,7 +34,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var};
-use spf_net::config::{Ablation, EncoderConfig, Preset, SpfConfig};
+use spf_net::config::{Ablation, EncoderConfig, Preset, RangeOutput, SpfConfig};
 use spf_net::data::{self, Batch, Frame, View};
 use spf_net::loss::loss;
 use spf_net::model::SpfNet;
@@ -383,4 +383,37 @@ fn training_loss_gradient_of_efficientnet_b0_matches_finite_differences() {
         },
     ];
     check(&cfg, 1, &picks, 2e-3);
+}
+
+/// The `quick` model with the gated LiDAR range head (`RangeOutput::LidarGate`): the gate
+/// logit's row of the head, the range row, and the LiDAR input, which now also enters the
+/// range directly.
+#[test]
+fn training_loss_gradient_of_the_lidar_gated_head_matches_finite_differences() {
+    let mut cfg = Preset::Quick.config();
+    cfg.train.crop = [64, 64];
+    cfg.model.range_output = RangeOutput::LidarGate;
+    let picks = [
+        Pick {
+            name: "decoder.head_out.weight",
+            what: "gate row",
+            keep: |d, i| out_channel(d, i) == 3,
+        },
+        Pick {
+            name: "decoder.head_out.bias",
+            what: "gate bias",
+            keep: |_, i| i == 3,
+        },
+        Pick {
+            name: "decoder.head_out.weight",
+            what: "range row",
+            keep: |d, i| out_channel(d, i) == 2,
+        },
+        Pick {
+            name: "input",
+            what: "a LiDAR pixel: normalisation and the gated return",
+            keep: |d, i| channel(d, i) == 3,
+        },
+    ];
+    check(&cfg, 2, &picks, 1e-5);
 }
