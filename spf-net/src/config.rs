@@ -268,6 +268,9 @@ pub struct TrainConfig {
     pub clip_grad_norm: f64,
     /// w of L = L_seg + w·L_de (paper eq. 4: 0.02).
     pub range_loss_weight: f64,
+    /// Weight λ of the free-space loss, L += λ·L_fs (`loss::free_space_loss`; not in the
+    /// paper; 0 = off).
+    pub free_space_loss_weight: f64,
     /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells).
     pub variance_floor_m2: f64,
     /// Label pixels with a variance above this are not used, m² (reference: 1.0).
@@ -322,6 +325,7 @@ impl Default for TrainConfig {
             encoder_lr_scale: 1.0,
             clip_grad_norm: 0.1,
             range_loss_weight: 0.02,
+            free_space_loss_weight: 0.0,
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
             label_range_m: [0.001, 10.0],
@@ -524,6 +528,12 @@ impl SpfConfig {
             return bad(
                 "train.encoder_lr_scale",
                 format!("{} is not a finite scale ≥ 0", t.encoder_lr_scale),
+            );
+        }
+        if !(t.free_space_loss_weight.is_finite() && t.free_space_loss_weight >= 0.0) {
+            return bad(
+                "train.free_space_loss_weight",
+                format!("{} is not a finite weight ≥ 0", t.free_space_loss_weight),
             );
         }
         if !(t.max_lr > 0.0 && t.div_factor > 0.0 && t.final_div_factor > 0.0) {

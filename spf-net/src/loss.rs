@@ -44,6 +44,41 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
     })
 }
 
+/// The free-space loss (not in the paper): `L_fs = (1/M) Σ max(0, x_d − ŷ_de)²` over the M
+/// pixels of the batch with a LiDAR return x_d (the input's range channel, 0 elsewhere).
+///
+/// The LiDAR ray reached its return through free space, and the camera ray of the return's
+/// pixel meets the support surface behind it, whether the return lies on the support surface,
+/// in vegetation above it, or on a rigid obstacle in front of it: the support range is never
+/// short of x_d (up to the range noise and the camera–LiDAR parallax). This holds on every
+/// LiDAR pixel, not only on the path the robot walked, so it constrains the prediction where
+/// the foothold labels cannot; being one-sided, it does not pull the prediction up to the
+/// canopy returns. Returns the differentiable scalar and its value.
+pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<(Tensor, f64)> {
+    let ctx = "free-space loss";
+    let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
+    let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
+    let m = has_return
+        .sum_all()
+        .and_then(|s| s.to_dtype(DType::F64))
+        .and_then(|s| s.to_scalar::<f64>())
+        .ctx(ctx)?;
+    let shortfall = (&x_d - &out.range_m)
+        .and_then(|d| d.relu())
+        .and_then(|d| d.mul(&has_return))
+        .ctx(ctx)?;
+    let l = shortfall
+        .sqr()
+        .and_then(|x| x.sum_all())
+        .and_then(|x| x.affine(1.0 / m.max(1.0), 0.0))
+        .ctx(ctx)?;
+    let value = l
+        .to_dtype(DType::F64)
+        .and_then(|t| t.to_scalar::<f64>())
+        .ctx(ctx)?;
+    Ok((l, value))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,5 +109,46 @@ mod tests {
         assert!((l.range - 25.0).abs() < 1e-4, "{}", l.range);
         let total = l.total.to_scalar::<f32>().unwrap() as f64;
         assert!((total - (-(0.75f64).ln() + 0.5)).abs() < 1e-5);
+    }
+
+    /// Two returns at 3 m and 4 m, one pixel without: predictions 2.5 m (0.5 m short),
+    /// 4.5 m (behind the return: no cost) and 1 m (no return: no cost) give
+    /// L_fs = 0.5² / 2.
+    #[test]
+    fn free_space_loss_counts_only_shortfalls_on_lidar_pixels() {
+        let dev = Device::Cpu;
+        let t = |v: &[f32], c: usize| Tensor::from_slice(v, (1, c, 1, 3), &dev).unwrap();
+        let out = NetForward {
+            logits: t(&[0.0; 6], 2),
+            range_m: t(&[2.5, 4.5, 1.0], 1),
+        };
+        let mut input = vec![0.5f32; 9];
+        input.extend_from_slice(&[3.0, 4.0, 0.0]);
+        let batch = Batch {
+            input: t(&input, 4),
+            seg_onehot: t(&[0.0; 6], 2),
+            seg_pixels: 0,
+            seg_weight_sum: 0.0,
+            range_label_m: t(&[0.0; 3], 1),
+            range_weight: t(&[0.0; 3], 1),
+            range_pixels: 0,
+        };
+        let (l, v) = free_space_loss(&out, &batch).unwrap();
+        assert!((v - 0.125).abs() < 1e-6, "{v}");
+        assert!((l.to_scalar::<f32>().unwrap() as f64 - 0.125).abs() < 1e-6);
+        // ∂L/∂ŷ = −2·max(0, x_d − ŷ)/M on return pixels: (−0.5, 0, 0).
+        let range = candle_core::Var::from_tensor(&out.range_m).unwrap();
+        let out = NetForward {
+            range_m: range.as_tensor().clone(),
+            ..out
+        };
+        let (l, _) = free_space_loss(&out, &batch).unwrap();
+        let g = l.backward().unwrap();
+        let g = g.get(range.as_tensor()).unwrap().flatten_all().unwrap();
+        let g = g.to_vec1::<f32>().unwrap();
+        assert!(
+            (g[0] + 0.5).abs() < 1e-6 && g[1] == 0.0 && g[2] == 0.0,
+            "{g:?}"
+        );
     }
 }

@@ -18,7 +18,7 @@ use crate::checkpoint::{self, CHECKPOINT_FORMAT};
 use crate::config::SpfConfig;
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
-use crate::loss::loss;
+use crate::loss::{free_space_loss, loss};
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::AdamW;
@@ -395,9 +395,15 @@ fn train_on_this_thread(
         }
         let out = net.forward_t(&batch.input, true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
-        let grads = l.total.backward().ctx("backward")?;
+        let objective = if t.free_space_loss_weight > 0.0 {
+            let (fs, _) = free_space_loss(&out, &batch)?;
+            (&l.total + fs.affine(t.free_space_loss_weight, 0.0).ctx("loss")?).ctx("loss")?
+        } else {
+            l.total.clone()
+        };
+        let grads = objective.backward().ctx("backward")?;
         let rep = opt.step(&grads, t)?;
-        let total = l.total.to_scalar::<f32>().ctx("loss")? as f64;
+        let total = objective.to_scalar::<f32>().ctx("loss")? as f64;
         if !total.is_finite() {
             return Err(NetError::BadConfig {
                 field: "train".into(),
