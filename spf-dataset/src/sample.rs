@@ -186,6 +186,7 @@ pub fn write_sample(path: &Path, s: &Sample) -> Result<()> {
     meta.insert("recording".to_owned(), s.recording.clone());
     meta.insert("environment".to_owned(), s.environment.clone());
     let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| bad(e.to_string()))?;
+    let bytes = canonical_header(bytes).map_err(bad)?;
     let tmp = path.with_extension("safetensors.tmp");
     std::fs::write(&tmp, bytes).map_err(|source| DatasetError::File {
         path: tmp.clone(),
@@ -195,6 +196,45 @@ pub fn write_sample(path: &Path, s: &Sample) -> Result<()> {
         path: path.to_owned(),
         source,
     })
+}
+
+/// The safetensors file with its JSON header's keys sorted (the tensors' and the
+/// metadata's), padded to the same length. `safetensors::serialize` writes the metadata from a
+/// `HashMap`, in an order that changes from process to process; sorted, the same sample gives
+/// the same bytes.
+fn canonical_header(mut bytes: Vec<u8>) -> std::result::Result<Vec<u8>, String> {
+    use std::collections::BTreeMap;
+    let n = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+        .filter(|&n| bytes.len() >= 8 + n)
+        .ok_or("safetensors header out of bounds")?;
+    let header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| format!("header: {e}"))?;
+    // `Value` objects keep their keys in whatever order the serde_json features say; rebuild
+    // every object as a `BTreeMap`, which serialises sorted.
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(m) => {
+                let b: BTreeMap<String, serde_json::Value> =
+                    m.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+                serde_json::to_value(b).expect("a map of JSON values serialises")
+            }
+            other => other,
+        }
+    }
+    let header: BTreeMap<String, serde_json::Value> =
+        header.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+    let mut text = serde_json::to_vec(&header).map_err(|e| format!("header: {e}"))?;
+    if text.len() > n {
+        return Err(format!(
+            "sorted header is {} bytes, the original {n}",
+            text.len()
+        ));
+    }
+    text.resize(n, b' ');
+    bytes[8..8 + n].copy_from_slice(&text);
+    Ok(bytes)
 }
 
 /// Read one sample.
@@ -329,6 +369,23 @@ mod tests {
             ..s.clone()
         };
         feq(&a.label_variance_m2, &b.label_variance_m2) && blank(a) == blank(b)
+    }
+
+    /// The metadata comes from a `HashMap` whose order changes between maps (and processes);
+    /// the written header is sorted, so the same sample always gives the same bytes.
+    #[test]
+    fn the_same_sample_gives_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Sample::example(5, 4);
+        let files: Vec<Vec<u8>> = (0..6)
+            .map(|i| {
+                let p = dir.path().join(format!("s{i}.safetensors"));
+                write_sample(&p, &s).unwrap();
+                assert!(same(&s, &read_sample(&p).unwrap()));
+                std::fs::read(&p).unwrap()
+            })
+            .collect();
+        assert!(files.iter().all(|f| f == &files[0]));
     }
 
     #[test]
