@@ -34,4 +34,4 @@ mod sample;
 
 pub use error::{DatasetError, Result};
 pub use manifest::{MANIFEST_FORMAT, Manifest, SampleEntry};
-pub use sample::{Sample, read_sample, write_sample};
+pub use sample::{Sample, canonical_header, read_sample, write_sample};

@@ -198,11 +198,11 @@ pub fn write_sample(path: &Path, s: &Sample) -> Result<()> {
     })
 }
 
-/// The safetensors file with its JSON header's keys sorted (the tensors' and the
+/// The safetensors file `bytes` with its JSON header's keys sorted (the tensors' and the
 /// metadata's), padded to the same length. `safetensors::serialize` writes the metadata from a
-/// `HashMap`, in an order that changes from process to process; sorted, the same sample gives
-/// the same bytes.
-fn canonical_header(mut bytes: Vec<u8>) -> std::result::Result<Vec<u8>, String> {
+/// `HashMap`, in an order that changes from process to process; sorted, the same tensors and
+/// metadata give the same bytes. The error says what is wrong with the header.
+pub fn canonical_header(mut bytes: Vec<u8>) -> std::result::Result<Vec<u8>, String> {
     use std::collections::BTreeMap;
     let n = bytes
         .get(..8)

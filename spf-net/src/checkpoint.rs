@@ -61,8 +61,12 @@ pub fn save(
         })
         .collect::<Result<Vec<_>>>()?;
     let tmp = path.with_extension("safetensors.tmp");
-    safetensors::serialize_to_file(views, Some(metadata), &tmp)
-        .map_err(|e| bad(&tmp, e.to_string()))?;
+    // Sorted header: the same weights and metadata give the same file.
+    let bytes = safetensors::serialize(views, Some(metadata))
+        .map_err(|e| e.to_string())
+        .and_then(spf_dataset::canonical_header)
+        .map_err(|e| bad(&tmp, e))?;
+    std::fs::write(&tmp, bytes).map_err(file_err(&tmp))?;
     std::fs::rename(&tmp, path).map_err(file_err(path))
 }
 
@@ -150,4 +154,37 @@ pub fn load_model(dir: &Path, which: Weights, device: &Device) -> Result<LoadedM
         weights_path: path,
         step,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same tensors and metadata give the same file, whatever order the metadata map
+    /// iterates in, and load back unchanged.
+    #[test]
+    fn saves_are_byte_identical_and_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let dev = Device::Cpu;
+        let w = Tensor::from_slice(&[1f32, -2.5, 3.25, 0.0, 7.0, -1.0], (2, 3), &dev).unwrap();
+        let b = Tensor::from_slice(&[0.5f32, 1.5], 2, &dev).unwrap();
+        let tensors = vec![("w".to_owned(), w), ("b".to_owned(), b)];
+        let files: Vec<Vec<u8>> = (0..6)
+            .map(|i| {
+                let meta: HashMap<String, String> = (0..5)
+                    .map(|k| (format!("key{k}"), format!("value {k}")))
+                    .collect();
+                let p = dir.path().join(format!("c{i}.safetensors"));
+                save(&p, &tensors, meta).unwrap();
+                let (t, m) = load(&p, &dev).unwrap();
+                assert_eq!(m["key3"], "value 3");
+                assert_eq!(
+                    t["w"].flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                    [1.0, -2.5, 3.25, 0.0, 7.0, -1.0]
+                );
+                std::fs::read(&p).unwrap()
+            })
+            .collect();
+        assert!(files.iter().all(|f| f == &files[0]));
+    }
 }
