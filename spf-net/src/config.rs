@@ -422,7 +422,9 @@ impl Preset {
                     // absolute head had smoothed exact returns away (forest pixels whose return
                     // was within 0.1 m of the truth: 0.32 m RMSE). The plain residual head
                     // (`LidarResidual`) kept those but lost meadow, where the canopy returns'
-                    // scatter needs the smoothed prediction (All 0.403, meadow 0.371).
+                    // scatter needs the smoothed prediction (All 0.403, meadow 0.371). The
+                    // standard pipeline itself (its own dataset order, seeds 0–1): All 0.396 →
+                    // 0.387, forest 0.453 → 0.397, urban 0.271 → 0.213, meadow 0.264 → 0.300.
                     range_output: RangeOutput::LidarGate,
                     ..ModelConfig::default()
                 },

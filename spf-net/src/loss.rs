@@ -53,8 +53,8 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
 /// short of x_d (up to the range noise and the camera–LiDAR parallax). This holds on every
 /// LiDAR pixel, not only on the path the robot walked, so it constrains the prediction where
 /// the foothold labels cannot; being one-sided, it does not pull the prediction up to the
-/// canopy returns. Returns the differentiable scalar and its value.
-pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<(Tensor, f64)> {
+/// canopy returns. Returns the differentiable scalar.
+pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
     let ctx = "free-space loss";
     let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
     let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
@@ -67,16 +67,11 @@ pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<(Tensor, f64)>
         .and_then(|d| d.relu())
         .and_then(|d| d.mul(&has_return))
         .ctx(ctx)?;
-    let l = shortfall
+    shortfall
         .sqr()
         .and_then(|x| x.sum_all())
         .and_then(|x| x.affine(1.0 / m.max(1.0), 0.0))
-        .ctx(ctx)?;
-    let value = l
-        .to_dtype(DType::F64)
-        .and_then(|t| t.to_scalar::<f64>())
-        .ctx(ctx)?;
-    Ok((l, value))
+        .ctx(ctx)
 }
 
 #[cfg(test)]
@@ -133,16 +128,16 @@ mod tests {
             range_weight: t(&[0.0; 3], 1),
             range_pixels: 0,
         };
-        let (l, v) = free_space_loss(&out, &batch).unwrap();
+        let l = free_space_loss(&out, &batch).unwrap();
+        let v = l.to_scalar::<f32>().unwrap();
         assert!((v - 0.125).abs() < 1e-6, "{v}");
-        assert!((l.to_scalar::<f32>().unwrap() as f64 - 0.125).abs() < 1e-6);
         // ∂L/∂ŷ = −2·max(0, x_d − ŷ)/M on return pixels: (−0.5, 0, 0).
         let range = candle_core::Var::from_tensor(&out.range_m).unwrap();
         let out = NetForward {
             range_m: range.as_tensor().clone(),
             ..out
         };
-        let (l, _) = free_space_loss(&out, &batch).unwrap();
+        let l = free_space_loss(&out, &batch).unwrap();
         let g = l.backward().unwrap();
         let g = g.get(range.as_tensor()).unwrap().flatten_all().unwrap();
         let g = g.to_vec1::<f32>().unwrap();

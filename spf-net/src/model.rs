@@ -121,10 +121,7 @@ fn range_from_head(mode: RangeOutput, y: &Tensor, x_d: &Tensor) -> Result<Tensor
             let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
             let gate = y
                 .narrow(1, 3, 1)
-                .and_then(|s| s.neg())
-                .and_then(|s| s.exp())
-                .and_then(|e| e.affine(1.0, 1.0))
-                .and_then(|d| d.recip())
+                .and_then(|s| candle_nn::ops::sigmoid(&s))
                 .and_then(|g| g.mul(&has_return))
                 .ctx(ctx)?;
             let step = (x_d - &head_range).and_then(|d| d.mul(&gate)).ctx(ctx)?;

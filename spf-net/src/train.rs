@@ -396,7 +396,7 @@ fn train_on_this_thread(
         let out = net.forward_t(&batch.input, true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
         let objective = if t.free_space_loss_weight > 0.0 {
-            let (fs, _) = free_space_loss(&out, &batch)?;
+            let fs = free_space_loss(&out, &batch)?;
             (&l.total + fs.affine(t.free_space_loss_weight, 0.0).ctx("loss")?).ctx("loss")?
         } else {
             l.total.clone()
