@@ -399,8 +399,7 @@ impl Preset {
     /// thread the forward takes ≈ 130 ms, so the online filter reaches camera rate by running
     /// two frames at once, one per core (`spf filter --jobs`). Training crops keep every row
     /// (180×160; crops that cut rows hide which row is which, and the support range depends
-    /// mostly on the row), batch 4, with RGB modality dropout 0.5 and the gated LiDAR range
-    /// head (`RangeOutput::LidarGate`; both below).
+    /// mostly on the row), batch 4, with RGB modality dropout 0.5 (below).
     pub fn config(self) -> SpfConfig {
         match self {
             Preset::Paper => SpfConfig::default(),
@@ -414,18 +413,14 @@ impl Preset {
                     decoder_widths: vec![128, 64, 32, 16],
                     head_width: 16,
                     image_size: [180, 240],
-                    // The gated LiDAR head (not in the paper). Standard preset's data, 600
-                    // steps at batch 2, 4 seeds (0–3), fused output against the truth on the
-                    // test recordings (2026-12-18): All 0.392 → 0.380, forest 0.448 → 0.400,
-                    // urban 0.309 → 0.228, meadow 0.276 → 0.269, hillside 0.464 → 0.490; the
-                    // only-lidar ablation 0.320 → 0.330. Where the LiDAR saw the ground the
-                    // absolute head had smoothed exact returns away (forest pixels whose return
-                    // was within 0.1 m of the truth: 0.32 m RMSE). The plain residual head
-                    // (`LidarResidual`) kept those but lost meadow, where the canopy returns'
-                    // scatter needs the smoothed prediction (All 0.403, meadow 0.371). The
-                    // standard pipeline itself (its own dataset order, seeds 0–1): All 0.396 →
-                    // 0.387, forest 0.453 → 0.397, urban 0.271 → 0.213, meadow 0.264 → 0.300.
-                    range_output: RangeOutput::LidarGate,
+                    // The paper's absolute range head. The gated LiDAR head
+                    // (`RangeOutput::LidarGate`, not in the paper) was measured on the standard
+                    // preset's data, 600 steps at batch 2, fused output against the truth on
+                    // the test recordings (2026-12-18), over four independent seed pairs
+                    // against two for this head: All 0.393 vs 0.392, forest 0.400 vs 0.448,
+                    // urban 0.225 vs 0.309, but meadow 0.302 vs 0.276 and hillside 0.494 vs
+                    // 0.464. It keeps exact returns on bare ground and loses in grass, the
+                    // paper's case, so it stays an option.
                     ..ModelConfig::default()
                 },
                 train: TrainConfig {
