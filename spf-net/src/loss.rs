@@ -8,7 +8,7 @@ use candle_core::{DType, Tensor};
 
 use crate::data::Batch;
 use crate::error::{CandleContext, Result};
-use crate::model::NetForward;
+use crate::model::{NetForward, return_mask};
 
 /// The loss and its parts.
 #[derive(Debug, Clone)]
@@ -57,7 +57,7 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
 pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
     let ctx = "free-space loss";
     let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
-    let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
+    let has_return = return_mask(&x_d)?;
     let m = has_return
         .sum_all()
         .and_then(|s| s.to_dtype(DType::F64))

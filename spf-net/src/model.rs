@@ -107,6 +107,14 @@ fn head_channels(cfg: &ModelConfig) -> usize {
     }
 }
 
+/// `[x_d > 0]` in `x_d`'s dtype: 1 on the pixels of the raw LiDAR channel `x_d` that have a
+/// return, 0 elsewhere.
+pub fn return_mask(x_d: &Tensor) -> Result<Tensor> {
+    x_d.gt(0.0)
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .ctx("LiDAR return mask")
+}
+
 /// The range ŷ [N, 1, H, W] from the head's output `y` [N, 3 or 4, H, W] (mask logits, range,
 /// gate logit) and the input's raw LiDAR channel `x_d` [N, 1, H, W] (0 where there is no
 /// return), as [`RangeOutput`] says.
@@ -118,7 +126,7 @@ fn range_from_head(mode: RangeOutput, y: &Tensor, x_d: &Tensor) -> Result<Tensor
         RangeOutput::LidarResidual => (head_range + x_d).ctx(ctx),
         RangeOutput::LidarGate => {
             // σ(s)·[x_d > 0], differentiable in s.
-            let has_return = x_d.gt(0.0).and_then(|m| m.to_dtype(x_d.dtype())).ctx(ctx)?;
+            let has_return = return_mask(x_d)?;
             let gate = y
                 .narrow(1, 3, 1)
                 .and_then(|s| candle_nn::ops::sigmoid(&s))
