@@ -81,7 +81,10 @@ pub struct LabelsConfig {
     /// pipeline's 40 s recordings: coverage 8.5–9 %, label RMSE meadow 1.1 cm, hillside 3.6–3.8
     /// cm, forest 1.5–1.8 cm. Larger-coverage settings err more on slopes, where the GP
     /// extrapolates along the hill: 0.1 m² labels 14–15 % at 4.6–6.1 cm on hillside, 0.01 m²
-    /// 35 % at 9 cm.
+    /// 35 % at 9 cm. Nor do the wider labels train a better network: on the standard pipeline's
+    /// data (600 steps, 2 seeds, against the truth on the test recordings) SPF's range on All
+    /// was 0.365 ± 0.008 m with 0.3 m², 0.361 ± 0.007 with 0.1 m² and 0.388 ± 0.045 with 0.01 m²
+    /// (2026-12-23).
     pub gp: TiledGpConfig,
     /// Local-map windows.
     pub windows: WindowConfig,
