@@ -271,6 +271,10 @@ pub struct TrainConfig {
     /// Weight λ of the free-space loss, L += λ·L_fs (`loss::free_space_loss`; not in the
     /// paper; 0 = off).
     pub free_space_loss_weight: f64,
+    /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
+    /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
+    /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps.
+    pub weight_average_decay: f64,
     /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells).
     pub variance_floor_m2: f64,
     /// Label pixels with a variance above this are not used, m² (reference: 1.0).
@@ -326,6 +330,7 @@ impl Default for TrainConfig {
             clip_grad_norm: 0.1,
             range_loss_weight: 0.02,
             free_space_loss_weight: 0.0,
+            weight_average_decay: 0.0,
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
             label_range_m: [0.001, 10.0],
@@ -544,6 +549,12 @@ impl SpfConfig {
                 format!("{} is not a finite weight ≥ 0", t.free_space_loss_weight),
             );
         }
+        if !(0.0..1.0).contains(&t.weight_average_decay) {
+            return bad(
+                "train.weight_average_decay",
+                format!("{} is not a decay in [0, 1)", t.weight_average_decay),
+            );
+        }
         if !(t.max_lr > 0.0 && t.div_factor > 0.0 && t.final_div_factor > 0.0) {
             return bad(
                 "train.max_lr",
@@ -613,6 +624,12 @@ mod tests {
         c.train.crop = [500, 88];
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("train.crop"), "{e}");
+        for decay in [1.0, -0.1, f64::NAN] {
+            let mut c = Preset::Quick.config();
+            c.train.weight_average_decay = decay;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("train.weight_average_decay"), "{decay}: {e}");
+        }
         assert!(Ablation::parse("rgb").is_err());
         assert_eq!(Ablation::parse("only-lidar").unwrap().name(), "only-lidar");
     }

@@ -147,6 +147,110 @@ impl AdamW {
     }
 }
 
+/// Exponential moving average of the weights (Polyak averaging; not in the paper).
+///
+/// After every optimiser step, a = d·a + (1 − d)·w for every variable (the batch-norm running
+/// statistics included, as they belong to the weights they were gathered with), with the decay
+/// warmed up as d = min(`decay`, (1 + n)/(10 + n)) after n updates so that the average leaves
+/// the initial weights within the first steps. With batch 2 the weights of one step are a noisy
+/// sample of the optimiser's path; their average over the last ≈ 1/(1 − d) steps is what is
+/// validated and saved.
+#[derive(Debug)]
+pub struct WeightAverage {
+    decay: f64,
+    vars: Vec<(String, Var)>,
+    avg: Vec<Tensor>,
+    /// Updates taken.
+    pub updates: usize,
+}
+
+impl WeightAverage {
+    /// Start the average at the current values of `vars` with the decay `decay` in [0, 1).
+    pub fn new(vars: Vec<(String, Var)>, decay: f64) -> Result<Self> {
+        let avg = vars
+            .iter()
+            .map(|(_, v)| v.as_tensor().detach().copy().ctx("weight average init"))
+            .collect::<Result<_>>()?;
+        Ok(WeightAverage {
+            decay,
+            vars,
+            avg,
+            updates: 0,
+        })
+    }
+
+    /// The decay the next update uses.
+    pub fn current_decay(&self) -> f64 {
+        let n = self.updates as f64;
+        self.decay.min((1.0 + n) / (10.0 + n))
+    }
+
+    /// Fold the variables' current values into the average.
+    pub fn update(&mut self) -> Result<()> {
+        let ctx = "weight average";
+        let d = self.current_decay();
+        for (a, (_, v)) in self.avg.iter_mut().zip(&self.vars) {
+            let w = v.as_tensor().detach();
+            *a = ((&*a * d).ctx(ctx)? + (w * (1.0 - d)).ctx(ctx)?).ctx(ctx)?;
+        }
+        self.updates += 1;
+        Ok(())
+    }
+
+    /// The averaged weights under the variables' names (for `best`/`model` files).
+    pub fn tensors(&self) -> Vec<(String, Tensor)> {
+        self.vars
+            .iter()
+            .zip(&self.avg)
+            .map(|((k, _), a)| (k.clone(), a.clone()))
+            .collect()
+    }
+
+    /// The average for resumable checkpoints, as `NAME.weight_average`.
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        self.vars
+            .iter()
+            .zip(&self.avg)
+            .map(|((k, _), a)| (format!("{k}.weight_average"), a.clone()))
+            .collect()
+    }
+
+    /// Restore the average saved by [`WeightAverage::state`] after `updates` updates.
+    pub fn load_state(
+        &mut self,
+        updates: usize,
+        get: impl Fn(&str) -> Option<Tensor>,
+    ) -> Result<()> {
+        for (a, (name, _)) in self.avg.iter_mut().zip(&self.vars) {
+            let key = format!("{name}.weight_average");
+            *a = get(&key).ok_or_else(|| crate::NetError::BadConfig {
+                field: "checkpoint".into(),
+                reason: format!("weight average `{key}` is missing"),
+            })?;
+        }
+        self.updates = updates;
+        Ok(())
+    }
+
+    /// Run `f` with the variables set to the average, then put their own values back.
+    pub fn with_average<T>(&self, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let ctx = "weight average swap";
+        let live: Vec<Tensor> = self
+            .vars
+            .iter()
+            .map(|(_, v)| v.as_tensor().detach().copy().ctx(ctx))
+            .collect::<Result<_>>()?;
+        for (a, (_, v)) in self.avg.iter().zip(&self.vars) {
+            v.set(a).ctx(ctx)?;
+        }
+        let out = f();
+        for (w, (_, v)) in live.iter().zip(&self.vars) {
+            v.set(w).ctx(ctx)?;
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -251,6 +355,50 @@ mod tests {
             assert!((*g as f64 - w).abs() < 1e-6, "{g} vs {w}");
         }
         assert!((rep.grad_norm - (9.25f64).sqrt()).abs() < 1e-5);
+    }
+
+    /// a₀ = w₀; each update a = d·a + (1 − d)·w with d = min(decay, (1 + n)/(10 + n)): 0.1, then
+    /// 2/11, …, reaching `decay` = 0.5 from n = 8 on ((1 + 8)/(10 + 8) = 0.5).
+    #[test]
+    fn weight_average_follows_its_formula_swaps_back_and_restores() {
+        let dev = Device::Cpu;
+        let x = Var::from_slice(&[1f32, 2.0], 2, &dev).unwrap();
+        let mut wa = WeightAverage::new(vec![("x".into(), x.clone())], 0.5).unwrap();
+        let set = |v: [f32; 2]| x.set(&Tensor::new(&v, &dev).unwrap()).unwrap();
+        let avg = |wa: &WeightAverage| wa.tensors()[0].1.to_vec1::<f32>().unwrap();
+        let close =
+            |a: &[f32], b: &[f64]| a.iter().zip(b).all(|(x, y)| (*x as f64 - y).abs() < 1e-6);
+        set([3.0, 6.0]);
+        wa.update().unwrap();
+        assert!(close(&avg(&wa), &[2.8, 5.6]), "{:?}", avg(&wa));
+        set([0.0, 0.0]);
+        wa.update().unwrap();
+        let d = 2.0 / 11.0;
+        assert!(close(&avg(&wa), &[2.8 * d, 5.6 * d]), "{:?}", avg(&wa));
+        let mut want = [2.8 * d, 5.6 * d];
+        for n in 2..12 {
+            let d = 0.5f64.min((1.0 + n as f64) / (10.0 + n as f64));
+            assert_eq!(wa.current_decay(), d);
+            set([1.0, -1.0]);
+            wa.update().unwrap();
+            want = [d * want[0] + (1.0 - d), d * want[1] - (1.0 - d)];
+        }
+        assert_eq!(wa.current_decay(), 0.5);
+        assert!(close(&avg(&wa), &want), "{:?} vs {want:?}", avg(&wa));
+        // Inside `with_average` the variable holds the average; afterwards its own value.
+        let inside = wa
+            .with_average(|| Ok(x.as_tensor().to_vec1::<f32>().unwrap()))
+            .unwrap();
+        assert_eq!(inside, avg(&wa));
+        assert_eq!(x.as_tensor().to_vec1::<f32>().unwrap(), [1.0, -1.0]);
+        // The checkpoint state restores the average and the update count (hence the decay).
+        let state: std::collections::HashMap<String, Tensor> = wa.state().into_iter().collect();
+        assert!(state.contains_key("x.weight_average"));
+        let mut back = WeightAverage::new(vec![("x".into(), x.clone())], 0.5).unwrap();
+        assert!(back.load_state(12, |_| None).is_err());
+        back.load_state(12, |k| state.get(k).cloned()).unwrap();
+        assert_eq!(avg(&back), avg(&wa));
+        assert_eq!(back.current_decay(), wa.current_decay());
     }
 
     #[test]

@@ -21,7 +21,7 @@ use crate::error::{CandleContext, NetError, Result};
 use crate::loss::{free_space_loss, loss};
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
-use crate::optim::AdamW;
+use crate::optim::{AdamW, WeightAverage};
 use crate::params::ParamStore;
 
 /// What to train and where.
@@ -334,6 +334,16 @@ fn train_on_this_thread(
     let params = ParamStore::with_initial(t.seed, initial);
     let net = SpfNet::new(&cfg.model, t.ablation, &params, device)?;
     let mut opt = AdamW::new(params.trainable())?;
+    let mut average = if t.weight_average_decay > 0.0 {
+        Some(WeightAverage::new(params.vars(), t.weight_average_decay)?)
+    } else {
+        None
+    };
+    // The weights validated and saved: the average when there is one.
+    let weights = |average: &Option<WeightAverage>| match average {
+        Some(a) => a.tensors(),
+        None => params.tensors(),
+    };
     let mut best: Option<(f64, usize)> = None;
     let log_path = dir.join("train_log.csv");
     if run.resume {
@@ -347,6 +357,9 @@ fn train_on_this_thread(
                     reason: "metadata `step` is missing".into(),
                 })?;
         opt.load_state(step, |k| tensors.get(k).cloned())?;
+        if let Some(a) = &mut average {
+            a.load_state(step, |k| tensors.get(k).cloned())?;
+        }
         if let Some(b) = m.get("best_rmse_m").and_then(|b| b.parse::<f64>().ok()) {
             best = Some((
                 b,
@@ -403,6 +416,9 @@ fn train_on_this_thread(
         };
         let grads = objective.backward().ctx("backward")?;
         let rep = opt.step(&grads, t)?;
+        if let Some(a) = &mut average {
+            a.update()?;
+        }
         let total = objective.to_scalar::<f32>().ctx("loss")? as f64;
         if !total.is_finite() {
             return Err(NetError::BadConfig {
@@ -414,14 +430,17 @@ fn train_on_this_thread(
         let done = step + 1;
         let validation =
             if !val.is_empty() && (done % t.validate_every.max(1) == 0 || done == t.steps) {
-                let v = validate(&net, &val, &cfg, device)?;
+                let v = match &average {
+                    Some(a) => a.with_average(|| validate(&net, &val, &cfg, device))?,
+                    None => validate(&net, &val, &cfg, device)?,
+                };
                 if let Some(r) = v.rmse_m
                     && best.is_none_or(|(b, _)| r < b)
                 {
                     best = Some((r, done));
                     let mut m = meta(&cfg, done);
                     m.insert("val_rmse_m".into(), r.to_string());
-                    checkpoint::save(&dir.join("best.safetensors"), &params.tensors(), m)?;
+                    checkpoint::save(&dir.join("best.safetensors"), &weights(&average), m)?;
                 }
                 Some(v)
             } else {
@@ -446,6 +465,9 @@ fn train_on_this_thread(
         if done % t.checkpoint_every.max(1) == 0 || done == last {
             let mut all = params.tensors();
             all.extend(opt.state());
+            if let Some(a) = &average {
+                all.extend(a.state());
+            }
             let mut m = meta(&cfg, done);
             if let Some((b, s)) = best {
                 m.insert("best_rmse_m".into(), b.to_string());
@@ -458,7 +480,7 @@ fn train_on_this_thread(
     if done == t.steps {
         checkpoint::save(
             &dir.join("model.safetensors"),
-            &params.tensors(),
+            &weights(&average),
             meta(&cfg, done),
         )?;
     }

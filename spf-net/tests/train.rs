@@ -198,3 +198,34 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
     run(&c, &data, &other, false, None);
     assert_ne!(weights(&a), weights(&c));
 }
+
+/// With the weight average on (`train.weight_average_decay`), `model.safetensors` holds the
+/// average, not the last step's weights, and a killed run restores the average from its
+/// checkpoint: resumed and uninterrupted runs end bit-identical.
+#[test]
+fn the_weight_average_is_saved_and_resumed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    write_dataset(&data, 6);
+    let plain = quick(6);
+    let mut cfg = plain.clone();
+    cfg.train.weight_average_decay = 0.9;
+    let a = tmp.path().join("a");
+    run(&a, &data, &cfg, false, None);
+    let b = tmp.path().join("b");
+    run(&b, &data, &cfg, false, Some(3));
+    let (ckpt, _) = checkpoint::load(&b.join("checkpoint.safetensors"), &Device::Cpu).unwrap();
+    assert!(ckpt.contains_key("decoder.head_out.weight.weight_average"));
+    run(&b, &data, &cfg, true, None);
+    assert_eq!(weights(&a), weights(&b));
+    // The same training without the average ends at other weights (its last step's): the
+    // optimiser's path is the same, only what is saved differs.
+    let c = tmp.path().join("c");
+    run(&c, &data, &plain, false, None);
+    assert_ne!(weights(&a), weights(&c));
+    let (last, _) = checkpoint::load(&a.join("checkpoint.safetensors"), &Device::Cpu).unwrap();
+    let (saved_c, _) = checkpoint::load(&c.join("model.safetensors"), &Device::Cpu).unwrap();
+    let v = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let name = "decoder.head_out.weight";
+    assert_eq!(v(&last[name]), v(&saved_c[name]));
+}
