@@ -299,6 +299,12 @@ pub struct TrainConfig {
     /// sample loses at most one of the two; the labels stay. It keeps the network from leaning
     /// on one modality where the other carries the signal. The single-modal ablations ignore it.
     pub modality_dropout: [f64; 2],
+    /// Patch mixing (CutMix-like, Yun et al. 2019; not in the paper; 0 = off): the probability
+    /// that a training sample takes a random rectangle of its crop (15–50 % of the area, the
+    /// crop's aspect ratio) — input and labels — from the next sample of its batch, at the
+    /// same pixels. Each pixel keeps its ray, so input and label still agree there; the mixed
+    /// context keeps the network from recalling a training frame as a whole.
+    pub patch_mix_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
     /// Write the resumable checkpoint every this many steps.
@@ -339,6 +345,7 @@ impl Default for TrainConfig {
             flip_probability: 0.5,
             colour_jitter: true,
             modality_dropout: [0.0, 0.0],
+            patch_mix_probability: 0.0,
             validate_every: 100,
             checkpoint_every: 100,
             seed: 0,
@@ -547,6 +554,12 @@ impl SpfConfig {
             return bad(
                 "train.free_space_loss_weight",
                 format!("{} is not a finite weight ≥ 0", t.free_space_loss_weight),
+            );
+        }
+        if !(0.0..=1.0).contains(&t.patch_mix_probability) {
+            return bad(
+                "train.patch_mix_probability",
+                format!("{} is not a probability", t.patch_mix_probability),
             );
         }
         if !(0.0..1.0).contains(&t.weight_average_decay) {

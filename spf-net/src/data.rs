@@ -268,6 +268,9 @@ pub struct View {
     pub jitter: [f32; 5],
     /// Blank the camera image (RGB 0) / the LiDAR image (range 0): modality dropout.
     pub blank: [bool; 2],
+    /// Patch mixing: rows `[r0, r1)` and columns `[c0, c1)` of the crop (input and labels)
+    /// come from the next sample of the batch, at the same pixels.
+    pub patch: Option<[usize; 4]>,
 }
 
 impl View {
@@ -277,6 +280,7 @@ impl View {
         flip: false,
         jitter: [1.0; 5],
         blank: [false; 2],
+        patch: None,
     };
 
     /// A random view of a `size` frame cropped to `crop` (seeded by `rng`).
@@ -303,11 +307,23 @@ impl View {
             let u = rng.uniform();
             blank = [u < p_rgb, u >= p_rgb && u < p_rgb + p_lidar];
         }
+        // Drawn last and only when on, for the same reason.
+        let mut patch = None;
+        if t.patch_mix_probability > 0.0 && rng.uniform() < t.patch_mix_probability {
+            // 15–50 % of the crop's area, at the crop's aspect ratio.
+            let side = rng.range(0.15, 0.5).sqrt();
+            let rows = ((crop[0] as f64 * side).round() as usize).clamp(1, crop[0]);
+            let cols = ((crop[1] as f64 * side).round() as usize).clamp(1, crop[1]);
+            let r0 = rng.below(crop[0] - rows + 1);
+            let c0 = rng.below(crop[1] - cols + 1);
+            patch = Some([r0, r0 + rows, c0, c0 + cols]);
+        }
         View {
             origin,
             flip,
             jitter,
             blank,
+            patch,
         }
     }
 }
@@ -329,8 +345,9 @@ pub fn make_batch(
     let mut onehot = vec![0f32; nb * 2 * np];
     let mut label = vec![0f32; nb * np];
     let mut weight = vec![0f32; nb * np];
-    let (mut seg_pixels, mut range_pixels) = (0usize, 0usize);
-    let mut seg_weight_sum = 0f64;
+    // Which pixels carry a range label / a segmentation label (of which class).
+    let mut has_range = vec![false; nb * np];
+    let mut seg_class = vec![None::<u8>; nb * np];
     for (b, (f, v)) in frames.iter().zip(views).enumerate() {
         let [fh, fw] = f.size;
         if v.origin[0] + h > fh || v.origin[1] + w > fw {
@@ -367,17 +384,49 @@ pub fn make_batch(
                 if valid {
                     label[b * np + o] = y;
                     weight[b * np + o] = (1.0 / (var as f64).max(t.variance_floor_m2)) as f32;
-                    range_pixels += 1;
+                    has_range[b * np + o] = true;
                 }
                 if let Some(s) = seg_target(f, i, valid, t) {
-                    let w = seg_weights[s as usize];
-                    onehot[(b * 2 + s as usize) * np + o] = w;
-                    seg_pixels += 1;
-                    seg_weight_sum += w as f64;
+                    onehot[(b * 2 + s as usize) * np + o] = seg_weights[s as usize];
+                    seg_class[b * np + o] = Some(s);
                 }
             }
         }
     }
+    // Patch mixing reads the samples as cut above, whatever the order of the samples.
+    if nb > 1 && views.iter().any(|v| v.patch.is_some()) {
+        let (input0, onehot0, label0, weight0) =
+            (input.clone(), onehot.clone(), label.clone(), weight.clone());
+        let (has_range0, seg_class0) = (has_range.clone(), seg_class.clone());
+        for (b, v) in views.iter().enumerate().take(nb) {
+            let Some([r0, r1, c0, c1]) = v.patch else {
+                continue;
+            };
+            let n = (b + 1) % nb;
+            for r in r0..r1.min(h) {
+                for c in c0..c1.min(w) {
+                    let o = r * w + c;
+                    for k in 0..4 {
+                        input[(b * 4 + k) * np + o] = input0[(n * 4 + k) * np + o];
+                    }
+                    for k in 0..2 {
+                        onehot[(b * 2 + k) * np + o] = onehot0[(n * 2 + k) * np + o];
+                    }
+                    label[b * np + o] = label0[n * np + o];
+                    weight[b * np + o] = weight0[n * np + o];
+                    has_range[b * np + o] = has_range0[n * np + o];
+                    seg_class[b * np + o] = seg_class0[n * np + o];
+                }
+            }
+        }
+    }
+    let range_pixels = has_range.iter().filter(|&&x| x).count();
+    let seg_pixels = seg_class.iter().flatten().count();
+    let seg_weight_sum: f64 = seg_class
+        .iter()
+        .flatten()
+        .map(|&s| seg_weights[s as usize] as f64)
+        .sum();
     let ctx = "batch tensors";
     Ok(Batch {
         input: Tensor::from_vec(input, (nb, 4, h, w), device).ctx(ctx)?,
@@ -475,6 +524,112 @@ mod tests {
         let mut c = crate::config::Preset::Quick.config();
         c.train.modality_dropout = [0.6, 0.5];
         assert!(c.validate().is_err());
+    }
+
+    /// Patch mixing (`TrainConfig::patch_mix_probability`): inside its rectangle a sample holds
+    /// the next sample's input and targets at the same pixels, outside its own; the label
+    /// counts are those of the mixed batch; drawn rectangles lie in the crop and cover 15–50 %
+    /// of it (up to rounding); off, no rectangle is drawn and the random stream is unchanged.
+    #[test]
+    fn patch_mixing_takes_the_next_samples_pixels_inside_its_rectangle() {
+        let s = Sample::example(8, 6);
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        // A second frame that differs everywhere: other colours, ranges, labels and classes.
+        let mut g = f.clone();
+        g.rgb.iter_mut().for_each(|x| *x = 1.0 - *x);
+        g.lidar_range_m.iter_mut().for_each(|x| *x += 1.0);
+        g.label_range_m.iter_mut().for_each(|x| *x += 2.0);
+        // (No label on every fourth pixel: the rectangle below holds fewer labels of g than of f.)
+        g.label_variance_m2 = (0..48)
+            .map(|i| if i % 4 == 0 { f32::NAN } else { 0.04 })
+            .collect();
+        g.seg_label = Some(vec![0; 48]);
+        let t = TrainConfig::default();
+        let flat = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let w = [1.5f32, 0.5];
+        let plain =
+            make_batch(&[&f, &g], &[View::IDENTITY; 2], [6, 8], &t, w, &Device::Cpu).unwrap();
+        let rect = [1, 4, 2, 7]; // rows 1..4, columns 2..7
+        let mixed_view = View {
+            patch: Some(rect),
+            ..View::IDENTITY
+        };
+        let mixed = make_batch(
+            &[&f, &g],
+            &[mixed_view, View::IDENTITY],
+            [6, 8],
+            &t,
+            w,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let inside = |o: usize| (1..4).contains(&(o / 8)) && (2..7).contains(&(o % 8));
+        let np = 48;
+        for (x0, x1, channels) in [
+            (flat(&plain.input), flat(&mixed.input), 4),
+            (flat(&plain.seg_onehot), flat(&mixed.seg_onehot), 2),
+            (flat(&plain.range_label_m), flat(&mixed.range_label_m), 1),
+            (flat(&plain.range_weight), flat(&mixed.range_weight), 1),
+        ] {
+            for k in 0..channels {
+                for o in 0..np {
+                    let own = x0[k * np + o];
+                    let next = x0[(channels + k) * np + o];
+                    let want = if inside(o) { next } else { own };
+                    assert_eq!(x1[k * np + o], want, "channel {k}, pixel {o}");
+                    // The second sample (no rectangle) is unchanged.
+                    assert_eq!(x1[(channels + k) * np + o], next);
+                }
+            }
+        }
+        // Counts of the mixed batch, from its own targets.
+        let wt = flat(&mixed.range_weight);
+        assert_eq!(mixed.range_pixels, wt.iter().filter(|&&x| x > 0.0).count());
+        assert_ne!(mixed.range_pixels, plain.range_pixels);
+        let oh = flat(&mixed.seg_onehot);
+        let (mut n, mut sum) = (0, 0f64);
+        for b in 0..2 {
+            for o in 0..np {
+                for k in 0..2 {
+                    let x = oh[(b * 2 + k) * np + o];
+                    if x > 0.0 {
+                        n += 1;
+                        sum += x as f64;
+                    }
+                }
+            }
+        }
+        assert_eq!(mixed.seg_pixels, n);
+        assert!((mixed.seg_weight_sum - sum).abs() < 1e-9);
+        assert_ne!(mixed.seg_pixels, plain.seg_pixels);
+        // A batch of one has no next sample: the rectangle changes nothing.
+        let alone = make_batch(&[&f], &[mixed_view], [6, 8], &t, w, &Device::Cpu).unwrap();
+        assert_eq!(flat(&alone.input), flat(&plain.input)[..4 * np].to_vec());
+        // Draws: p = 1 gives a rectangle in the crop every time, 15–50 % of its area (the
+        // side is rounded to whole pixels: on a 60×80 crop at most ±1 row and column).
+        let on = TrainConfig {
+            patch_mix_probability: 1.0,
+            ..TrainConfig::default()
+        };
+        let mut rng = Rng::new(5);
+        for _ in 0..500 {
+            let v = View::random(&mut rng, [60, 100], [60, 80], &on);
+            let [r0, r1, c0, c1] = v.patch.expect("p = 1");
+            assert!(r0 < r1 && r1 <= 60 && c0 < c1 && c1 <= 80, "{:?}", v.patch);
+            let area = ((r1 - r0) * (c1 - c0)) as f64 / 4800.0;
+            assert!((0.13..=0.53).contains(&area), "{area}");
+        }
+        // Off (the default): never a rectangle, and the draws of a run without the option.
+        let off = TrainConfig {
+            colour_jitter: false,
+            ..TrainConfig::default()
+        };
+        let (mut a, mut b) = (Rng::new(3), Rng::new(3));
+        assert!(View::random(&mut a, [6, 8], [6, 8], &off).patch.is_none());
+        for _ in 0..3 {
+            b.uniform();
+        }
+        assert_eq!(a.state(), b.state());
     }
 
     /// Colour jitter (`TrainConfig::colour_jitter`): with p = 0.5 a view scales the colours by
