@@ -271,6 +271,9 @@ pub struct TrainConfig {
     /// Weight λ of the free-space loss, L += λ·L_fs (`loss::free_space_loss`; not in the
     /// paper; 0 = off).
     pub free_space_loss_weight: f64,
+    /// Weight of the LiDAR loss on returns without a label, L += λ·L_pc (`loss::lidar_loss`;
+    /// the reference code's 2022 branches, not in the paper; 0 = off).
+    pub lidar_loss_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
     /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps.
@@ -336,6 +339,7 @@ impl Default for TrainConfig {
             clip_grad_norm: 0.1,
             range_loss_weight: 0.02,
             free_space_loss_weight: 0.0,
+            lidar_loss_weight: 0.0,
             weight_average_decay: 0.0,
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
@@ -550,11 +554,13 @@ impl SpfConfig {
                 format!("{} is not a finite scale ≥ 0", t.encoder_lr_scale),
             );
         }
-        if !(t.free_space_loss_weight.is_finite() && t.free_space_loss_weight >= 0.0) {
-            return bad(
-                "train.free_space_loss_weight",
-                format!("{} is not a finite weight ≥ 0", t.free_space_loss_weight),
-            );
+        for (field, w) in [
+            ("train.free_space_loss_weight", t.free_space_loss_weight),
+            ("train.lidar_loss_weight", t.lidar_loss_weight),
+        ] {
+            if !(w.is_finite() && w >= 0.0) {
+                return bad(field, format!("{w} is not a finite weight ≥ 0"));
+            }
         }
         if !(0.0..=1.0).contains(&t.patch_mix_probability) {
             return bad(

@@ -74,6 +74,36 @@ pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
         .ctx(ctx)
 }
 
+/// The LiDAR loss of the reference code's 2022 branches (reference notes C2, `L_pc`; not in the
+/// paper): `L_pc = (1/M) Σ (ŷ_de − x_d)²` over the M pixels of the batch with a LiDAR return x_d
+/// and no range label.
+///
+/// Where the footholds give no label, the raw return is the only range measurement; a small
+/// weight pulls the prediction there towards it (the branches used 0.5/(1e-3 + 1) ≈ 0.5 against
+/// the labels' σ⁻²-weighted 0.02), which is right on bare ground and a bias towards the canopy
+/// in grass. Returns the differentiable scalar.
+pub fn lidar_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
+    let ctx = "LiDAR loss";
+    let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
+    let unlabelled = batch
+        .range_weight
+        .le(0.0)
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .ctx(ctx)?;
+    let mask = (return_mask(&x_d)? * unlabelled).ctx(ctx)?;
+    let m = mask
+        .sum_all()
+        .and_then(|s| s.to_dtype(DType::F64))
+        .and_then(|s| s.to_scalar::<f64>())
+        .ctx(ctx)?;
+    (&out.range_m - &x_d)
+        .and_then(|d| d.mul(&mask))
+        .and_then(|d| d.sqr())
+        .and_then(|x| x.sum_all())
+        .and_then(|x| x.affine(1.0 / m.max(1.0), 0.0))
+        .ctx(ctx)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,6 +161,24 @@ mod tests {
         let l = free_space_loss(&out, &batch).unwrap();
         let v = l.to_scalar::<f32>().unwrap();
         assert!((v - 0.125).abs() < 1e-6, "{v}");
+        // The LiDAR loss on the same pixels: both returns unlabelled, (2.5 − 3)² + (4.5 − 4)²
+        // over M = 2; with the first one labelled only the second counts, over M = 1.
+        let v = lidar_loss(&out, &batch)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((v - 0.25).abs() < 1e-6, "{v}");
+        let labelled = Batch {
+            range_label_m: t(&[2.9, 0.0, 0.0], 1),
+            range_weight: t(&[100.0, 0.0, 0.0], 1),
+            range_pixels: 1,
+            ..batch.clone()
+        };
+        let v = lidar_loss(&out, &labelled)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((v - 0.25).abs() < 1e-6, "{v}");
         // ∂L/∂ŷ = −2·max(0, x_d − ŷ)/M on return pixels: (−0.5, 0, 0).
         let range = candle_core::Var::from_tensor(&out.range_m).unwrap();
         let out = NetForward {

@@ -18,7 +18,10 @@ use crate::checkpoint::{self, CHECKPOINT_FORMAT};
 use crate::config::SpfConfig;
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
-use crate::loss::{free_space_loss, loss};
+use crate::loss::{free_space_loss, lidar_loss, loss};
+
+/// An extra loss term of the training objective.
+type LossFn = fn(&crate::model::NetForward, &data::Batch) -> Result<Tensor>;
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::{AdamW, WeightAverage};
@@ -408,12 +411,16 @@ fn train_on_this_thread(
         }
         let out = net.forward_t(&batch.input, true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
-        let objective = if t.free_space_loss_weight > 0.0 {
-            let fs = free_space_loss(&out, &batch)?;
-            (&l.total + fs.affine(t.free_space_loss_weight, 0.0).ctx("loss")?).ctx("loss")?
-        } else {
-            l.total.clone()
-        };
+        let mut objective = l.total.clone();
+        for (weight, extra) in [
+            (t.free_space_loss_weight, free_space_loss as LossFn),
+            (t.lidar_loss_weight, lidar_loss),
+        ] {
+            if weight > 0.0 {
+                let e = extra(&out, &batch)?;
+                objective = (&objective + e.affine(weight, 0.0).ctx("loss")?).ctx("loss")?;
+            }
+        }
         let grads = objective.backward().ctx("backward")?;
         let rep = opt.step(&grads, t)?;
         if let Some(a) = &mut average {
