@@ -272,11 +272,17 @@ pub struct TrainConfig {
     /// paper; 0 = off).
     pub free_space_loss_weight: f64,
     /// Weight of the LiDAR loss on returns without a label, L += λ·L_pc (`loss::lidar_loss`;
-    /// the reference code's 2022 branches, not in the paper; 0 = off).
+    /// the reference code's 2022 branches, not in the paper; 0 = off). Measured on the standard
+    /// preset's data (cpu model, 1500 steps at batch 2, seeds 0–1, fused output against the
+    /// truth on the test recordings, 2026-12-23): λ = 0.5 gives All 0.534 ± 0.011 m against
+    /// 0.334 ± 0.005 without (meadow 0.523 vs 0.218): in grass it pulls the range up to the
+    /// canopy returns.
     pub lidar_loss_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
-    /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps.
+    /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps. Measured as
+    /// for `lidar_loss_weight`: d = 0.998 gives All 0.339 ± 0.009 m against 0.334 ± 0.005
+    /// without, no change: the OneCycle schedule's long low-rate tail already averages.
     pub weight_average_decay: f64,
     /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells).
     pub variance_floor_m2: f64,
@@ -306,7 +312,10 @@ pub struct TrainConfig {
     /// that a training sample takes a random rectangle of its crop (15–50 % of the area, the
     /// crop's aspect ratio) — input and labels — from the next sample of its batch, at the
     /// same pixels. Each pixel keeps its ray, so input and label still agree there; the mixed
-    /// context keeps the network from recalling a training frame as a whole.
+    /// context keeps the network from recalling a training frame as a whole. Measured as for
+    /// `lidar_loss_weight`, over seeds 0–3: p = 0.5 improves forest (0.369 m, the seeds 0.329–
+    /// 0.439, against 0.408, 0.404–0.412, without) but not All (0.365, 0.317–0.421, against
+    /// 0.344, 0.329–0.365; meadow 0.22–0.34 against 0.22–0.26), so it stays off.
     pub patch_mix_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
