@@ -83,7 +83,9 @@ const PRESETS: [Preset; 3] = [
 /// 0.365 ± 0.008 to 0.334 ± 0.005 m (meadow 0.251 → 0.218, hillside 0.461 → 0.376, forest 0.399 →
 /// 0.408): validation was still falling at 600 (best at 1300–1400 of 1500). Six training recordings
 /// (a second world seed per environment) at 1500 steps did worse (All 0.403 ± 0.051), as did labels
-/// widened by a smaller GP signal variance (0.01 m²: 0.388 at 600).
+/// widened by a smaller GP signal variance (0.01 m²: 0.388 at 600). 3000 steps overfit the
+/// training worlds: validation 0.100 against 0.139 m, the test recordings 0.372 ± 0.020 m
+/// (2026-12-23, same seeds).
 const STANDARD_STEPS: usize = 1500;
 
 /// Frames `spf filter` processes at once.
