@@ -9,8 +9,9 @@
 //!   zero a modality there. Convolutions, resampling and batch norm run on `spf-kernels` on the
 //!   CPU ([`ops`]), candle's built-ins elsewhere (`--features cuda`).
 //! - **Training** ([`train::train`], paper IV-B): the loss L = L_seg + w·L_de of eq. 4–5
-//!   ([`loss`]), AdamW with the OneCycle schedule and global gradient-norm clipping ([`optim`]),
-//!   random crops, flips and colour jitter, optional modality dropout ([`data`]); seeded
+//!   ([`loss`], with optional free-space and LiDAR terms), AdamW with the OneCycle schedule and
+//!   global gradient-norm clipping, optionally an average of the weights ([`optim`]), random
+//!   crops, flips and colour jitter, optional modality dropout and patch mixing ([`data`]); seeded
 //!   ([`params`]: every variable from a stream of the seed and its name), validated every
 //!   `validate_every` steps with the best weights kept, and resumable bit for bit from its
 //!   checkpoint. The presets `paper`, `cpu` and `quick` are in [`config`].

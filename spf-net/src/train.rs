@@ -19,13 +19,13 @@ use crate::config::SpfConfig;
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
 use crate::loss::{free_space_loss, lidar_loss, loss};
-
-/// An extra loss term of the training objective.
-type LossFn = fn(&crate::model::NetForward, &data::Batch) -> Result<Tensor>;
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::{AdamW, WeightAverage};
 use crate::params::ParamStore;
+
+/// An extra loss term of the training objective.
+type LossFn = fn(&crate::model::NetForward, &data::Batch) -> Result<Tensor>;
 
 /// What to train and where.
 #[derive(Debug, Clone)]
