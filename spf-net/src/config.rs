@@ -316,10 +316,9 @@ pub struct TrainConfig {
     /// `lidar_loss_weight`, over seeds 0–3: p = 0.5 improves forest (0.369 m, the seeds 0.329–
     /// 0.439, against 0.408, 0.404–0.412, without) but not All (0.365, 0.317–0.421, against
     /// 0.344, 0.329–0.365; meadow 0.22–0.34 against 0.22–0.26). p = 0.25 did better: All
-    /// 0.319 over seeds 0–3 (0.299–0.329), forest 0.353, meadow 0.195–0.239, and only-lidar
-    /// with it 0.310 ± 0.002 (seeds 0–1; 0.318 ± 0.014 without), so it helps both and narrows
-    /// SPF's gap to only-lidar from 0.015 to 0.004 m. Off until a standard pipeline run with it
-    /// (maps included) confirms it.
+    /// 0.319 over seeds 0–3 (0.299–0.329), forest 0.353, meadow 0.195–0.239; but only-lidar
+    /// gains as much (0.300 over seeds 0–3 against 0.327 without; forest 0.319), so SPF's gap
+    /// to it stays (0.019 m). Off until a standard pipeline run with it (maps included).
     pub patch_mix_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
