@@ -57,18 +57,20 @@ pub fn loss(out: &NetForward, batch: &Batch, w: f64) -> Result<Loss> {
 pub fn free_space_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
     let ctx = "free-space loss";
     let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
-    let has_return = return_mask(&x_d)?;
-    let m = has_return
+    let shortfall = (&x_d - &out.range_m).and_then(|d| d.relu()).ctx(ctx)?;
+    masked_mean_square(&shortfall, &return_mask(&x_d)?, ctx)
+}
+
+/// `(1/M) Σ (d·mask)²` with M = Σ mask (at least 1): the mean square of `d` over the mask's
+/// pixels, differentiable in `d`.
+fn masked_mean_square(d: &Tensor, mask: &Tensor, ctx: &'static str) -> Result<Tensor> {
+    let m = mask
         .sum_all()
         .and_then(|s| s.to_dtype(DType::F64))
         .and_then(|s| s.to_scalar::<f64>())
         .ctx(ctx)?;
-    let shortfall = (&x_d - &out.range_m)
-        .and_then(|d| d.relu())
-        .and_then(|d| d.mul(&has_return))
-        .ctx(ctx)?;
-    shortfall
-        .sqr()
+    d.mul(mask)
+        .and_then(|d| d.sqr())
         .and_then(|x| x.sum_all())
         .and_then(|x| x.affine(1.0 / m.max(1.0), 0.0))
         .ctx(ctx)
@@ -91,17 +93,8 @@ pub fn lidar_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
         .and_then(|m| m.to_dtype(x_d.dtype()))
         .ctx(ctx)?;
     let mask = (return_mask(&x_d)? * unlabelled).ctx(ctx)?;
-    let m = mask
-        .sum_all()
-        .and_then(|s| s.to_dtype(DType::F64))
-        .and_then(|s| s.to_scalar::<f64>())
-        .ctx(ctx)?;
-    (&out.range_m - &x_d)
-        .and_then(|d| d.mul(&mask))
-        .and_then(|d| d.sqr())
-        .and_then(|x| x.sum_all())
-        .and_then(|x| x.affine(1.0 / m.max(1.0), 0.0))
-        .ctx(ctx)
+    let d = (&out.range_m - &x_d).ctx(ctx)?;
+    masked_mean_square(&d, &mask, ctx)
 }
 
 #[cfg(test)]

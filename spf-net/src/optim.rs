@@ -208,10 +208,9 @@ impl WeightAverage {
 
     /// The average for resumable checkpoints, as `NAME.weight_average`.
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        self.vars
-            .iter()
-            .zip(&self.avg)
-            .map(|((k, _), a)| (format!("{k}.weight_average"), a.clone()))
+        self.tensors()
+            .into_iter()
+            .map(|(k, a)| (format!("{k}.weight_average"), a))
             .collect()
     }
 
