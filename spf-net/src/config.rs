@@ -318,7 +318,7 @@ pub struct TrainConfig {
     /// 0.344, 0.329–0.365; meadow 0.22–0.34 against 0.22–0.26). p = 0.25 did better: All
     /// 0.319 over seeds 0–3 (0.299–0.329), forest 0.353, meadow 0.195–0.239; but only-lidar
     /// gains as much (0.300 over seeds 0–3 against 0.327 without; forest 0.319), so SPF's gap
-    /// to it stays (0.019 m). Off until a standard pipeline run with it (maps included).
+    /// to it stays (0.019 m). The `cpu` preset uses p = 0.25.
     pub patch_mix_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
@@ -472,6 +472,12 @@ impl Preset {
                     // 0.456 ± 0.069, against only-lidar's 0.318 — so the gain above is within
                     // the spread between machines, and RGB still costs SPF against LiDAR alone.
                     modality_dropout: [0.5, 0.0],
+                    // Patch mixing at p = 0.25 (see `TrainConfig::patch_mix_probability`):
+                    // SPF All 0.344 → 0.319 m over seeds 0–3, forest 0.408 → 0.353. In the
+                    // standard pipeline (`--seeds 2`, 2026-12-24) against the run without it:
+                    // SPF All 0.333 → 0.314, forest 0.407 → 0.344, only-rgb 0.387 → 0.328,
+                    // only-lidar 0.318 → 0.310; meadow map SPF / Raw 0.48 → 0.47 (FoV).
+                    patch_mix_probability: 0.25,
                     ..TrainConfig::default()
                 },
             },
