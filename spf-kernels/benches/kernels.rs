@@ -8,8 +8,8 @@ use std::time::Instant;
 use candle_core::{Device, Tensor, Var};
 use spf_kernels::bench::wanted;
 use spf_kernels::{
-    Activation, Conv2dSpec, bias_act, cat_channels, conv2d, conv2d_bias_act, max_pool2d,
-    resize_nearest,
+    Activation, Conv2dSpec, cat_channels, conv2d, conv2d_bias_act, conv2d_bias_act_train,
+    max_pool2d, resize_nearest,
 };
 
 type R<T> = candle_core::Result<T>;
@@ -147,14 +147,20 @@ impl Probe {
             )?);
         }
         if be == Backend::Spf {
-            // Training: the convolution, then bias + activation as one differentiable kernel,
-            // as spf-net's layers train.
+            // Training: convolution, bias and activation as one differentiable kernel, as
+            // spf-net's layers train.
             let act = if relu {
                 Activation::Relu
             } else {
                 Activation::None
             };
-            return Ok(bias_act(&conv2d(x, w, &Conv2dSpec::padded(pad))?, b, act)?);
+            return Ok(conv2d_bias_act_train(
+                x,
+                w,
+                b,
+                act,
+                &Conv2dSpec::padded(pad),
+            )?);
         }
         let y = x.conv2d(w, pad, 1, 1, 1)?;
         let y = y.broadcast_add(&b.reshape((1, (), 1, 1))?)?;

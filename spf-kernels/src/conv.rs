@@ -1,13 +1,14 @@
 //! 2-D convolution (dense, grouped, depthwise) as a candle `CustomOp2` with kernel backward
-//! passes, and the fused conv + bias + activation inference op.
+//! passes, and the fused conv + bias + activation op for inference and for training.
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
 use crate::conv_engine::{self, Activation, ConvGeom};
 use crate::error::{KernelError, Result};
 use crate::float::Float;
+use crate::norm::OutputActGrad;
 use crate::simd::Level;
-use crate::util::{PairKernel, dims4, run_pair, same_dtype};
+use crate::util::{PairKernel, data, dims4, dtype_err, run_pair, same_dtype};
 
 /// Geometry of a 2-D convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -182,6 +183,110 @@ pub fn conv2d_bias_act(
         .apply_op2_no_bwd(&weight.contiguous()?, &op)?)
 }
 
+/// `act(conv2d(x, weight) + bias)` in one pass, differentiable in `x`, `weight` and `bias`: the
+/// training form of [`conv2d_bias_act`]. The graph keeps only the activated output, and the
+/// backward takes act' from it (dz = dy·act'(y) and the bias gradient Σ dz in one pass, then
+/// the convolution's two gradients from dz), where [`conv2d`] followed by
+/// [`crate::bias_act`] keeps the pre-activation too, a pass and a graph node more per layer
+/// (each node's gradient is a fresh zero tensor plus an add in candle's backprop). Activations
+/// whose derivative the output does not give (SiLU, LeakyReLU with a negative slope) take that
+/// unfused path; both give the same values up to the rounding of the bias addition.
+pub fn conv2d_bias_act_train(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    act: Activation,
+    spec: &Conv2dSpec,
+) -> Result<Tensor> {
+    let op = "conv2d_bias_act_train";
+    let g = check(op, x, weight, spec)?;
+    same_dtype(op, x, bias)?;
+    if bias.dims() != [g.cout] {
+        return Err(KernelError::Shape {
+            op,
+            what: "bias",
+            got: bias.dims().to_vec(),
+            expected: format!("[{}]", g.cout),
+        });
+    }
+    if !act.invertible_from_output() {
+        return crate::bias_act(&conv2d(x, weight, spec)?, bias, act);
+    }
+    let op = Conv2dBiasAct {
+        spec: *spec,
+        act,
+        level: Level::detected(),
+    };
+    Ok(x.contiguous()?
+        .apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?)
+}
+
+/// (x, w, bias) → act(x ⊛ w + bias), with its backward ([`conv2d_bias_act_train`]).
+#[derive(Debug, Clone, Copy)]
+struct Conv2dBiasAct {
+    spec: Conv2dSpec,
+    act: Activation,
+    level: Level,
+}
+
+impl CustomOp3 for Conv2dBiasAct {
+    fn name(&self) -> &'static str {
+        "spf-conv2d-bias-act-train"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "conv2d_bias_act_train";
+        let g = self.spec.geom(op, dims_of(l1)?, dims_of(l2)?)?;
+        let [oh, ow] = g.out_hw().unwrap_or([0, 0]);
+        let bias: Vec<f64> = match s3 {
+            CpuStorage::F32(_) => data::<f32>(op, s3, l3)?
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect(),
+            CpuStorage::F64(_) => data::<f64>(op, s3, l3)?.to_vec(),
+            other => return Err(dtype_err(op, other).into()),
+        };
+        let pass = Pass::Forward {
+            bias: Some(&bias),
+            act: self.act,
+        };
+        let out = run_pair(&Engine(self.level, &g, pass), op, (s1, l1), (s2, l2))?;
+        Ok((out, Shape::from((g.n, g.cout, oh, ow))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        y: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (grad, y) = (grad.contiguous()?, y.contiguous()?);
+        let packed = y.apply_op2_no_bwd(&grad, &OutputActGrad { act: self.act })?;
+        let total = y.elem_count();
+        let dz = packed.narrow(0, 0, total)?.reshape(y.shape())?;
+        let db = b
+            .track_op()
+            .then(|| packed.narrow(0, total, b.elem_count()))
+            .transpose()?;
+        let (dx, dw) = Conv2dOp {
+            spec: self.spec,
+            level: self.level,
+        }
+        .grads(x, w, &dz)?;
+        Ok((dx, dw, db))
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Conv2dOp {
     spec: Conv2dSpec,
@@ -217,7 +322,18 @@ impl CustomOp2 for Conv2dOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
+        self.grads(x, w, &grad.contiguous()?)
+    }
+}
+
+impl Conv2dOp {
+    /// (dx, dw) from the output gradient `grad` (contiguous).
+    fn grads(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let (x, w) = (x.contiguous()?, w.contiguous()?);
         // Only the gradients the graph uses: none for an input that is neither a variable nor
         // computed from one (the network's input image), or for frozen weights.
@@ -238,7 +354,7 @@ impl CustomOp2 for Conv2dOp {
             .track_op()
             .then(|| {
                 x.apply_op2_no_bwd(
-                    &grad,
+                    grad,
                     &ConvWeightGrad {
                         spec: self.spec,
                         w_dims: w.dims4()?.into(),

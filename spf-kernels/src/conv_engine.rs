@@ -126,6 +126,51 @@ impl Activation {
         );
     }
 
+    /// Whether act'(z) is a function of the output y = act(z) alone
+    /// ([`Activation::derivative_from_output`]): identity, ReLU, ReLU6 and LeakyReLU with a
+    /// slope ≥ 0 (monotone, and piecewise linear with kinks where y shows them); not SiLU.
+    pub(crate) fn invertible_from_output(self) -> bool {
+        match self {
+            Activation::None | Activation::Relu | Activation::Relu6 => true,
+            Activation::LeakyRelu(s) => s >= 0.0,
+            Activation::Silu => false,
+        }
+    }
+
+    /// act'(z) from y = act(z), equal to [`Activation::derivative`] at z wherever
+    /// [`Activation::invertible_from_output`] holds: y > 0 ⇔ z > 0 (ReLU, LeakyReLU with
+    /// slope ≥ 0; the kink at 0 takes the negative side's slope, as there), 0 < y < 6 ⇔
+    /// 0 < z < 6 (ReLU6).
+    #[inline]
+    pub(crate) fn derivative_from_output<T: Float>(self, y: T) -> T {
+        match self {
+            Activation::None => T::ONE,
+            Activation::Relu => {
+                if y > T::ZERO {
+                    T::ONE
+                } else {
+                    T::ZERO
+                }
+            }
+            Activation::Relu6 => {
+                if y > T::ZERO && y < T::from_f64(6.0) {
+                    T::ONE
+                } else {
+                    T::ZERO
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                if y > T::ZERO {
+                    T::ONE
+                } else {
+                    T::from_f64(f64::from(s))
+                }
+            }
+            // Not invertible: callers check `invertible_from_output` first.
+            Activation::Silu => T::from_f64(f64::NAN),
+        }
+    }
+
     /// d act / d z at the pre-activation `z` (PyTorch's choice at the kinks: ReLU and
     /// LeakyReLU take the negative side's slope at 0, ReLU6 is 0 at 0 and at 6).
     #[inline]

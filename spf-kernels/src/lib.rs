@@ -46,7 +46,7 @@ mod float;
 mod util;
 
 pub use cat::cat_channels;
-pub use conv::{Conv2dSpec, conv2d, conv2d_bias_act};
+pub use conv::{Conv2dSpec, conv2d, conv2d_bias_act, conv2d_bias_act_train};
 pub use conv_engine::Activation;
 pub use error::{KernelError, Result};
 pub use norm::{BatchStats, batch_norm_act, bias_act, channel_affine_act};

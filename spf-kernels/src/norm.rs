@@ -569,3 +569,94 @@ impl CustomOp2 for AffineGrad {
         Ok((out, Shape::from(l1.shape().elem_count() + 2 * dims[1])))
     }
 }
+
+/// (y, dy) → packed [dz (N·C·H·W) | Σ dz per channel (C)] for `y = act(z)`, with act'(z) read
+/// from the output y ([`Activation::derivative_from_output`]): the backward of an op that keeps
+/// only its activated output (`conv::conv2d_bias_act_train`). One pass per plane, parallel over
+/// channels; the sums in f64 lanes, as [`affine_act_grad`]'s.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct OutputActGrad {
+    pub act: Activation,
+}
+
+impl OutputActGrad {
+    fn run<T: Float>(&self, y: &[T], dy: &[T], [n, c, hw]: [usize; 3]) -> Vec<T> {
+        const L: usize = 8;
+        let total = n * c * hw;
+        let mut out = uninit::<T>(total + c);
+        let ptr = SyncPtr(out.as_mut_ptr().cast::<T>());
+        let sums: Vec<f64> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                let mut s = [0f64; L];
+                per_activation!(self.act, act, {
+                    for i in 0..n {
+                        let (yp, gp) = (plane(y, i, ch, c, hw), plane(dy, i, ch, c, hw));
+                        // SAFETY: plane (i, ch) of dz is this channel's task's alone.
+                        let dz = unsafe {
+                            std::slice::from_raw_parts_mut(
+                                ptr.get().add((i * c + ch) * hw).cast::<MaybeUninit<T>>(),
+                                hw,
+                            )
+                        };
+                        let mut d = dz.chunks_exact_mut(L);
+                        let (mut yc, mut gc) = (yp.chunks_exact(L), gp.chunks_exact(L));
+                        for ((d8, y8), g8) in (&mut d).zip(&mut yc).zip(&mut gc) {
+                            for l in 0..L {
+                                let g = g8[l] * act.derivative_from_output(y8[l]);
+                                d8[l].write(g);
+                                s[l] += g.to_f64();
+                            }
+                        }
+                        let rest = d.into_remainder().iter_mut().zip(yc.remainder());
+                        for (l, ((d, &yv), &gv)) in rest.zip(gc.remainder()).enumerate() {
+                            let g = gv * act.derivative_from_output(yv);
+                            d.write(g);
+                            s[l] += g.to_f64();
+                        }
+                    }
+                });
+                s.iter().sum::<f64>()
+            })
+            .collect();
+        for (ch, s) in sums.iter().enumerate() {
+            out[total + ch].write(T::from_f64(*s));
+        }
+        // SAFETY: every plane of dz and every channel's sum were written.
+        unsafe { assume_init(out) }
+    }
+}
+
+impl PairKernel for (&OutputActGrad, [usize; 3]) {
+    fn run<T: Float>(&self, y: &[T], dy: &[T]) -> Vec<T> {
+        self.0.run(y, dy, self.1)
+    }
+}
+
+impl CustomOp2 for OutputActGrad {
+    fn name(&self) -> &'static str {
+        "spf-output-act-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let op = "activation gradient from the output";
+        let dims = nchw(l1)?;
+        if l2.shape() != l1.shape() {
+            return Err(KernelError::Shape {
+                op,
+                what: "output gradient",
+                got: l2.shape().dims().to_vec(),
+                expected: format!("{:?}", l1.shape().dims()),
+            }
+            .into());
+        }
+        let out = run_pair(&(self, dims), op, (s1, l1), (s2, l2))?;
+        Ok((out, Shape::from(l1.shape().elem_count() + dims[1])))
+    }
+}

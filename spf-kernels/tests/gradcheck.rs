@@ -192,3 +192,29 @@ fn channel_affine_act_gradients() {
         );
     }
 }
+
+#[test]
+fn conv2d_bias_act_train_gradients() {
+    // The bias around 5.5 for ReLU6 puts some pre-activations above its upper kink at 6.
+    for act in ACTIVATIONS {
+        let shift = if act == spf_kernels::Activation::Relu6 {
+            5.5
+        } else {
+            0.0
+        };
+        let spec = Conv2dSpec {
+            stride: [2, 1],
+            padding: [1, 0, 1, 1],
+            ..Default::default()
+        };
+        check(
+            &format!("conv2d_bias_act_train {act:?}"),
+            &[
+                rand_t(&[2, 3, 5, 6], 11),
+                rand_t(&[4, 3, 3, 3], 12),
+                (rand_t(&[4], 13) + shift).unwrap(),
+            ],
+            |t| spf_kernels::conv2d_bias_act_train(&t[0], &t[1], &t[2], act, &spec).unwrap(),
+        );
+    }
+}

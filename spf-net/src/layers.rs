@@ -148,18 +148,17 @@ impl Conv2d {
         ops::conv2d(x, &self.weight, self.bias.as_ref(), &self.spec([h, w]))
     }
 
-    /// `act(conv(x) + bias)`: in training the bias and activation are one differentiable
-    /// kernel after the convolution; in inference all three are one kernel (no gradient).
+    /// `act(conv(x) + bias)`: one kernel, in training differentiable (`ops::
+    /// conv2d_bias_act_train`), in inference without a gradient.
     pub fn forward_act(&self, x: &Tensor, act: Activation, train: bool) -> Result<Tensor> {
         let (_, _, h, w) = x.dims4().ctx("conv input")?;
         let spec = self.spec([h, w]);
         if !train {
             return ops::conv2d_bias_act(x, &self.weight, self.bias.as_ref(), act, &spec);
         }
-        let y = ops::conv2d(x, &self.weight, None, &spec)?;
         match &self.bias {
-            Some(b) => ops::bias_act(&y, b, act),
-            None => act.apply(&y),
+            Some(b) => ops::conv2d_bias_act_train(x, &self.weight, b, act, &spec),
+            None => act.apply(&ops::conv2d(x, &self.weight, None, &spec)?),
         }
     }
 }

@@ -116,6 +116,25 @@ pub fn conv2d_bias_act(
     act.apply(&conv2d(x, weight, bias, spec)?)
 }
 
+/// `act(conv2d(x, weight) + bias)`, differentiable: on the CPU one kernel forward that keeps
+/// only the activated output, and a backward that takes act' from it
+/// (`spf_kernels::conv2d_bias_act_train`); other devices compose candle's built-ins.
+pub fn conv2d_bias_act_train(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    act: Activation,
+    spec: &ConvSpec,
+) -> Result<Tensor> {
+    if on_kernels(x) {
+        return kernel_ctx(
+            spf_kernels::conv2d_bias_act_train(x, weight, bias, act.kernel(), &spec.kernels()),
+            "conv2d_bias_act_train",
+        );
+    }
+    act.apply(&conv2d(x, weight, Some(bias), spec)?)
+}
+
 /// `cat([a, b], 1)`, differentiable: one parallel copy each way on the CPU (candle's cat copies
 /// on one thread), candle's cat elsewhere.
 pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
