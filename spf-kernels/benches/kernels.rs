@@ -9,7 +9,7 @@ use candle_core::{Device, Tensor, Var};
 use spf_kernels::bench::wanted;
 use spf_kernels::{
     Activation, Conv2dSpec, cat_channels, conv2d, conv2d_bias_act, conv2d_bias_act_train,
-    max_pool2d, resize_nearest,
+    max_pool2d, resize_nearest, upsample_nearest_cat,
 };
 
 type R<T> = candle_core::Result<T>;
@@ -185,13 +185,10 @@ impl Probe {
         }
         for l in (0..LEVELS.len() - 1).rev() {
             let (_, _, sh, sw) = skips[l].dims4()?;
-            let up = match be {
-                Backend::Candle => h.upsample_nearest2d(sh, sw)?,
-                Backend::Spf => resize_nearest(&h, sh, sw)?,
-            };
+            // spf: upsampling and concatenation in one kernel, as spf-net's decoder.
             h = match be {
-                Backend::Candle => Tensor::cat(&[&up, &skips[l]], 1)?,
-                Backend::Spf => cat_channels(&up, &skips[l])?,
+                Backend::Candle => Tensor::cat(&[&h.upsample_nearest2d(sh, sw)?, &skips[l]], 1)?,
+                Backend::Spf => upsample_nearest_cat(&h, &skips[l])?,
             };
             h = self.conv(be, train, i, &h, true)?;
             h = self.conv(be, train, i + 1, &h, true)?;

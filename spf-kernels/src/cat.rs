@@ -11,8 +11,9 @@ use rayon::prelude::*;
 use crate::conv_micro::stream_copy;
 use crate::error::{KernelError, Result};
 use crate::float::{Float, SyncPtr, assume_init, uninit};
+use crate::resize::NearestMap;
 use crate::simd::Level;
-use crate::util::{OneKernel, PairKernel, run_one, run_pair};
+use crate::util::{OneKernel, PairKernel, dims4, run_one, run_pair, same_dtype};
 
 /// Elements per parallel copy task (256 KiB of f32).
 const CHUNK: usize = 1 << 16;
@@ -93,6 +94,195 @@ pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     }
     Ok(a.contiguous()?
         .apply_op2(&b.contiguous()?, CatChannels { ca: da[1] })?)
+}
+
+/// `cat([resize_nearest(a, H, W), b], 1)` for `a` [N, Ca, h, w] and `b` [N, Cb, H, W] in one
+/// pass, differentiable in both (a U-Net decoder's upsampling and skip concatenation). The
+/// upsampled `a` is written straight into its channels of the output, and its gradient is read
+/// straight from the output gradient's: the composition's intermediate tensor, its copy into
+/// the concatenation and its gradient (a node of candle's backprop: a zero tensor and an add)
+/// are gone. The same values as the composition, bit for bit.
+pub fn upsample_nearest_cat(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let op = "upsample_nearest_cat";
+    let [n, ca, h, w] = dims4(op, "upsampled operand", a)?;
+    let [nb, _, oh, ow] = dims4(op, "skip operand", b)?;
+    if n != nb {
+        return Err(KernelError::Shape {
+            op,
+            what: "skip operand",
+            got: b.dims().to_vec(),
+            expected: format!("batch {n}, as the upsampled operand"),
+        });
+    }
+    same_dtype(op, a, b)?;
+    if h * w * oh * ow == 0 {
+        return Err(KernelError::Shape {
+            op,
+            what: "operands",
+            got: [a.dims(), b.dims()].concat(),
+            expected: "non-empty planes".into(),
+        });
+    }
+    if [h, w] == [oh, ow] {
+        return cat_channels(a, b);
+    }
+    Ok(a.contiguous()?.apply_op2(
+        &b.contiguous()?,
+        UpsampleCat {
+            ca,
+            in_hw: [h, w],
+            out_hw: [oh, ow],
+        },
+    )?)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct UpsampleCat {
+    ca: usize,
+    in_hw: [usize; 2],
+    out_hw: [usize; 2],
+}
+
+impl UpsampleCat {
+    fn forward<T: Float>(&self, a: &[T], b: &[T]) -> Vec<T> {
+        let ([h, w], [oh, ow]) = (self.in_hw, self.out_hw);
+        let (plane_in, plane) = (h * w, oh * ow);
+        let n = a.len() / (self.ca * plane_in);
+        let cb = b.len() / (n * plane);
+        let c = self.ca + cb;
+        let map = NearestMap::new::<T>(self.in_hw, self.out_hw);
+        // Tasks: every upsampled plane, and b's block of every image in pieces of CHUNK.
+        let mut pieces = Vec::new();
+        for i in 0..n {
+            let block = &b[i * cb * plane..(i + 1) * cb * plane];
+            let at = (i * c + self.ca) * plane;
+            pieces.extend(
+                block
+                    .chunks(CHUNK)
+                    .enumerate()
+                    .map(|(k, p)| (at + k * CHUNK, p)),
+            );
+        }
+        let mut out = uninit::<T>(n * c * plane);
+        let dst = SyncPtr(out.as_mut_ptr());
+        (0..n * self.ca + pieces.len())
+            .into_par_iter()
+            .for_each(|t| {
+                if t < n * self.ca {
+                    let (i, ch) = (t / self.ca, t % self.ca);
+                    // SAFETY: output plane (i, ch) is this task's alone.
+                    let yp = unsafe {
+                        std::slice::from_raw_parts_mut(dst.get().add((i * c + ch) * plane), plane)
+                    };
+                    map.plane_forward(&a[t * plane_in..(t + 1) * plane_in], yp);
+                } else {
+                    let (o, src) = pieces[t - n * self.ca];
+                    // SAFETY: the pieces tile b's channels of the output, apart from the planes.
+                    unsafe {
+                        std::ptr::copy_nonoverlapping(
+                            src.as_ptr(),
+                            dst.get().add(o).cast(),
+                            src.len(),
+                        )
+                    };
+                }
+            });
+        // SAFETY: the planes and the pieces cover every element once.
+        unsafe { assume_init(out) }
+    }
+}
+
+impl PairKernel for UpsampleCat {
+    fn run<T: Float>(&self, a: &[T], b: &[T]) -> Vec<T> {
+        self.forward(a, b)
+    }
+}
+
+impl CustomOp2 for UpsampleCat {
+    fn name(&self) -> &'static str {
+        "spf-upsample-nearest-cat"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (n, cb) = (l2.dims()[0], l2.dims()[1]);
+        let out = run_pair(self, "upsample_nearest_cat", (s1, l1), (s2, l2))?;
+        Ok((
+            out,
+            Shape::from((n, self.ca + cb, self.out_hw[0], self.out_hw[1])),
+        ))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let total = grad.dims()[1];
+        let da = a
+            .track_op()
+            .then(|| {
+                grad.apply_op1_no_bwd(&UpsampleCatGrad {
+                    op: *self,
+                    c: total,
+                })
+            })
+            .transpose()?;
+        let db = b
+            .track_op()
+            .then(|| {
+                grad.apply_op1_no_bwd(&ChannelSlice {
+                    lo: self.ca,
+                    hi: total,
+                })
+            })
+            .transpose()?;
+        Ok((da, db))
+    }
+}
+
+/// Output gradient (`c` channels) → the upsampled operand's gradient of an [`UpsampleCat`].
+#[derive(Debug, Clone, Copy)]
+struct UpsampleCatGrad {
+    op: UpsampleCat,
+    c: usize,
+}
+
+impl OneKernel for UpsampleCatGrad {
+    fn run<T: Float>(&self, g: &[T]) -> Vec<T> {
+        let (r, c) = (self.op, self.c);
+        let ([h, w], [oh, ow]) = (r.in_hw, r.out_hw);
+        let plane = oh * ow;
+        let map = NearestMap::new::<T>(r.in_hw, r.out_hw);
+        let mut da = vec![T::ZERO; g.len() / (c * plane) * r.ca * h * w];
+        da.par_chunks_mut(h * w).enumerate().for_each(|(t, dp)| {
+            let (i, ch) = (t / r.ca, t % r.ca);
+            let o = (i * c + ch) * plane;
+            map.plane_backward(&g[o..o + plane], dp);
+        });
+        da
+    }
+}
+
+impl CustomOp1 for UpsampleCatGrad {
+    fn name(&self) -> &'static str {
+        "spf-upsample-nearest-cat-grad"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let n = l.dims()[0];
+        let [h, w] = self.op.in_hw;
+        let out = run_one(self, "upsample_nearest_cat backward", (s, l))?;
+        Ok((out, Shape::from((n, self.op.ca, h, w))))
+    }
 }
 
 /// The forward copy: image i's `per_image[0]` elements of a, then its `per_image[1]` of b.
@@ -217,6 +407,61 @@ mod tests {
             .unwrap()
             .to_dtype(dtype)
             .unwrap()
+    }
+
+    /// The fused op equals `resize_nearest` then `cat_channels` bit for bit, forward and both
+    /// gradients: ×2, a non-integer factor each way, a size not a multiple, f32 and f64, planes
+    /// of b's block split across CHUNK pieces.
+    #[test]
+    fn upsample_cat_equals_resize_then_cat_bit_for_bit() {
+        for (sa, sb) in [
+            ([2, 3, 5, 7], [2, 4, 10, 14]),
+            ([1, 2, 4, 6], [1, 3, 7, 13]),
+            ([2, 5, 3, 4], [2, 2, 8, 9]),
+            ([1, 2, 60, 70], [1, 9, 120, 140]),
+        ] {
+            for dtype in [DType::F32, DType::F64] {
+                let (a, b) = (
+                    Var::from_tensor(&randn(&sa, dtype)).unwrap(),
+                    Var::from_tensor(&randn(&sb, dtype)).unwrap(),
+                );
+                let r = randn(&[sb[0], sa[1] + sb[1], sb[2], sb[3]], dtype);
+                let run = |fused: bool| {
+                    let y = if fused {
+                        upsample_nearest_cat(a.as_tensor(), b.as_tensor()).unwrap()
+                    } else {
+                        let up = crate::resize_nearest(a.as_tensor(), sb[2], sb[3]).unwrap();
+                        cat_channels(&up, b.as_tensor()).unwrap()
+                    };
+                    let g = (&y * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                    let bits = |t: &Tensor| {
+                        t.to_dtype(DType::F64)
+                            .unwrap()
+                            .flatten_all()
+                            .unwrap()
+                            .to_vec1::<f64>()
+                            .unwrap()
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>()
+                    };
+                    [
+                        bits(&y),
+                        bits(g.get(a.as_tensor()).unwrap()),
+                        bits(g.get(b.as_tensor()).unwrap()),
+                    ]
+                };
+                assert!(run(true) == run(false), "{sa:?} {sb:?} {dtype:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn upsample_cat_rejects_other_batches_and_empty_planes() {
+        let a = randn(&[2, 3, 4, 4], DType::F32);
+        assert!(upsample_nearest_cat(&a, &randn(&[1, 2, 8, 8], DType::F32)).is_err());
+        assert!(upsample_nearest_cat(&a, &randn(&[2, 2, 0, 8], DType::F32)).is_err());
+        assert!(upsample_nearest_cat(&a, &randn(&[2, 2, 8, 8], DType::F64)).is_err());
     }
 
     #[test]

@@ -45,7 +45,7 @@ mod error;
 mod float;
 mod util;
 
-pub use cat::cat_channels;
+pub use cat::{cat_channels, upsample_nearest_cat};
 pub use conv::{Conv2dSpec, conv2d, conv2d_bias_act, conv2d_bias_act_train};
 pub use conv_engine::Activation;
 pub use error::{KernelError, Result};

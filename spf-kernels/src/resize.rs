@@ -3,6 +3,8 @@
 //! passes (scatter-add of the output gradient onto the source pixels).
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
@@ -100,8 +102,15 @@ fn taps<T: Float>(mode: Mode, n_in: usize, n_out: usize) -> Vec<(usize, usize, T
 
 fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
     let ([h, w], [oh, ow]) = (in_hw, out_hw);
-    if mode == Mode::Nearest && [oh, ow] == [2 * h, 2 * w] {
-        return nearest_x2_forward(x, w);
+    if mode == Mode::Nearest {
+        let map = NearestMap::new::<T>(in_hw, out_hw);
+        // Every element is written: each task writes its whole plane.
+        let mut y = uninit::<T>(x.len() / (h * w) * oh * ow);
+        y.par_chunks_mut(oh * ow)
+            .zip(x.par_chunks(h * w))
+            .for_each(|(yp, xp)| map.plane_forward(xp, yp));
+        // SAFETY: see above.
+        return unsafe { assume_init(y) };
     }
     let ty = taps::<T>(mode, h, oh);
     let tx = taps::<T>(mode, w, ow);
@@ -113,14 +122,8 @@ fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2])
             for (oy, &(y0, y1, a0, a1)) in ty.iter().enumerate() {
                 let (r0, r1) = (&xp[y0 * w..(y0 + 1) * w], &xp[y1 * w..(y1 + 1) * w]);
                 let yr = &mut yp[oy * ow..(oy + 1) * ow];
-                if mode == Mode::Nearest {
-                    for (v, &(x0, ..)) in yr.iter_mut().zip(&tx) {
-                        *v = r0[x0];
-                    }
-                } else {
-                    for (v, &(x0, x1, b0, b1)) in yr.iter_mut().zip(&tx) {
-                        *v = a0 * (b0 * r0[x0] + b1 * r0[x1]) + a1 * (b0 * r1[x0] + b1 * r1[x1]);
-                    }
+                for (v, &(x0, x1, b0, b1)) in yr.iter_mut().zip(&tx) {
+                    *v = a0 * (b0 * r0[x0] + b1 * r0[x1]) + a1 * (b0 * r1[x0] + b1 * r1[x1]);
                 }
             }
         });
@@ -129,8 +132,13 @@ fn forward<T: Float>(mode: Mode, x: &[T], in_hw: [usize; 2], out_hw: [usize; 2])
 
 fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2]) -> Vec<T> {
     let ([h, w], [oh, ow]) = (in_hw, out_hw);
-    if mode == Mode::Nearest && [oh, ow] == [2 * h, 2 * w] {
-        return nearest_x2_backward(dy, [h, w]);
+    if mode == Mode::Nearest {
+        let map = NearestMap::new::<T>(in_hw, out_hw);
+        let mut dx = vec![T::ZERO; dy.len() / (oh * ow) * h * w];
+        dx.par_chunks_mut(h * w)
+            .zip(dy.par_chunks(oh * ow))
+            .for_each(|(dp, gp)| map.plane_backward(gp, dp));
+        return dx;
     }
     let ty = taps::<T>(mode, h, oh);
     let tx = taps::<T>(mode, w, ow);
@@ -139,17 +147,6 @@ fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2
     dx.par_chunks_mut(h * w)
         .zip(dy.par_chunks(oh * ow))
         .for_each(|(dp, gp)| {
-            if mode == Mode::Nearest {
-                // One source pixel per output pixel, weight 1.
-                for (oy, &(y0, ..)) in ty.iter().enumerate() {
-                    let gr = &gp[oy * ow..(oy + 1) * ow];
-                    let dr = &mut dp[y0 * w..(y0 + 1) * w];
-                    for (&g, &(x0, ..)) in gr.iter().zip(&tx) {
-                        dr[x0] += g;
-                    }
-                }
-                return;
-            }
             for (oy, &(y0, y1, a0, a1)) in ty.iter().enumerate() {
                 let gr = &gp[oy * ow..(oy + 1) * ow];
                 for (&g, &(x0, x1, b0, b1)) in gr.iter().zip(&tx) {
@@ -163,45 +160,87 @@ fn backward<T: Float>(mode: Mode, dy: &[T], in_hw: [usize; 2], out_hw: [usize; 2
     dx
 }
 
-/// The exact ×2 nearest upsampling (the general path's values: output (y, x) is input
-/// (y/2, x/2)): each input row of width `w` written as one doubled output row, which is then
-/// copied to the row below; one task per input row, no zero fill.
-fn nearest_x2_forward<T: Float>(x: &[T], w: usize) -> Vec<T> {
-    let ow = 2 * w;
-    // Every element is written: both output rows of every input row.
-    let mut y = uninit::<T>(4 * x.len());
-    y.par_chunks_mut(2 * ow)
-        .zip(x.par_chunks(w))
-        .for_each(|(rows, xr)| {
-            let (top, bottom) = rows.split_at_mut(ow);
-            for (d, &v) in top.chunks_exact_mut(2).zip(xr) {
-                d[0].write(v);
-                d[1].write(v);
-            }
-            // SAFETY: `top` was written in full just above; the rows do not overlap.
-            unsafe {
-                std::ptr::copy_nonoverlapping(top.as_ptr(), bottom.as_mut_ptr(), ow);
-            }
-        });
-    // SAFETY: see above.
-    unsafe { assume_init(y) }
+/// Nearest resampling of one plane, `in_hw` → `out_hw`: the source row and column of every
+/// output row and column (PyTorch's, [`taps`]). Shared by [`resize_nearest`] and the fused
+/// upsample + concatenation (`cat::upsample_nearest_cat`), so both give the same bits.
+pub(crate) struct NearestMap {
+    in_w: usize,
+    rows: Vec<usize>,
+    cols: Vec<usize>,
+    /// The exact ×2 case (output (y, x) is input (y/2, x/2)), with its own loops.
+    x2: bool,
 }
 
-/// Backward of the exact ×2 nearest upsampling: each source pixel gathers its 2×2 block,
-/// summed in the order of the general scatter (row by row, left to right), so the same bits.
-fn nearest_x2_backward<T: Float>(dy: &[T], [h, w]: [usize; 2]) -> Vec<T> {
-    let ow = 2 * w;
-    let mut dx = vec![T::ZERO; dy.len() / 4];
-    dx.par_chunks_mut(w)
-        .zip(dy.par_chunks(2 * ow))
-        .for_each(|(dr, g)| {
-            let (g0, g1) = g.split_at(ow);
-            for (ix, d) in dr.iter_mut().enumerate() {
-                *d = g0[2 * ix] + g0[2 * ix + 1] + g1[2 * ix] + g1[2 * ix + 1];
+impl NearestMap {
+    pub(crate) fn new<T: Float>([h, w]: [usize; 2], [oh, ow]: [usize; 2]) -> NearestMap {
+        let index = |n_in, n_out| {
+            taps::<T>(Mode::Nearest, n_in, n_out)
+                .iter()
+                .map(|t| t.0)
+                .collect()
+        };
+        NearestMap {
+            in_w: w,
+            rows: index(h, oh),
+            cols: index(w, ow),
+            x2: [oh, ow] == [2 * h, 2 * w],
+        }
+    }
+
+    /// Write the output plane `yp` (every element) from the input plane `xp`. An output row
+    /// with the same source row as the one above is a copy of it.
+    pub(crate) fn plane_forward<T: Float>(&self, xp: &[T], yp: &mut [MaybeUninit<T>]) {
+        let (w, ow) = (self.in_w, self.cols.len());
+        for (oy, &sy) in self.rows.iter().enumerate() {
+            let (done, rest) = yp.split_at_mut(oy * ow);
+            let yr = &mut rest[..ow];
+            if oy > 0 && self.rows[oy - 1] == sy {
+                // SAFETY: the row above was written in full on the previous iteration.
+                unsafe {
+                    std::ptr::copy_nonoverlapping(
+                        done[(oy - 1) * ow..].as_ptr(),
+                        yr.as_mut_ptr(),
+                        ow,
+                    )
+                };
+                continue;
             }
-        });
-    debug_assert_eq!(dx.len() % (h * w), 0);
-    dx
+            let xr = &xp[sy * w..(sy + 1) * w];
+            if self.x2 {
+                for (d, &v) in yr.chunks_exact_mut(2).zip(xr) {
+                    d[0].write(v);
+                    d[1].write(v);
+                }
+            } else {
+                for (d, &sx) in yr.iter_mut().zip(&self.cols) {
+                    d.write(xr[sx]);
+                }
+            }
+        }
+    }
+
+    /// Add the output-gradient plane `gp` onto the input-gradient plane `dp` (zeroed by the
+    /// caller): each source pixel sums its output pixels row by row, left to right (the ×2 case
+    /// gathers its 2×2 block in that order, so the same bits).
+    pub(crate) fn plane_backward<T: Float>(&self, gp: &[T], dp: &mut [T]) {
+        let (w, ow) = (self.in_w, self.cols.len());
+        if self.x2 {
+            for (dr, g) in dp.chunks_exact_mut(w).zip(gp.chunks_exact(2 * ow)) {
+                let (g0, g1) = g.split_at(ow);
+                for (ix, d) in dr.iter_mut().enumerate() {
+                    *d += g0[2 * ix] + g0[2 * ix + 1] + g1[2 * ix] + g1[2 * ix + 1];
+                }
+            }
+            return;
+        }
+        for (oy, &sy) in self.rows.iter().enumerate() {
+            let gr = &gp[oy * ow..(oy + 1) * ow];
+            let dr = &mut dp[sy * w..(sy + 1) * w];
+            for (&g, &sx) in gr.iter().zip(&self.cols) {
+                dr[sx] += g;
+            }
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -218,3 +218,14 @@ fn conv2d_bias_act_train_gradients() {
         );
     }
 }
+
+#[test]
+fn upsample_nearest_cat_gradients() {
+    for (sa, sb) in [([1, 2, 3, 4], [1, 3, 6, 8]), ([2, 2, 3, 3], [2, 1, 5, 7])] {
+        check(
+            &format!("upsample_nearest_cat {sa:?} {sb:?}"),
+            &[rand_t(&sa, 21), rand_t(&sb, 22)],
+            |t| spf_kernels::upsample_nearest_cat(&t[0], &t[1]).unwrap(),
+        );
+    }
+}

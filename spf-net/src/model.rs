@@ -84,10 +84,7 @@ impl Decoder {
             .bottleneck
             .forward_act(&taps[4], Activation::Identity, train)?;
         for (i, st) in self.stages.iter().enumerate() {
-            let skip = &taps[3 - i];
-            let (_, _, h, w) = skip.dims4().ctx("decoder skip")?;
-            let up = ops::resize_nearest(&x, h, w)?;
-            let cat = ops::cat_channels(&up, skip)?;
+            let cat = ops::upsample_cat(&x, &taps[3 - i])?;
             x = st.conv_a.forward_act(&cat, self.act, train)?;
             x = st.conv_b.forward_act(&x, self.act, train)?;
         }

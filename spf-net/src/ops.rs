@@ -135,6 +135,18 @@ pub fn conv2d_bias_act_train(
     act.apply(&conv2d(x, weight, Some(bias), spec)?)
 }
 
+/// `cat([resize_nearest(x, H, W), skip], 1)` with (H, W) the skip's size, differentiable: on
+/// the CPU one kernel each way that writes the upsampled channels straight into the
+/// concatenation (`spf_kernels::upsample_nearest_cat`; the same values as the composition),
+/// elsewhere the composition.
+pub fn upsample_cat(x: &Tensor, skip: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = skip.dims4().ctx("upsample_cat skip")?;
+    if on_kernels(x) && skip.device().is_cpu() {
+        return kernel_ctx(spf_kernels::upsample_nearest_cat(x, skip), "upsample_cat");
+    }
+    cat_channels(&resize_nearest(x, h, w)?, skip)
+}
+
 /// `cat([a, b], 1)`, differentiable: one parallel copy each way on the CPU (candle's cat copies
 /// on one thread), candle's cat elsewhere.
 pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
