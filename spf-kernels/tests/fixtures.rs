@@ -1,5 +1,6 @@
 //! The kernels against PyTorch on the committed fixtures (tests/fixtures/*.safetensors, made by
-//! scripts/make_fixtures.py: PyTorch float64 outputs and gradients of Σ y·gy, stored as f32). The
+//! scripts/make_fixtures.py and, for the fused training ops, scripts/make_train_fixtures.py:
+//! PyTorch float64 outputs and gradients of Σ y·gy, stored as f32). The
 //! geometry of each case is repeated here from the script. Every case runs in f32 (the SIMD
 //! path) and f64 (the portable path).
 
@@ -8,8 +9,8 @@ mod common;
 use candle_core::{DType, Tensor, Var};
 use common::{fixture, flat, rel_err};
 use spf_kernels::{
-    Activation, Conv2dSpec, avg_pool2d, conv2d, conv2d_bias_act, max_pool2d, resize_bilinear,
-    resize_nearest,
+    Activation, Conv2dSpec, avg_pool2d, conv2d, conv2d_bias_act, conv2d_bias_act_train, max_pool2d,
+    resize_bilinear, resize_nearest, upsample_nearest_cat,
 };
 
 /// f32 results: float32 accumulation of ≤ 300 products vs float64 PyTorch → 1e-5 relative.
@@ -134,6 +135,27 @@ fn pooling_matches_pytorch() {
             } else {
                 avg_pool2d(&t[0], [k, k], [s, s], [p, p]).unwrap()
             }
+        });
+    }
+}
+
+#[test]
+fn fused_training_ops_match_pytorch() {
+    let fx = fixture("train");
+    for (case, act) in [
+        ("cba_relu", Activation::Relu),
+        ("cba_relu6", Activation::Relu6),
+        ("cba_leaky0.1", Activation::LeakyRelu(0.1)),
+        ("cba_silu", Activation::Silu),
+        ("cba_none", Activation::None),
+    ] {
+        compare(case, &fx, &["x", "w", "b"], |t| {
+            conv2d_bias_act_train(&t[0], &t[1], &t[2], act, &Conv2dSpec::padded(1)).unwrap()
+        });
+    }
+    for case in ["upcat_x2", "upcat_any"] {
+        compare(case, &fx, &["a", "s"], |t| {
+            upsample_nearest_cat(&t[0], &t[1]).unwrap()
         });
     }
 }
