@@ -492,6 +492,27 @@ enum GradKind {
     },
 }
 
+/// Run a per-channel gradient kernel on (an NCHW operand, its output gradient of the same
+/// shape) whose result packs the operand's gradient and `extra` per-channel values after it.
+fn packed_grad(
+    k: &impl PairKernel,
+    op: &'static str,
+    [(s1, l1), (s2, l2)]: [(&CpuStorage, &Layout); 2],
+    extra: usize,
+) -> candle_core::Result<(CpuStorage, Shape)> {
+    if l2.shape() != l1.shape() {
+        return Err(KernelError::Shape {
+            op,
+            what: "output gradient",
+            got: l2.shape().dims().to_vec(),
+            expected: format!("{:?}", l1.shape().dims()),
+        }
+        .into());
+    }
+    let out = run_pair(k, op, (s1, l1), (s2, l2))?;
+    Ok((out, Shape::from(l1.shape().elem_count() + extra)))
+}
+
 /// (x, dy) → packed [dx | d scale-or-γ | d shift-or-β] of `act(a[c]·x + b[c])`.
 #[derive(Debug, Clone)]
 struct AffineGrad {
@@ -554,19 +575,13 @@ impl CustomOp2 for AffineGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "channel affine gradient";
         let dims = nchw(l1)?;
-        if l2.shape() != l1.shape() {
-            return Err(KernelError::Shape {
-                op,
-                what: "output gradient",
-                got: l2.shape().dims().to_vec(),
-                expected: format!("{:?}", l1.shape().dims()),
-            }
-            .into());
-        }
-        let out = run_pair(&(self, dims), op, (s1, l1), (s2, l2))?;
-        Ok((out, Shape::from(l1.shape().elem_count() + 2 * dims[1])))
+        packed_grad(
+            &(self, dims),
+            "channel affine gradient",
+            [(s1, l1), (s2, l2)],
+            2 * dims[1],
+        )
     }
 }
 
@@ -645,18 +660,8 @@ impl CustomOp2 for OutputActGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = "activation gradient from the output";
         let dims = nchw(l1)?;
-        if l2.shape() != l1.shape() {
-            return Err(KernelError::Shape {
-                op,
-                what: "output gradient",
-                got: l2.shape().dims().to_vec(),
-                expected: format!("{:?}", l1.shape().dims()),
-            }
-            .into());
-        }
-        let out = run_pair(&(self, dims), op, (s1, l1), (s2, l2))?;
-        Ok((out, Shape::from(l1.shape().elem_count() + dims[1])))
+        let op = "activation gradient from the output";
+        packed_grad(&(self, dims), op, [(s1, l1), (s2, l2)], dims[1])
     }
 }
