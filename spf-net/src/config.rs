@@ -476,7 +476,11 @@ impl Preset {
                     // SPF All 0.344 → 0.319 m over seeds 0–3, forest 0.408 → 0.353. In the
                     // standard pipeline (`--seeds 2`, 2026-12-24) against the run without it:
                     // SPF All 0.333 → 0.314, forest 0.407 → 0.344, only-rgb 0.387 → 0.328,
-                    // only-lidar 0.318 → 0.310; meadow map SPF / Raw 0.48 → 0.47 (FoV).
+                    // only-lidar 0.318 → 0.310; meadow map SPF / Raw 0.48 → 0.47 (FoV). The
+                    // gain is smaller than those seeds say: a 1500-step training's test-world
+                    // RMSE spreads by ±0.04 m with seeds 4–5 too (0.411, 0.334), and with
+                    // rounding-level changes (the fused training convolution: 0.310–0.372 over
+                    // seeds 0–5, mean 0.351, against 0.299–0.411, mean 0.337, before it).
                     patch_mix_probability: 0.25,
                     ..TrainConfig::default()
                 },
