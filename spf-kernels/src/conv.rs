@@ -148,6 +148,20 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, spec: &Conv2dSpec) -> Result<Tensor> 
     Ok(x.contiguous()?.apply_op2(&weight.contiguous()?, op)?)
 }
 
+/// Error unless `bias` has x's dtype and one value per output channel of `g`.
+fn check_bias(op: &'static str, x: &Tensor, bias: &Tensor, g: &ConvGeom) -> Result<()> {
+    same_dtype(op, x, bias)?;
+    if bias.dims() != [g.cout] {
+        return Err(KernelError::Shape {
+            op,
+            what: "bias",
+            got: bias.dims().to_vec(),
+            expected: format!("[{}]", g.cout),
+        });
+    }
+    Ok(())
+}
+
 /// Inference-only `act(conv2d(x, weight) + bias)` in one pass (bias and activation applied while
 /// the output rows are in cache). No gradient flows through the result.
 pub fn conv2d_bias_act(
@@ -161,15 +175,7 @@ pub fn conv2d_bias_act(
     let bias = match bias {
         None => None,
         Some(b) => {
-            same_dtype("conv2d_bias_act", x, b)?;
-            if b.dims() != [g.cout] {
-                return Err(KernelError::Shape {
-                    op: "conv2d_bias_act",
-                    what: "bias",
-                    got: b.dims().to_vec(),
-                    expected: format!("[{}]", g.cout),
-                });
-            }
+            check_bias("conv2d_bias_act", x, b, &g)?;
             Some(b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?)
         }
     };
@@ -200,15 +206,7 @@ pub fn conv2d_bias_act_train(
 ) -> Result<Tensor> {
     let op = "conv2d_bias_act_train";
     let g = check(op, x, weight, spec)?;
-    same_dtype(op, x, bias)?;
-    if bias.dims() != [g.cout] {
-        return Err(KernelError::Shape {
-            op,
-            what: "bias",
-            got: bias.dims().to_vec(),
-            expected: format!("[{}]", g.cout),
-        });
-    }
+    check_bias(op, x, bias, &g)?;
     if !act.invertible_from_output() {
         return crate::bias_act(&conv2d(x, weight, spec)?, bias, act);
     }
