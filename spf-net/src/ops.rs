@@ -153,17 +153,6 @@ pub fn cat_channels(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     kernel_ctx(spf_kernels::cat_channels(a, b), "cat_channels")
 }
 
-/// `act(x + bias[c])`, differentiable (one kernel each way on the CPU).
-pub fn bias_act(x: &Tensor, bias: &Tensor, act: Activation) -> Result<Tensor> {
-    if on_kernels(x) {
-        return kernel_ctx(spf_kernels::bias_act(x, bias, act.kernel()), "bias_act");
-    }
-    act.apply(
-        &x.broadcast_add(&bias.reshape((1, (), 1, 1)).ctx("bias_act")?)
-            .ctx("bias_act")?,
-    )
-}
-
 /// `act(scale[c]·x + shift[c])`, differentiable (one kernel each way on the CPU).
 pub fn channel_affine_act(
     x: &Tensor,
