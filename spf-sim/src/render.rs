@@ -124,6 +124,9 @@ impl ToneCurve {
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
 const TILE: usize = 8;
 
+/// A tile's blade search buffers: the rays in the canopy, their pixels in the tile, their hits.
+type TileBuffers = (Vec<BladeRay>, Vec<usize>, Vec<Option<VegetationHit>>);
+
 /// A pixel's casts against the opaque scene and the canopy (before its blades are known).
 struct PixelCast {
     /// The pixel's ray, camera frame (vignetting) and world frame.
@@ -167,38 +170,38 @@ impl RenderJob<'_> {
         self.cfg.blade_range_m.max(self.cfg.vegetation_near_clip_m)
     }
 
-    /// The first blades of every pixel of a band of rows (`casts`, row-major, `width` wide),
-    /// searched tile by tile.
-    fn band_blades(&self, casts: &[PixelCast], width: usize) -> Vec<Option<VegetationHit>> {
+    /// The first blades of the pixels of one tile (`casts`, in the tile's row-major order),
+    /// searched together; `found[k]` answers `casts[k]`.
+    fn tile_blades(
+        &self,
+        casts: &[PixelCast],
+        scratch: &mut BladeScratch,
+        (bundle, index, out): &mut TileBuffers,
+        found: &mut Vec<Option<VegetationHit>>,
+    ) {
         let w = self.world;
         let o = self.odom_from_camera.translation.vector;
         let footprint = 1.0 / self.camera.fx;
-        let rows = casts.len() / width;
-        let mut found = vec![None; casts.len()];
-        let (mut bundle, mut index, mut out) = (Vec::new(), Vec::new(), Vec::new());
-        let mut scratch = BladeScratch::default();
-        for col0 in (0..width).step_by(TILE) {
-            bundle.clear();
-            index.clear();
-            for row in 0..rows {
-                for k in row * width + col0..row * width + (col0 + TILE).min(width) {
-                    if let Some(b) = casts[k].blades {
-                        bundle.push(b);
-                        index.push(k);
-                    }
-                }
-            }
-            if bundle.is_empty() {
-                continue;
-            }
-            out.resize(bundle.len(), None);
-            w.vegetation()
-                .blade_hits(w.terrain(), &o, &bundle, footprint, &mut out, &mut scratch);
-            for (&k, h) in index.iter().zip(&out) {
-                found[k] = *h;
+        found.clear();
+        found.resize(casts.len(), None);
+        bundle.clear();
+        index.clear();
+        for (k, c) in casts.iter().enumerate() {
+            if let Some(b) = c.blades {
+                bundle.push(b);
+                index.push(k);
             }
         }
-        found
+        if bundle.is_empty() {
+            return;
+        }
+        out.clear();
+        out.resize(bundle.len(), None);
+        w.vegetation()
+            .blade_hits(w.terrain(), &o, bundle, footprint, out, scratch);
+        for (&k, h) in index.iter().zip(out.iter()) {
+            found[k] = *h;
+        }
     }
 
     fn shade_pixel(&self, px: &PixelCast, blade: Option<VegetationHit>) -> (Rgb, f32, u8) {
@@ -340,36 +343,46 @@ impl RenderJob<'_> {
         let from = self
             .world
             .cast_origin(self.odom_from_camera.translation.vector, NEAR_OBSTACLES_M);
-        // Bands of TILE rows: every pixel's casts, then the blades tile by tile, then shading
-        // and the sensor row by row.
+        // Bands of TILE rows, each tile by tile (its pixels' casts, then their blades together,
+        // then their shading: a tile's casts stay in cache), then the sensor row by row.
         rgb.par_chunks_mut(wd * 3 * TILE)
             .zip(range.par_chunks_mut(wd * TILE))
             .zip(class.par_chunks_mut(wd * TILE))
             .enumerate()
             .for_each(|(band, ((rgb_band, range_band), class_band))| {
                 let first = band * TILE * wd;
-                let casts: Vec<PixelCast> = (first..first + range_band.len())
-                    .map(|idx| self.cast_pixel(&from, idx))
-                    .collect();
-                let blades = self.band_blades(&casts, wd);
-                for (in_band, ((rgb_row, range_row), class_row)) in rgb_band
+                let rows = range_band.len() / wd;
+                let mut radiance = vec![[0.0; 3]; range_band.len()];
+                let (mut casts, mut tile, mut found) = (Vec::new(), Vec::new(), Vec::new());
+                let mut buffers = TileBuffers::default();
+                let mut scratch = BladeScratch::default();
+                for col0 in (0..wd).step_by(TILE) {
+                    let cols = col0..(col0 + TILE).min(wd);
+                    tile.clear();
+                    tile.extend((0..rows).flat_map(|row| cols.clone().map(move |c| row * wd + c)));
+                    casts.clear();
+                    casts.extend(tile.iter().map(|&k| self.cast_pixel(&from, first + k)));
+                    self.tile_blades(&casts, &mut scratch, &mut buffers, &mut found);
+                    for ((&k, px), &blade) in tile.iter().zip(&casts).zip(&found) {
+                        let (rad, r, c) = self.shade_pixel(px, blade);
+                        radiance[k] = rad;
+                        range_band[k] = r;
+                        class_band[k] = c;
+                    }
+                }
+                for (in_band, (rgb_row, rad_row)) in rgb_band
                     .chunks_mut(wd * 3)
-                    .zip(range_band.chunks_mut(wd))
-                    .zip(class_band.chunks_mut(wd))
+                    .zip(radiance.chunks(wd))
                     .enumerate()
                 {
                     let row = band * TILE + in_band;
                     let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
-                    for col in 0..wd {
-                        let k = in_band * wd + col;
-                        let (rad, r, c) = self.shade_pixel(&casts[k], blades[k]);
-                        range_row[col] = r;
-                        class_row[col] = c;
+                    for (rgb_px, rad) in rgb_row.chunks_mut(3).zip(rad_row) {
                         for ch in 0..3 {
                             // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
                             let dn = tone.dn(exposure * rad[ch]);
                             let sd = (read_var + shot_var_per_dn * dn).sqrt();
-                            rgb_row[col * 3 + ch] =
+                            rgb_px[ch] =
                                 (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
                         }
                     }
