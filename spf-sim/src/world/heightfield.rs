@@ -613,6 +613,164 @@ pub(crate) fn dda(
     }
 }
 
+/// Azimuth sectors of a [`Horizon`].
+const HORIZON_SECTORS: usize = 1024;
+
+/// Horizontal distance from a [`Horizon`]'s origin within which its bounds come from single
+/// cells rather than blocks (nearby, a block's maximum over its nearest distance is a loose
+/// bound), metres.
+const HORIZON_CELLS_WITHIN_M: f64 = 3.0;
+
+/// Slack of the [`Horizon`] test (slope units): far above the rounding of the bounds.
+const HORIZON_SLOPE_MARGIN: f64 = 1e-7;
+
+/// Upper bounds, per azimuth sector around one origin, on the slope (rise over horizontal
+/// run) at which a height field can be seen from there: a ray from the origin that rises more
+/// steeply than its sector's bound stays above the field everywhere, so a cast of it can be
+/// answered without a walk. Each block (near the origin, each cell) contributes its maximum
+/// height over its nearest horizontal distance (over its farthest where the maximum lies below
+/// the origin) to every sector its box spans, which bounds every point of its surface.
+#[derive(Debug, Clone)]
+pub(crate) struct Horizon {
+    /// Per sector of the pseudo-angle [`pseudo_angle`] (`HORIZON_SECTORS` over [0, 4)): the
+    /// bound (−∞: no part of the field in the sector, +∞: none).
+    slope: Vec<f64>,
+}
+
+/// A monotonic stand-in for the azimuth of (x, y), in [0, 4) (the "diamond angle": one
+/// division, no trigonometry); opposite directions differ by exactly 2.
+#[inline]
+fn pseudo_angle(x: f64, y: f64) -> f64 {
+    // (0, 0) gives NaN, which `sector` puts in sector 0; rays never ask for it.
+    if y >= 0.0 {
+        if x >= 0.0 {
+            y / (x + y)
+        } else {
+            1.0 - x / (-x + y)
+        }
+    } else if x < 0.0 {
+        2.0 - y / (-x - y)
+    } else {
+        3.0 + x / (x - y)
+    }
+}
+
+#[inline]
+fn sector(pseudo_angle: f64) -> usize {
+    ((pseudo_angle * (HORIZON_SECTORS as f64 / 4.0)) as i64).clamp(0, HORIZON_SECTORS as i64 - 1)
+        as usize
+}
+
+impl Horizon {
+    /// The bounds of `field` seen from `origin`.
+    pub(crate) fn new(field: &HeightField, origin: &Vector3<f64>) -> Self {
+        let mut slope = vec![f64::NEG_INFINITY; HORIZON_SECTORS];
+        let (bsize, [_, [x_end, y_end]]) = (field.cell * BLOCK as f64, field.bounds());
+        let o = [origin.x, origin.y];
+        for bj in 0..field.bny {
+            for bi in 0..field.bnx {
+                let lo = [
+                    field.origin[0] + bi as f64 * bsize,
+                    field.origin[1] + bj as f64 * bsize,
+                ];
+                let hi = [(lo[0] + bsize).min(x_end), (lo[1] + bsize).min(y_end)];
+                if box_distances(o, lo, hi).0 >= HORIZON_CELLS_WITHIN_M {
+                    let top = f64::from(field.block_max[bj * field.bnx + bi]);
+                    cover(&mut slope, o, origin.z, lo, hi, top);
+                    continue;
+                }
+                let (i0, j0) = (bi * BLOCK, bj * BLOCK);
+                for j in j0..(j0 + BLOCK).min(field.ny - 1) {
+                    for i in i0..(i0 + BLOCK).min(field.nx - 1) {
+                        let lo = [
+                            field.origin[0] + i as f64 * field.cell,
+                            field.origin[1] + j as f64 * field.cell,
+                        ];
+                        let hi = [lo[0] + field.cell, lo[1] + field.cell];
+                        let top = f64::from(field.cell_max[j * (field.nx - 1) + i]);
+                        cover(&mut slope, o, origin.z, lo, hi, top);
+                    }
+                }
+            }
+        }
+        Horizon { slope }
+    }
+
+    /// Whether the ray from the origin along `d` stays above the field (`false`: it may meet
+    /// it; always for a vertical ray).
+    #[inline]
+    pub(crate) fn clears(&self, d: &Vector3<f64>) -> bool {
+        let run = (d.x * d.x + d.y * d.y).sqrt();
+        // (A NaN direction fails this too.)
+        if run.is_nan() || run <= 1e-12 {
+            return false;
+        }
+        let bound = self.slope[sector(pseudo_angle(d.x, d.y))];
+        d.z > (bound + HORIZON_SLOPE_MARGIN) * run
+    }
+}
+
+/// Nearest and farthest horizontal distance from `o` to the box `[lo, hi]`.
+fn box_distances(o: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> (f64, f64) {
+    let gap = |k: usize| fmax(fmax(lo[k] - o[k], o[k] - hi[k]), 0.0);
+    let reach = |k: usize| fmax((lo[k] - o[k]).abs(), (hi[k] - o[k]).abs());
+    let (gx, gy, rx, ry) = (gap(0), gap(1), reach(0), reach(1));
+    ((gx * gx + gy * gy).sqrt(), (rx * rx + ry * ry).sqrt())
+}
+
+/// Raise the sectors the box `[lo, hi]` spans (seen from `o`) to the steepest slope its
+/// surface, no higher than `top`, can have from height `oz`.
+fn cover(slope: &mut [f64], o: [f64; 2], oz: f64, lo: [f64; 2], hi: [f64; 2], top: f64) {
+    let (near, far) = box_distances(o, lo, hi);
+    let rise = top - oz;
+    // Origin on or in the box: every direction.
+    let inside = near < 1e-9;
+    let bound = if rise > 0.0 {
+        if inside { f64::INFINITY } else { rise / near }
+    } else {
+        rise / far
+    };
+    let mut raise = |k: usize| {
+        let s = &mut slope[k % HORIZON_SECTORS];
+        *s = fmax(*s, bound);
+    };
+    if inside {
+        (0..HORIZON_SECTORS).for_each(raise);
+        return;
+    }
+    let mut a = [
+        pseudo_angle(lo[0] - o[0], lo[1] - o[1]),
+        pseudo_angle(hi[0] - o[0], lo[1] - o[1]),
+        pseudo_angle(lo[0] - o[0], hi[1] - o[1]),
+        pseudo_angle(hi[0] - o[0], hi[1] - o[1]),
+    ];
+    let span = |a: &[f64; 4]| {
+        let (mn, mx) = a
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(mn, mx), &v| {
+                (fmin(mn, v), fmax(mx, v))
+            });
+        (mn, mx)
+    };
+    let (mut mn, mut mx) = span(&a);
+    // A box seen from outside spans less than half a turn (2 in pseudo-angle): a wider span
+    // is the one across the cut at 0.
+    if mx - mn > 2.0 {
+        for v in &mut a {
+            if *v < 2.0 {
+                *v += 4.0;
+            }
+        }
+        (mn, mx) = span(&a);
+    }
+    // One sector of slack on either side for the rounding of the rays' pseudo-angles.
+    let first = (mn * (HORIZON_SECTORS as f64 / 4.0)) as i64 - 1;
+    let last = (mx * (HORIZON_SECTORS as f64 / 4.0)) as i64 + 1;
+    for k in first..=last {
+        raise(k.rem_euclid(HORIZON_SECTORS as i64) as usize);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -773,6 +931,77 @@ mod tests {
             .cast(&o, &Vector3::new(0.0, 0.0, -1.0), 0.0, 100.0)
             .unwrap();
         assert!((hit.t - (1.0 - hf.height(0.0, 0.0))).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rays_the_horizon_clears_stay_above_the_field() {
+        // A rough field (the wavy one plus 0.3 m spikes on a 0.7 m lattice, so that single
+        // cells stick out) seen from origins below, level with and above its crests, inside
+        // and outside the grid: every ray the horizon clears must miss (checked by the walk
+        // and by dense samples), and it must clear most rising rays that do miss.
+        let base = wavy();
+        let hf = HeightField::from_fn([-5.0, -5.0], 0.1, 101, 101, |x, y| {
+            let spike = ((x / 0.7).fract().abs() < 0.1 && (y / 0.7).fract().abs() < 0.1) as u8;
+            base.height(x, y) + 0.3 * f64::from(spike)
+        });
+        let (mut cleared, mut rising_misses) = (0, 0);
+        for (n, o) in [
+            Vector3::new(0.3, -0.2, 0.5),
+            Vector3::new(-3.7, 2.1, 0.9),
+            Vector3::new(4.9, 4.9, 0.2),
+            Vector3::new(-7.0, 1.0, 0.6),
+            Vector3::new(1.0, 1.0, 3.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let horizon = Horizon::new(&hf, &o);
+            for k in 0..3000 {
+                let a = k as f64 * 0.0123 + n as f64;
+                let e = -0.3 + 0.9 * ((k * 7919 % 1000) as f64 / 1000.0);
+                let d = Vector3::new(a.cos(), a.sin(), e).normalize();
+                let hit = hf.cast(&o, &d, 0.0, 100.0);
+                if d.z > 0.0 && hit.is_none() {
+                    rising_misses += 1;
+                }
+                if horizon.clears(&d) {
+                    cleared += 1;
+                    assert!(hit.is_none(), "cleared ray {d} from {o} hits at {hit:?}");
+                    for s in 0..3000 {
+                        let q = o + d * (s as f64 * 0.005);
+                        let [[x0, y0], [x1, y1]] = hf.bounds();
+                        if (x0..=x1).contains(&q.x) && (y0..=y1).contains(&q.y) {
+                            assert!(
+                                q.z > hf.height(q.x, q.y),
+                                "cleared ray {d} from {o} dips at {q}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // The sharp side: rays aimed 0.1 mm under a node (every spike top and a lattice of
+        // others, near and far) meet the field, and no horizon may clear them.
+        for o in [Vector3::new(0.3, -0.2, 0.5), Vector3::new(-3.7, 2.1, 0.9)] {
+            let horizon = Horizon::new(&hf, &o);
+            for j in (0..101).step_by(3) {
+                for i in (0..101).step_by(3) {
+                    let node = Vector3::new(-5.0 + 0.1 * i as f64, -5.0 + 0.1 * j as f64, 0.0);
+                    let target = node + Vector3::z() * (hf.height(node.x, node.y) - 1e-4);
+                    let d = (target - o).normalize();
+                    assert!(
+                        !horizon.clears(&d),
+                        "cleared a ray into node {node} from {o}"
+                    );
+                }
+            }
+        }
+        assert!(
+            cleared * 10 > rising_misses * 7,
+            "cleared {cleared} of {rising_misses} rising misses"
+        );
+        // A straight-up ray is left to the walk.
+        assert!(!Horizon::new(&hf, &Vector3::new(0.0, 0.0, 5.0)).clears(&Vector3::z()));
     }
 
     #[test]

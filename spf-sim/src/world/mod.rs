@@ -50,6 +50,9 @@ pub struct CastOrigin {
     radius_m: f64,
     /// Ids of the obstacles whose bounding boxes may reach within `radius_m` of the origin.
     near: Vec<u32>,
+    /// The canopy top's horizon from the origin (`None` for a single cast): rays above it
+    /// meet neither the canopy nor the support surface, and skip their walk.
+    horizon: Option<heightfield::Horizon>,
 }
 
 /// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
@@ -178,12 +181,20 @@ impl World {
         dir: &Vector3<f64>,
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
-        self.cast_with_canopy_from(&self.cast_origin(*origin, 0.0), dir, max_range_m)
+        let single = CastOrigin {
+            origin: *origin,
+            radius_m: 0.0,
+            near: Vec::new(),
+            horizon: None,
+        };
+        self.cast_with_canopy_from(&single, dir, max_range_m)
     }
 
     /// Many casts from one origin (a camera or a LiDAR at one instant): the rigid obstacles
     /// near it, within `radius_m`, are listed once, so that a ray whose opaque hit comes
-    /// within that radius tests them directly instead of walking the obstacle grid.
+    /// within that radius tests them directly instead of walking the obstacle grid; and the
+    /// canopy's horizon around it is bounded once, so that rays rising above it (the sky of
+    /// a camera frame, a dome LiDAR's upper beams) skip the height-field walk.
     pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64) -> CastOrigin {
         CastOrigin {
             origin,
@@ -193,6 +204,10 @@ impl World {
             } else {
                 Vec::new()
             },
+            horizon: Some(heightfield::Horizon::new(
+                self.vegetation.canopy_top(),
+                &origin,
+            )),
         }
     }
 
@@ -205,9 +220,12 @@ impl World {
     ) -> (Option<Hit>, Option<f64>) {
         let origin = &from.origin;
         // The support surface lies under the canopy top: no entry, no support hit.
-        let (entry, ground) =
+        let (entry, ground) = if from.horizon.as_ref().is_some_and(|h| h.clears(dir)) {
+            (None, None)
+        } else {
             self.vegetation
-                .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m);
+                .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m)
+        };
         (self.cast_from(from, dir, ground, max_range_m), entry)
     }
 

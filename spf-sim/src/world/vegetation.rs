@@ -257,6 +257,11 @@ impl Vegetation {
         self.canopy_top.cast_layered(ground, o, d, t_min, t_max)
     }
 
+    /// The canopy top (support + canopy height + 1 cm), on the support surface's grid.
+    pub(crate) fn canopy_top(&self) -> &HeightField {
+        &self.canopy_top
+    }
+
     /// Extinction coefficient (1/m of ray) at `p` for direction `d`, given the support height
     /// `ground_z` below `p`. Zero above the canopy and below the ground.
     #[inline]
