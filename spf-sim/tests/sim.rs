@@ -323,7 +323,8 @@ fn joint_state_and_odometry_follow_the_trot() {
 #[test]
 fn casts_from_a_prepared_origin_equal_plain_casts() {
     // Forest: trunks within a few metres of most origins, so the near-obstacle list is used
-    // for hits inside its radius and the grid walk beyond it.
+    // for hits inside its radius and the grid walk beyond it; half the rays rise, so the
+    // prepared origin's horizons (canopy and obstacles) answer many of them without a walk.
     let w = World::build(&small_desc("forest")).unwrap();
     let mut rng = spf_sim::rng::Rng::new(5);
     let (mut rigid_near, mut rays) = (0, 0);

@@ -625,13 +625,15 @@ const HORIZON_CELLS_WITHIN_M: f64 = 3.0;
 const HORIZON_SLOPE_MARGIN: f64 = 1e-7;
 
 /// Upper bounds, per azimuth sector around one origin, on the slope (rise over horizontal
-/// run) at which a height field can be seen from there: a ray from the origin that rises more
+/// run) at which a height field (or a set of boxes) can be seen from there: a ray from the origin that rises more
 /// steeply than its sector's bound stays above the field everywhere, so a cast of it can be
 /// answered without a walk. Each block (near the origin, each cell) contributes its maximum
 /// height over its nearest horizontal distance (over its farthest where the maximum lies below
 /// the origin) to every sector its box spans, which bounds every point of its surface.
 #[derive(Debug, Clone)]
 pub(crate) struct Horizon {
+    /// The origin, world frame.
+    origin: [f64; 3],
     /// Per sector of the pseudo-angle [`pseudo_angle`] (`HORIZON_SECTORS` over [0, 4)): the
     /// bound (−∞: no part of the field in the sector, +∞: none).
     slope: Vec<f64>,
@@ -662,6 +664,21 @@ fn sector(pseudo_angle: f64) -> usize {
 }
 
 impl Horizon {
+    /// Nothing seen from `origin` (every ray clears it) until boxes are added
+    /// ([`Horizon::cover`]).
+    pub(crate) fn empty(origin: &Vector3<f64>) -> Self {
+        Horizon {
+            origin: [origin.x, origin.y, origin.z],
+            slope: vec![f64::NEG_INFINITY; HORIZON_SECTORS],
+        }
+    }
+
+    /// Add the box `[lo, hi]` (x, y) with everything in it at or below `top` (z).
+    pub(crate) fn cover(&mut self, lo: [f64; 2], hi: [f64; 2], top: f64) {
+        let [ox, oy, oz] = self.origin;
+        cover(&mut self.slope, [ox, oy], oz, lo, hi, top);
+    }
+
     /// The bounds of `field` seen from `origin`.
     pub(crate) fn new(field: &HeightField, origin: &Vector3<f64>) -> Self {
         let mut slope = vec![f64::NEG_INFINITY; HORIZON_SECTORS];
@@ -693,7 +710,10 @@ impl Horizon {
                 }
             }
         }
-        Horizon { slope }
+        Horizon {
+            origin: [origin.x, origin.y, origin.z],
+            slope,
+        }
     }
 
     /// Whether the ray from the origin along `d` stays above the field (`false`: it may meet

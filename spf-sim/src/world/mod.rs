@@ -53,6 +53,8 @@ pub struct CastOrigin {
     /// The canopy top's horizon from the origin (`None` for a single cast): rays above it
     /// meet neither the canopy nor the support surface, and skip their walk.
     horizon: Option<heightfield::Horizon>,
+    /// The same for the rigid obstacles' bounding boxes.
+    rigid_horizon: Option<heightfield::Horizon>,
 }
 
 /// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
@@ -186,6 +188,7 @@ impl World {
             radius_m: 0.0,
             near: Vec::new(),
             horizon: None,
+            rigid_horizon: None,
         };
         self.cast_with_canopy_from(&single, dir, max_range_m)
     }
@@ -208,6 +211,14 @@ impl World {
                 self.vegetation.canopy_top(),
                 &origin,
             )),
+            rigid_horizon: Some({
+                let mut h = heightfield::Horizon::empty(&origin);
+                for ob in &self.obstacles {
+                    let [lo, hi] = ob.shape.aabb();
+                    h.cover([lo[0], lo[1]], [hi[0], hi[1]], hi[2]);
+                }
+                h
+            }),
         }
     }
 
@@ -239,7 +250,9 @@ impl World {
         let origin = &from.origin;
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         // A hit before `t_lim < radius` lies within the radius, on an obstacle of the list.
-        let rigid = if t_lim < from.radius_m {
+        let rigid = if from.rigid_horizon.as_ref().is_some_and(|h| h.clears(dir)) {
+            None
+        } else if t_lim < from.radius_m {
             from.near
                 .iter()
                 .filter_map(|&id| {
