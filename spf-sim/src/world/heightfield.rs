@@ -313,12 +313,15 @@ impl HeightField {
             |bi, bj, t0, t1| {
                 // Before the entry the upper layer's block bounds the search, after it the lower
                 // one's. An entry inside the block hands the rest of the block to the lower
-                // layer, whose plane may lie elsewhere: the walk then goes on to the block's end.
+                // layer, whose plane may lie elsewhere: the walk then goes on to the block's end,
+                // searching only where the rest of the ray is under the lower layer's bounds.
                 let before_entry = entry.is_none();
                 let layer = if before_entry { self } else { lower };
                 let Some((ts, te)) = layer.below_block(bi, bj, origin, dir, t0, t1) else {
                     return false;
                 };
+                // After an entry in this block: the stretch of its rest under the lower bounds.
+                let mut lower_span = (f64::NEG_INFINITY, f64::INFINITY);
                 dda(
                     self.origin,
                     self.cell,
@@ -335,13 +338,25 @@ impl HeightField {
                             // Past the upper plane's span of the block, unentered: no entry here.
                             None if c0 > te => return true,
                             None => match self.cell_hit(i, j, origin, dir, c0, c1) {
-                                Some(te) => {
-                                    entry = Some(te);
-                                    te
+                                Some(t_in) => {
+                                    entry = Some(t_in);
+                                    match lower.below_block(bi, bj, origin, dir, t_in, t1) {
+                                        Some(span) => lower_span = span,
+                                        // The rest of the block lies above the lower layer.
+                                        None => return true,
+                                    }
+                                    t_in
                                 }
                                 None => return false,
                             },
                         };
+                        let (lo, hi) = lower_span;
+                        if c0 > hi {
+                            return true;
+                        }
+                        if c1 < lo {
+                            return false;
+                        }
                         if let Some(t) = lower.cell_hit(i, j, origin, dir, from, c1) {
                             found = Some(lower.hit_at(origin, dir, t));
                             true
