@@ -124,8 +124,18 @@ impl ToneCurve {
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
 const TILE: usize = 8;
 
-/// A tile's blade search buffers: the rays in the canopy, their pixels in the tile, their hits.
-type TileBuffers = (Vec<BladeRay>, Vec<usize>, Vec<Option<VegetationHit>>);
+/// Scratch of the tile-wise blade search, reused over a band's tiles.
+#[derive(Default)]
+struct TileScratch {
+    blades: BladeScratch,
+    /// The tile's rays in the canopy, and their pixels in the tile.
+    bundle: Vec<BladeRay>,
+    index: Vec<usize>,
+    /// The first blade of each ray of `bundle`.
+    hits: Vec<Option<VegetationHit>>,
+    /// The first blade of each pixel of the tile.
+    found: Vec<Option<VegetationHit>>,
+}
 
 /// A pixel's casts against the opaque scene and the canopy (before its blades are known).
 struct PixelCast {
@@ -171,37 +181,41 @@ impl RenderJob<'_> {
     }
 
     /// The first blades of the pixels of one tile (`casts`, in the tile's row-major order),
-    /// searched together; `found[k]` answers `casts[k]`.
-    fn tile_blades(
+    /// searched together: entry `k` answers `casts[k]`.
+    fn tile_blades<'s>(
         &self,
         casts: &[PixelCast],
-        scratch: &mut BladeScratch,
-        (bundle, index, out): &mut TileBuffers,
-        found: &mut Vec<Option<VegetationHit>>,
-    ) {
+        s: &'s mut TileScratch,
+    ) -> &'s [Option<VegetationHit>] {
         let w = self.world;
         let o = self.odom_from_camera.translation.vector;
         let footprint = 1.0 / self.camera.fx;
-        found.clear();
-        found.resize(casts.len(), None);
-        bundle.clear();
-        index.clear();
+        s.found.clear();
+        s.found.resize(casts.len(), None);
+        s.bundle.clear();
+        s.index.clear();
         for (k, c) in casts.iter().enumerate() {
             if let Some(b) = c.blades {
-                bundle.push(b);
-                index.push(k);
+                s.bundle.push(b);
+                s.index.push(k);
             }
         }
-        if bundle.is_empty() {
-            return;
+        if !s.bundle.is_empty() {
+            s.hits.clear();
+            s.hits.resize(s.bundle.len(), None);
+            w.vegetation().blade_hits(
+                w.terrain(),
+                &o,
+                &s.bundle,
+                footprint,
+                &mut s.hits,
+                &mut s.blades,
+            );
+            for (&k, h) in s.index.iter().zip(&s.hits) {
+                s.found[k] = *h;
+            }
         }
-        out.clear();
-        out.resize(bundle.len(), None);
-        w.vegetation()
-            .blade_hits(w.terrain(), &o, bundle, footprint, out, scratch);
-        for (&k, h) in index.iter().zip(out.iter()) {
-            found[k] = *h;
-        }
+        &s.found
     }
 
     fn shade_pixel(&self, px: &PixelCast, blade: Option<VegetationHit>) -> (Rgb, f32, u8) {
@@ -353,17 +367,16 @@ impl RenderJob<'_> {
                 let first = band * TILE * wd;
                 let rows = range_band.len() / wd;
                 let mut radiance = vec![[0.0; 3]; range_band.len()];
-                let (mut casts, mut tile, mut found) = (Vec::new(), Vec::new(), Vec::new());
-                let mut buffers = TileBuffers::default();
-                let mut scratch = BladeScratch::default();
+                let (mut casts, mut tile) = (Vec::new(), Vec::new());
+                let mut scratch = TileScratch::default();
                 for col0 in (0..wd).step_by(TILE) {
                     let cols = col0..(col0 + TILE).min(wd);
                     tile.clear();
                     tile.extend((0..rows).flat_map(|row| cols.clone().map(move |c| row * wd + c)));
                     casts.clear();
                     casts.extend(tile.iter().map(|&k| self.cast_pixel(&from, first + k)));
-                    self.tile_blades(&casts, &mut scratch, &mut buffers, &mut found);
-                    for ((&k, px), &blade) in tile.iter().zip(&casts).zip(&found) {
+                    let found = self.tile_blades(&casts, &mut scratch);
+                    for ((&k, px), &blade) in tile.iter().zip(&casts).zip(found) {
                         let (rad, r, c) = self.shade_pixel(px, blade);
                         radiance[k] = rad;
                         range_band[k] = r;
