@@ -640,18 +640,46 @@ const HORIZON_CELLS_WITHIN_M: f64 = 3.0;
 const HORIZON_SLOPE_MARGIN: f64 = 1e-7;
 
 /// Upper bounds, per azimuth sector around one origin, on the slope (rise over horizontal
-/// run) at which a height field (or a set of boxes) can be seen from there: a ray from the origin that rises more
-/// steeply than its sector's bound stays above the field everywhere, so a cast of it can be
-/// answered without a walk. Each block (near the origin, each cell) contributes its maximum
-/// height over its nearest horizontal distance (over its farthest where the maximum lies below
-/// the origin) to every sector its box spans, which bounds every point of its surface.
+/// run) at which a height field or a set of boxes can be seen from there: a ray from the
+/// origin that rises more steeply than its sector's bound stays above all of it, so a cast of
+/// it can be answered without a walk. Each box (a block of the field; near the origin, a cell)
+/// contributes its top over its nearest horizontal distance (over its farthest where the top
+/// lies below the origin) to every sector it spans, which bounds every point in it.
 #[derive(Debug, Clone)]
 pub(crate) struct Horizon {
     /// The origin, world frame.
     origin: [f64; 3],
     /// Per sector of the pseudo-angle [`pseudo_angle`] (`HORIZON_SECTORS` over [0, 4)): the
-    /// bound (−∞: no part of the field in the sector, +∞: none).
+    /// bound (−∞: nothing in the sector; +∞: no ray of the sector is cleared).
     slope: Vec<f64>,
+}
+
+/// A ray direction as the [`Horizon`]s of one origin see it: its sector and slope, computed
+/// once for all of them.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HorizonRay {
+    /// Sector, or `None` for a vertical (or NaN) direction, which no horizon clears.
+    sector: Option<usize>,
+    slope: f64,
+}
+
+impl HorizonRay {
+    /// The sector and slope of direction `d`.
+    #[inline]
+    pub(crate) fn new(d: &Vector3<f64>) -> Self {
+        let run = (d.x * d.x + d.y * d.y).sqrt();
+        // (A NaN direction fails this too.)
+        if run.is_nan() || run <= 1e-12 {
+            return HorizonRay {
+                sector: None,
+                slope: 0.0,
+            };
+        }
+        HorizonRay {
+            sector: Some(sector(pseudo_angle(d.x, d.y))),
+            slope: d.z / run,
+        }
+    }
 }
 
 /// A monotonic stand-in for the azimuth of (x, y), in [0, 4) (the "diamond angle": one
@@ -696,9 +724,8 @@ impl Horizon {
 
     /// The bounds of `field` seen from `origin`.
     pub(crate) fn new(field: &HeightField, origin: &Vector3<f64>) -> Self {
-        let mut slope = vec![f64::NEG_INFINITY; HORIZON_SECTORS];
+        let mut h = Horizon::empty(origin);
         let (bsize, [_, [x_end, y_end]]) = (field.cell * BLOCK as f64, field.bounds());
-        let o = [origin.x, origin.y];
         for bj in 0..field.bny {
             for bi in 0..field.bnx {
                 let lo = [
@@ -706,9 +733,8 @@ impl Horizon {
                     field.origin[1] + bj as f64 * bsize,
                 ];
                 let hi = [(lo[0] + bsize).min(x_end), (lo[1] + bsize).min(y_end)];
-                if box_distances(o, lo, hi).0 >= HORIZON_CELLS_WITHIN_M {
-                    let top = f64::from(field.block_max[bj * field.bnx + bi]);
-                    cover(&mut slope, o, origin.z, lo, hi, top);
+                if box_distances([origin.x, origin.y], lo, hi).0 >= HORIZON_CELLS_WITHIN_M {
+                    h.cover(lo, hi, f64::from(field.block_max[bj * field.bnx + bi]));
                     continue;
                 }
                 let (i0, j0) = (bi * BLOCK, bj * BLOCK);
@@ -719,29 +745,20 @@ impl Horizon {
                             field.origin[1] + j as f64 * field.cell,
                         ];
                         let hi = [lo[0] + field.cell, lo[1] + field.cell];
-                        let top = f64::from(field.cell_max[j * (field.nx - 1) + i]);
-                        cover(&mut slope, o, origin.z, lo, hi, top);
+                        h.cover(lo, hi, f64::from(field.cell_max[j * (field.nx - 1) + i]));
                     }
                 }
             }
         }
-        Horizon {
-            origin: [origin.x, origin.y, origin.z],
-            slope,
-        }
+        h
     }
 
-    /// Whether the ray from the origin along `d` stays above the field (`false`: it may meet
-    /// it; always for a vertical ray).
+    /// Whether the ray from the origin along `ray` stays above everything the horizon holds
+    /// (`false`: it may meet it).
     #[inline]
-    pub(crate) fn clears(&self, d: &Vector3<f64>) -> bool {
-        let run = (d.x * d.x + d.y * d.y).sqrt();
-        // (A NaN direction fails this too.)
-        if run.is_nan() || run <= 1e-12 {
-            return false;
-        }
-        let bound = self.slope[sector(pseudo_angle(d.x, d.y))];
-        d.z > (bound + HORIZON_SLOPE_MARGIN) * run
+    pub(crate) fn clears(&self, ray: &HorizonRay) -> bool {
+        ray.sector
+            .is_some_and(|k| ray.slope > self.slope[k] + HORIZON_SLOPE_MARGIN)
     }
 }
 
@@ -999,7 +1016,7 @@ mod tests {
                 if d.z > 0.0 && hit.is_none() {
                     rising_misses += 1;
                 }
-                if horizon.clears(&d) {
+                if horizon.clears(&HorizonRay::new(&d)) {
                     cleared += 1;
                     assert!(hit.is_none(), "cleared ray {d} from {o} hits at {hit:?}");
                     for s in 0..3000 {
@@ -1025,7 +1042,7 @@ mod tests {
                     let target = node + Vector3::z() * (hf.height(node.x, node.y) - 1e-4);
                     let d = (target - o).normalize();
                     assert!(
-                        !horizon.clears(&d),
+                        !horizon.clears(&HorizonRay::new(&d)),
                         "cleared a ray into node {node} from {o}"
                     );
                 }
@@ -1036,7 +1053,10 @@ mod tests {
             "cleared {cleared} of {rising_misses} rising misses"
         );
         // A straight-up ray is left to the walk.
-        assert!(!Horizon::new(&hf, &Vector3::new(0.0, 0.0, 5.0)).clears(&Vector3::z()));
+        assert!(
+            !Horizon::new(&hf, &Vector3::new(0.0, 0.0, 5.0))
+                .clears(&HorizonRay::new(&Vector3::z()))
+        );
     }
 
     #[test]

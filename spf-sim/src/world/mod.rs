@@ -196,8 +196,9 @@ impl World {
     /// Many casts from one origin (a camera or a LiDAR at one instant): the rigid obstacles
     /// near it, within `radius_m`, are listed once, so that a ray whose opaque hit comes
     /// within that radius tests them directly instead of walking the obstacle grid; and the
-    /// canopy's horizon around it is bounded once, so that rays rising above it (the sky of
-    /// a camera frame, a dome LiDAR's upper beams) skip the height-field walk.
+    /// horizons of the canopy and of the obstacles around it are bounded once, so that rays
+    /// rising above them (the sky of a camera frame, a dome LiDAR's upper beams) skip the
+    /// height-field and obstacle-grid walks.
     pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64) -> CastOrigin {
         CastOrigin {
             origin,
@@ -230,27 +231,29 @@ impl World {
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
         let origin = &from.origin;
+        let ray = heightfield::HorizonRay::new(dir);
         // The support surface lies under the canopy top: no entry, no support hit.
-        let (entry, ground) = if from.horizon.as_ref().is_some_and(|h| h.clears(dir)) {
+        let (entry, ground) = if from.horizon.as_ref().is_some_and(|h| h.clears(&ray)) {
             (None, None)
         } else {
             self.vegetation
                 .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m)
         };
-        (self.cast_from(from, dir, ground, max_range_m), entry)
+        (self.cast_from(from, dir, &ray, ground, max_range_m), entry)
     }
 
     fn cast_from(
         &self,
         from: &CastOrigin,
         dir: &Vector3<f64>,
+        ray: &heightfield::HorizonRay,
         ground: Option<heightfield::SurfaceHit>,
         max_range_m: f64,
     ) -> Option<Hit> {
         let origin = &from.origin;
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         // A hit before `t_lim < radius` lies within the radius, on an obstacle of the list.
-        let rigid = if from.rigid_horizon.as_ref().is_some_and(|h| h.clears(dir)) {
+        let rigid = if from.rigid_horizon.as_ref().is_some_and(|h| h.clears(ray)) {
             None
         } else if t_lim < from.radius_m {
             from.near
