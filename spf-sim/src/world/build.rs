@@ -195,6 +195,11 @@ pub(super) fn build(desc: &WorldDesc) -> Result<World> {
                 * ((den_n(x, y) - d_lo) / (d_hi - d_lo)).clamp(0.0, 1.0);
         let mut bush = 0.0f64;
         for b in &bushes {
+            // Outside the bush's bounding square d2 ≥ 1 (exactly so in floating point too:
+            // |dx| ≥ r gives dx² ≥ r² after rounding): skip the division.
+            if (x - b.0).abs() >= b.2 || (y - b.1).abs() >= b.2 {
+                continue;
+            }
             let d2 = ((x - b.0) * (x - b.0) + (y - b.1) * (y - b.1)) / (b.2 * b.2);
             if d2 < 1.0 {
                 let q = 1.0 - d2;
