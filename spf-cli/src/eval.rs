@@ -114,7 +114,14 @@ pub fn evaluate_model(
         ..cfg.fuse.clone()
     };
     for f in &frames {
-        let p = m.net.predict(&f.rgb, &f.lidar_range_m, f.size, device)?;
+        let cos = f
+            .rays_camera
+            .as_deref()
+            .zip(f.down_camera)
+            .map(|(rays, down)| spf_net::reference::ray_down_cosines(rays, down));
+        let p = m
+            .net
+            .predict_geo(&f.rgb, &f.lidar_range_m, cos.as_deref(), f.size, device)?;
         let net_out = NetOutput {
             range_m: image(f, p.range_m.clone()),
             support_probability: image(f, p.support_probability.clone()),

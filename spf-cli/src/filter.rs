@@ -946,6 +946,11 @@ fn prepare_frame(
         camera_from_cloud: odom_from_cam.inverse() * odom_from_cloud,
         output_from_camera,
         output_frame_id,
+        // The odometry frame is z-up (REP 105): its −z seen from the camera.
+        down_camera: {
+            let g = odom_from_cam.rotation.inverse() * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+            Some([g.x, g.y, g.z])
+        },
     };
     let context = format!(
         "{}: frame at {} ns ({} message {}, {} message {})",

@@ -455,3 +455,70 @@ fn eval_writes_tables_json_and_box_plots() {
     let printed = ok(&["eval", s(m), s(data)]);
     assert_eq!(printed, md);
 }
+
+/// A reference-plane model (`RangeOutput::PlaneOffset`) fits its reference plane to the training
+/// frames before its first step, stores it in `config.json`, and evaluates and filters with the
+/// pixel rays of the camera: through `spf eval` and the online filter's network.
+#[test]
+fn reference_plane_model_fits_its_plane_and_runs_everywhere() {
+    use spf_fuse::{NetInput, SupportNet};
+    use spf_net::config::RangeOutput;
+    let data = dataset();
+    let dir = scratch("plane_offset");
+    let mut cfg = Preset::Quick.config();
+    cfg.model.range_output = RangeOutput::PlaneOffset;
+    cfg.train.steps = 3;
+    let run = TrainRun {
+        config: cfg,
+        datasets: vec![data.to_owned()],
+        out_dir: dir.clone(),
+        resume: false,
+        weights: None,
+        stop_after: None,
+    };
+    train(&run, &Device::Cpu, &mut |_| {}).unwrap();
+    let plane = checkpoint::read_config(&dir)
+        .unwrap()
+        .model
+        .reference_plane
+        .expect("the plane is in config.json");
+    // The simulator's camera (spf-sim/src/camera.rs): 0.2 m above a base trotting 0.5 m above
+    // the gentle meadow: ≈ 0.7 m above the labelled support surface.
+    assert!(
+        (plane.height_m - 0.7).abs() < 0.07,
+        "height {}",
+        plane.height_m
+    );
+
+    let stdout = ok(&["eval", s(&dir), s(data), "--json"]);
+    let js: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    num(&js["gt"]["model"]["rmse_m"], "plane-ratio model RMSE");
+
+    // The online filter's network, on a dataset sample at the recording's resolution.
+    let mut net =
+        spf_cli::net_support::SpfNetSupport::load(&dir, checkpoint::Weights::Last, Device::Cpu)
+            .unwrap();
+    let m = spf_dataset::Manifest::read(data).unwrap();
+    let sample = spf_dataset::read_sample(&data.join(&m.samples[0].file)).unwrap();
+    let out = net.infer(&NetInput {
+        stamp: sample.stamp,
+        rgb: &sample.rgb,
+        lidar_range_m: &sample.lidar_range_m,
+        camera_info: &sample.camera_info,
+        down_camera: None,
+    });
+    // Without gravity a reference-plane model cannot run; with the sample's own it does.
+    assert!(out.is_err());
+    let down = sample.odom_from_camera.rotation.inverse() * nalgebra::Vector3::new(0.0, 0.0, -1.0);
+    let out = net
+        .infer(&NetInput {
+            stamp: sample.stamp,
+            rgb: &sample.rgb,
+            lidar_range_m: &sample.lidar_range_m,
+            camera_info: &sample.camera_info,
+            down_camera: Some([down.x, down.y, down.z]),
+        })
+        .unwrap();
+    assert_eq!(out.range_m.data.len(), sample.lidar_range_m.data.len());
+    assert!(out.range_m.data.iter().all(|r| r.is_finite()));
+}

@@ -30,6 +30,7 @@ fn scene(width: u32, height: u32) -> (SyncedFrame, OracleTruth) {
         output_frame_id: info.frame_id.clone(),
         camera_info: info,
         cloud,
+        down_camera: None,
     };
     let truth = OracleTruth {
         range_m: cam.gt_range_m,

@@ -31,6 +31,9 @@ pub struct NetInput<'a> {
     pub lidar_range_m: &'a ImageF32,
     /// The camera (for networks that need the intrinsics, e.g. to build ray or depth inputs).
     pub camera_info: &'a CameraInfo,
+    /// Gravity (unit, down) in the camera optical frame at the image stamp, when known (for
+    /// networks whose output is relative to the ground plane).
+    pub down_camera: Option<[f64; 3]>,
 }
 
 /// A support-surface network: RGB + sparse LiDAR range → predicted support range and
@@ -215,6 +218,9 @@ pub struct SyncedFrame {
     pub output_from_camera: Isometry,
     /// Frame id of the output cloud (`camera_optical`, `base`, `odom`, …).
     pub output_frame_id: String,
+    /// Gravity (unit, down) in the camera optical frame at the image stamp, when the
+    /// odometry frame's attitude is known (passed to the network).
+    pub down_camera: Option<[f64; 3]>,
 }
 
 /// Wall time of each stage of one frame.
@@ -401,6 +407,7 @@ impl OnlineFilter {
             rgb,
             lidar_range_m: &x_d,
             camera_info: &frame.camera_info,
+            down_camera: frame.down_camera,
         })?;
         let t2 = Instant::now();
         let outputs = [

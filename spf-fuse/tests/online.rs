@@ -58,6 +58,7 @@ fn frame(cloud: PointCloud, output_from_camera: Isometry) -> SyncedFrame {
         camera_from_cloud: camera_from_lidar(),
         output_from_camera,
         output_frame_id: "out".into(),
+        down_camera: None,
     }
 }
 

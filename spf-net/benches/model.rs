@@ -207,6 +207,7 @@ fn train_step_ms(
         range_label_m: randu(&[n, 1, ch, cw], 1.0, 10.0)?,
         range_weight: Tensor::ones((n, 1, ch, cw), DType::F32, &dev)?,
         range_pixels: n * ch * cw,
+        ray_down_cos: None,
     };
     let vars: Vec<_> = params.trainable().into_iter().map(|(_, v)| v).collect();
     median_ms(runs, || {

@@ -55,6 +55,9 @@ pub struct ModelConfig {
     pub output_upsample: OutputUpsample,
     /// What the range channel of the head means (paper: the absolute range).
     pub range_output: RangeOutput,
+    /// The plane of a [`RangeOutput::PlaneRatio`] head; fitted to the training frames before
+    /// training when absent ([`crate::reference::ReferencePlane::fit`]).
+    pub reference_plane: Option<crate::reference::ReferencePlane>,
 }
 
 /// What the head's range channel predicts.
@@ -85,6 +88,23 @@ pub enum RangeOutput {
     /// spatially smoothed prediction, which also averages the canopy returns' scatter). Not in
     /// the paper or the reference code. Ignored (ŷ = y) by a model that does not see the LiDAR.
     LidarGate,
+    /// The range relative to where the pixel's ray meets a reference plane below the camera:
+    /// ŷ = r_ref · exp(s) for the head's output s ([`crate::reference`]). Over flat ground s is
+    /// the same in every column of a fisheye image, whose range along a row varies twofold, so
+    /// the labels of the path's columns teach the others. Needs the pixel rays (the camera
+    /// model) at inference. Not in the paper or the reference code.
+    PlaneRatio,
+    /// The range as an offset from where the pixel's ray meets the reference plane of
+    /// [`RangeOutput::PlaneRatio`]: ŷ = r_ref + s, in metres (as well conditioned as the
+    /// absolute head at long range, where a unit of the ratio head's s is metres of range).
+    PlaneOffset,
+}
+
+impl RangeOutput {
+    /// Whether the head's range is relative to the reference plane ([`crate::reference`]).
+    pub fn uses_reference_plane(self) -> bool {
+        matches!(self, RangeOutput::PlaneRatio | RangeOutput::PlaneOffset)
+    }
 }
 
 /// Resampling of the decoder's stride-2 output (logits and range) to the input size.
@@ -138,6 +158,7 @@ impl Default for ModelConfig {
             image_size: [540, 720],
             lidar_stem_init: LidarStemInit::Glorot,
             output_upsample: OutputUpsample::Nearest,
+            reference_plane: None,
             range_output: RangeOutput::Absolute,
         }
     }
@@ -550,6 +571,9 @@ impl SpfConfig {
                 "model.input_std",
                 "means must be finite and stds positive".into(),
             );
+        }
+        if let Some(p) = &m.reference_plane {
+            p.validate()?;
         }
         if t.crop[0] < 32
             || t.crop[1] < 32

@@ -8,9 +8,11 @@
 //! resolution would); labels, variances, classes and ground truth take the block's centre pixel.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use candle_core::{Device, Tensor};
 use spf_dataset::{Manifest, Sample, read_sample};
+use spf_types::CameraInfo;
 use spf_types::rng::Rng;
 
 use crate::config::{Ablation, TrainConfig};
@@ -39,6 +41,13 @@ pub struct Frame {
     pub environment: String,
     /// Source sample file.
     pub source: PathBuf,
+    /// Unit rays of the pixels, camera optical frame, planar x, y, z (3·H·W; `[0, 0, 0]` where
+    /// the camera has none), shared by the frames of one camera; `None` when the sample's
+    /// camera info gives no camera model.
+    pub rays_camera: Option<Arc<Vec<f32>>>,
+    /// Gravity (unit, down) in the camera optical frame at the frame's stamp, when the
+    /// sample's camera pose is finite.
+    pub down_camera: Option<[f64; 3]>,
 }
 
 fn block(o: usize, n_out: usize, n_in: usize) -> (usize, usize) {
@@ -103,6 +112,29 @@ pub fn resample_inputs(
 
 /// Resample a dataset sample to `size` = [rows, cols] (see the module doc).
 pub fn frame_from_sample(s: &Sample, size: [usize; 2], source: &Path) -> Result<Frame> {
+    frame_with_rays(s, size, source, &RayCache::default())
+}
+
+/// The pixel rays of one camera at one frame size (`None`: the camera info gives no model).
+type CameraRays = (CameraInfo, [usize; 2], Option<Arc<Vec<f32>>>);
+
+/// The pixel rays of the cameras met so far.
+#[derive(Default)]
+struct RayCache(Mutex<Vec<CameraRays>>);
+
+impl RayCache {
+    fn rays(&self, info: &CameraInfo, size: [usize; 2], centre: &[usize]) -> Option<Arc<Vec<f32>>> {
+        let mut known = self.0.lock().expect("ray cache lock");
+        if let Some((_, _, r)) = known.iter().find(|(i, s, _)| i == info && *s == size) {
+            return r.clone();
+        }
+        let rays = crate::reference::pixel_rays(info, centre).ok();
+        known.push((info.clone(), size, rays.clone()));
+        rays
+    }
+}
+
+fn frame_with_rays(s: &Sample, size: [usize; 2], source: &Path, cache: &RayCache) -> Result<Frame> {
     s.validate()?;
     let in_size = [s.rgb.height as usize, s.rgb.width as usize];
     let (rgb, lidar, centre) = resample_inputs(&s.rgb.data, &s.lidar_range_m.data, in_size, size)?;
@@ -112,6 +144,8 @@ pub fn frame_from_sample(s: &Sample, size: [usize; 2], source: &Path) -> Result<
         .into_iter()
         .map(|x| if x.is_finite() && x > 0.0 { x } else { 0.0 })
         .collect();
+    // Gravity in the camera frame: the odom frame's −z seen from the camera.
+    let down = s.odom_from_camera.rotation.inverse() * nalgebra::Vector3::new(0.0, 0.0, -1.0);
     Ok(Frame {
         size,
         rgb,
@@ -123,6 +157,11 @@ pub fn frame_from_sample(s: &Sample, size: [usize; 2], source: &Path) -> Result<
         gt_class: s.gt_class.as_ref().map(|g| pick_u(&g.data)),
         environment: s.environment.clone(),
         source: source.to_owned(),
+        rays_camera: cache.rays(&s.camera_info, size, &centre),
+        down_camera: down
+            .iter()
+            .all(|v| v.is_finite())
+            .then(|| [down.x, down.y, down.z]),
     })
 }
 
@@ -140,9 +179,10 @@ pub fn load_frames(dirs: &[PathBuf], size: [usize; 2]) -> Result<Vec<Frame>> {
         }
         files.extend(m.samples.iter().map(|e| d.join(&e.file)));
     }
+    let cache = RayCache::default();
     files
         .par_iter()
-        .map(|p| frame_from_sample(&read_sample(p)?, size, p))
+        .map(|p| frame_with_rays(&read_sample(p)?, size, p, &cache))
         .collect()
 }
 
@@ -216,6 +256,10 @@ pub struct Batch {
     pub range_weight: Tensor,
     /// Pixels with a range target.
     pub range_pixels: usize,
+    /// [N, 1, h, w] cosine between each pixel's ray and gravity (the ray of the source pixel
+    /// it was taken from: a flipped view keeps each pixel's own), when every frame has rays and
+    /// gravity ([`crate::reference`]).
+    pub ray_down_cos: Option<Tensor>,
 }
 
 impl Batch {
@@ -348,6 +392,10 @@ pub fn make_batch(
     // Which pixels carry a range label / a segmentation label (of which class).
     let mut has_range = vec![false; nb * np];
     let mut seg_class = vec![None::<u8>; nb * np];
+    let with_rays = frames
+        .iter()
+        .all(|f| f.rays_camera.is_some() && f.down_camera.is_some());
+    let mut cosines = vec![0f32; if with_rays { nb * np } else { 0 }];
     for (b, (f, v)) in frames.iter().zip(views).enumerate() {
         let [fh, fw] = f.size;
         if v.origin[0] + h > fh || v.origin[1] + w > fw {
@@ -379,6 +427,13 @@ pub fn make_batch(
                     input[(b * 4 + k) * np + o] = x;
                 }
                 input[(b * 4 + 3) * np + o] = if v.blank[1] { 0.0 } else { f.lidar_range_m[i] };
+                if let (Some(fr), Some(g), true) =
+                    (f.rays_camera.as_deref(), f.down_camera, with_rays)
+                {
+                    cosines[b * np + o] = (0..3)
+                        .map(|k| f64::from(fr[k * fnp + i]) * g[k])
+                        .sum::<f64>() as f32;
+                }
                 let (y, var) = (f.label_range_m[i], f.label_variance_m2[i]);
                 let valid = label_valid(y, var, t);
                 if valid {
@@ -397,7 +452,8 @@ pub fn make_batch(
     if nb > 1 && views.iter().any(|v| v.patch.is_some()) {
         let (input0, onehot0, label0, weight0) =
             (input.clone(), onehot.clone(), label.clone(), weight.clone());
-        let (has_range0, seg_class0) = (has_range.clone(), seg_class.clone());
+        let (has_range0, seg_class0, cosines0) =
+            (has_range.clone(), seg_class.clone(), cosines.clone());
         for (b, v) in views.iter().enumerate().take(nb) {
             let Some([r0, r1, c0, c1]) = v.patch else {
                 continue;
@@ -411,6 +467,9 @@ pub fn make_batch(
                     }
                     for k in 0..2 {
                         onehot[(b * 2 + k) * np + o] = onehot0[(n * 2 + k) * np + o];
+                    }
+                    if with_rays {
+                        cosines[b * np + o] = cosines0[n * np + o];
                     }
                     label[b * np + o] = label0[n * np + o];
                     weight[b * np + o] = weight0[n * np + o];
@@ -436,6 +495,11 @@ pub fn make_batch(
         range_label_m: Tensor::from_vec(label, (nb, 1, h, w), device).ctx(ctx)?,
         range_weight: Tensor::from_vec(weight, (nb, 1, h, w), device).ctx(ctx)?,
         range_pixels,
+        ray_down_cos: if with_rays {
+            Some(Tensor::from_vec(cosines, (nb, 1, h, w), device).ctx(ctx)?)
+        } else {
+            None
+        },
     })
 }
 
@@ -762,6 +826,85 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    /// Each frame carries the rays of its pixels (the camera model's unprojection of the
+    /// source pixel a resampled pixel takes its labels from) and gravity; a batch keeps each
+    /// pixel's own ray-gravity cosine under crops, flips and patch mixing; a camera without a
+    /// model gives no rays, and a batch with such a frame no cosines.
+    #[test]
+    fn batches_carry_the_ray_gravity_cosines_of_their_source_pixels() {
+        use spf_project::{CameraModel, camera_from_info};
+        let s = Sample::example(8, 6);
+        let camera = camera_from_info(&s.camera_info).unwrap();
+        // Resampled 6×8 → 3×4: every pixel's ray is its block centre's.
+        let f = frame_from_sample(&s, [3, 4], Path::new("x")).unwrap();
+        let (_, _, centre) =
+            resample_inputs(&s.rgb.data, &s.lidar_range_m.data, [6, 8], [3, 4]).unwrap();
+        let rays = f.rays_camera.as_deref().unwrap();
+        for (o, &i) in centre.iter().enumerate() {
+            let u = camera.unproject([(i % 8) as f64, (i / 8) as f64]).unwrap();
+            for k in 0..3 {
+                assert!((f64::from(rays[k * 12 + o]) - u[k]).abs() < 1e-6);
+            }
+        }
+        // The example's pose is a translation: the odom frame's −z is the camera's −z.
+        assert_eq!(f.down_camera, Some([0.0, 0.0, -1.0]));
+        let f = frame_from_sample(&s, [6, 8], Path::new("x")).unwrap();
+        let fr = f.rays_camera.clone().unwrap();
+        // A second frame with gravity along the optical frame's y axis (the camera level).
+        let mut g = f.clone();
+        g.down_camera = Some([0.0, 1.0, 0.0]);
+        let t = TrainConfig::default();
+        let v = View {
+            origin: [1, 2],
+            flip: true,
+            patch: Some([0, 2, 0, 3]),
+            ..View::IDENTITY
+        };
+        let b = make_batch(
+            &[&f, &g],
+            &[v, View::IDENTITY],
+            [4, 5],
+            &t,
+            [1.0; 2],
+            &Device::Cpu,
+        )
+        .unwrap();
+        let c = b
+            .ray_down_cos
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for row in 0..4 {
+            for col in 0..5 {
+                // Sample 0: flipped crop at (1, 2); its patch (rows 0..2, cols 0..3) from
+                // sample 1, cut unflipped at (0, 0).
+                let want = if row < 2 && col < 3 {
+                    fr[48 + row * 8 + col]
+                } else {
+                    -fr[2 * 48 + (1 + row) * 8 + 2 + (4 - col)]
+                };
+                assert_eq!(c[row * 5 + col], want, "({row}, {col})");
+            }
+        }
+        // No camera model: no rays, and a batch with such a frame has no cosines.
+        let mut bad = s.clone();
+        bad.camera_info.k[0] = 0.0;
+        let h = frame_from_sample(&bad, [6, 8], Path::new("x")).unwrap();
+        assert!(h.rays_camera.is_none());
+        let b = make_batch(
+            &[&f, &h],
+            &[View::IDENTITY; 2],
+            [6, 8],
+            &t,
+            [1.0; 2],
+            &Device::Cpu,
+        )
+        .unwrap();
+        assert!(b.ray_down_cos.is_none());
     }
 
     /// The LiDAR-residual head's targets: range labels only where the input has a return.

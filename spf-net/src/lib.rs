@@ -79,6 +79,8 @@ pub mod ops;
 pub mod optim;
 /// Seeded named parameters, safetensors names = VarBuilder names.
 pub mod params;
+/// The reference ground plane of the plane-ratio range head, and per-pixel camera rays.
+pub mod reference;
 /// The training loop, validation and single-frame prediction.
 pub mod train;
 

@@ -120,6 +120,7 @@ mod tests {
             range_label_m: t(&[2.5, 0.0], 1),
             range_weight: t(&[100.0, 0.0], 1),
             range_pixels: 1,
+            ray_down_cos: None,
         };
         let l = loss(&out, &batch, 0.02).unwrap();
         // L_seg = −ln(3/4); L_de = 100·0.5² / 1 = 25; L = L_seg + 0.02·25.
@@ -150,6 +151,7 @@ mod tests {
             range_label_m: t(&[0.0; 3], 1),
             range_weight: t(&[0.0; 3], 1),
             range_pixels: 0,
+            ray_down_cos: None,
         };
         let l = free_space_loss(&out, &batch).unwrap();
         let v = l.to_scalar::<f32>().unwrap();

@@ -21,6 +21,7 @@ use crate::error::{CandleContext, NetError, Result};
 use crate::layers::{Activation, Conv2d, Padding};
 use crate::ops;
 use crate::params::ParamStore;
+use crate::reference::ReferencePlane;
 
 /// What the network returns for a batch.
 #[derive(Debug, Clone)]
@@ -99,7 +100,10 @@ impl Decoder {
 /// [`RangeOutput::LidarGate`].
 fn head_channels(cfg: &ModelConfig) -> usize {
     match cfg.range_output {
-        RangeOutput::Absolute | RangeOutput::LidarResidual => 3,
+        RangeOutput::Absolute
+        | RangeOutput::LidarResidual
+        | RangeOutput::PlaneRatio
+        | RangeOutput::PlaneOffset => 3,
         RangeOutput::LidarGate => 4,
     }
 }
@@ -113,9 +117,15 @@ pub fn return_mask(x_d: &Tensor) -> Result<Tensor> {
 }
 
 /// The range ŷ [N, 1, H, W] from the head's output `y` [N, 3 or 4, H, W] (mask logits, range,
-/// gate logit) and the input's raw LiDAR channel `x_d` [N, 1, H, W] (0 where there is no
-/// return), as [`RangeOutput`] says.
-fn range_from_head(mode: RangeOutput, y: &Tensor, x_d: &Tensor) -> Result<Tensor> {
+/// gate logit), the input's raw LiDAR channel `x_d` [N, 1, H, W] (0 where there is no return)
+/// and, for [`RangeOutput::PlaneRatio`], the reference range `r_ref` [N, 1, H, W], as
+/// [`RangeOutput`] says.
+fn range_from_head(
+    mode: RangeOutput,
+    y: &Tensor,
+    x_d: &Tensor,
+    r_ref: Option<&Tensor>,
+) -> Result<Tensor> {
     let ctx = "network head";
     let head_range = y.narrow(1, 2, 1).ctx(ctx)?;
     match mode {
@@ -132,7 +142,47 @@ fn range_from_head(mode: RangeOutput, y: &Tensor, x_d: &Tensor) -> Result<Tensor
             let step = (x_d - &head_range).and_then(|d| d.mul(&gate)).ctx(ctx)?;
             (head_range + step).ctx(ctx)
         }
+        RangeOutput::PlaneRatio | RangeOutput::PlaneOffset => {
+            let r_ref = r_ref.ok_or_else(|| NetError::BadConfig {
+                field: "input".into(),
+                reason: "a reference-plane head needs the pixels' rays and gravity".into(),
+            })?;
+            if mode == RangeOutput::PlaneRatio {
+                head_range.exp().and_then(|e| e.mul(r_ref)).ctx(ctx)
+            } else {
+                (head_range + r_ref).ctx(ctx)
+            }
+        }
     }
+}
+
+/// The reference range of `plane` [N, 1, H, W] for the ray-gravity cosines `cos` [N, 1, H, W],
+/// in the dtype and on the device of `like` (geometry: no gradient).
+fn reference_range(
+    plane: &ReferencePlane,
+    cos: &Tensor,
+    (n, h, w): (usize, usize, usize),
+    like: &Tensor,
+) -> Result<Tensor> {
+    let ctx = "reference range";
+    if cos.dims() != [n, 1, h, w] {
+        return Err(NetError::BadConfig {
+            field: "ray_down_cos".into(),
+            reason: format!(
+                "cosines are {:?}, the input needs [{n}, 1, {h}, {w}]",
+                cos.dims()
+            ),
+        });
+    }
+    let v: Vec<f32> = cos
+        .to_dtype(candle_core::DType::F32)
+        .and_then(|t| t.flatten_all())
+        .and_then(|t| t.to_vec1())
+        .ctx(ctx)?;
+    let out: Vec<f32> = v.iter().map(|&c| plane.range_m(c)).collect();
+    Tensor::from_vec(out, (n, 1, h, w), like.device())
+        .and_then(|t| t.to_dtype(like.dtype()))
+        .ctx(ctx)
 }
 
 /// The SPF U-Net. Input: [N, 4, H, W] *un-normalised* (R, G, B in [0, 1], LiDAR range in m,
@@ -246,6 +296,12 @@ impl SpfNet {
             Ablation::None | Ablation::NoHandLabel => None,
         };
         let channel_keep = keep.map(|k| constant(&k)).transpose().ctx(ctx)?;
+        if cfg.range_output.uses_reference_plane() && cfg.reference_plane.is_none() {
+            return Err(NetError::BadConfig {
+                field: "model.reference_plane".into(),
+                reason: "the plane-ratio head needs its plane (fitted before training)".into(),
+            });
+        }
         Ok(SpfNet {
             config: cfg.clone(),
             ablation,
@@ -281,14 +337,33 @@ impl SpfNet {
     }
 
     /// Run on `x` [N, 4, H, W] (H, W ≥ 32); `train` selects batch statistics in batch norms.
+    /// A reference-plane head needs its pixels' geometry: [`SpfNet::forward_geo`].
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<NetForward> {
-        let (_, c, h, w) = x.dims4().ctx("network input")?;
+        self.forward_geo(x, None, train)
+    }
+
+    /// [`SpfNet::forward_t`] with the cosine between each input pixel's ray and gravity,
+    /// `ray_down_cos` [N, 1, H, W] (what the reference range of a [`RangeOutput::PlaneRatio`] or
+    /// [`RangeOutput::PlaneOffset`] head is computed from; other heads ignore it).
+    pub fn forward_geo(
+        &self,
+        x: &Tensor,
+        ray_down_cos: Option<&Tensor>,
+        train: bool,
+    ) -> Result<NetForward> {
+        let (n, c, h, w) = x.dims4().ctx("network input")?;
         if c != 4 || h < 32 || w < 32 {
             return Err(NetError::BadConfig {
                 field: "input".into(),
                 reason: format!("input is {c}×{h}×{w}, the network needs 4 channels and ≥ 32×32"),
             });
         }
+        let r_ref = match (&self.config.reference_plane, ray_down_cos) {
+            (Some(plane), Some(cos)) if self.config.range_output.uses_reference_plane() => {
+                Some(reference_range(plane, cos, (n, h, w), x)?)
+            }
+            _ => None,
+        };
         let feats = self.encoder.forward_t(&self.normalise(x)?, train)?;
         let y = self.decoder.forward(&feats.taps, train)?;
         let y = match self.config.output_upsample {
@@ -296,12 +371,14 @@ impl SpfNet {
             OutputUpsample::Bilinear => ops::resize_bilinear(&y, h, w, false)?,
         };
         let ctx = "network head";
-        let mode = if self.sees_lidar() {
-            self.config.range_output
-        } else {
-            RangeOutput::Absolute
+        let mode = match self.config.range_output {
+            // The LiDAR heads correct a return that a model without the LiDAR does not have.
+            RangeOutput::LidarResidual | RangeOutput::LidarGate if !self.sees_lidar() => {
+                RangeOutput::Absolute
+            }
+            m => m,
         };
-        let range_m = range_from_head(mode, &y, &x.narrow(1, 3, 1).ctx(ctx)?)?;
+        let range_m = range_from_head(mode, &y, &x.narrow(1, 3, 1).ctx(ctx)?, r_ref.as_ref())?;
         Ok(NetForward {
             logits: y.narrow(1, 0, 2).ctx(ctx)?,
             range_m,
@@ -350,6 +427,89 @@ impl NetForward {
 mod tests {
     use super::*;
     use crate::config::Preset;
+
+    /// The reference-plane heads are r_ref · exp(s) and r_ref + s: the same weights as an
+    /// absolute head (whose range channel is s itself) give exactly that, pixel by pixel, with
+    /// r_ref from `ReferencePlane::range_m` of each pixel's cosine; they refuse to run without
+    /// the cosines or a plane.
+    #[test]
+    fn reference_plane_heads_scale_and_shift_the_reference_range() {
+        let dev = Device::Cpu;
+        let params = ParamStore::new(9);
+        let (h, w) = (64, 88);
+        let x = Tensor::rand(0f32, 1f32, (1, 4, h, w), &dev).unwrap();
+        let np = h * w;
+        // Cosines from above the horizon to straight down.
+        let cos: Vec<f32> = (0..np)
+            .map(|i| -0.4 + 1.4 * (i / w) as f32 / h as f32)
+            .collect();
+        let plane = ReferencePlane {
+            height_m: 0.6,
+            max_range_m: 10.0,
+        };
+        let mut cfg = Preset::Quick.config().model;
+        let absolute = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
+        let s: Vec<f32> = absolute
+            .forward_t(&x, false)
+            .unwrap()
+            .range_m
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let t = Tensor::from_slice(&cos, (1, 1, h, w), &dev).unwrap();
+        let flat: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
+        let (rgb, lidar) = flat.split_at(3 * np);
+        for head in [RangeOutput::PlaneRatio, RangeOutput::PlaneOffset] {
+            cfg.range_output = head;
+            cfg.reference_plane = None;
+            assert!(
+                SpfNet::new(&cfg, Ablation::None, &params, &dev).is_err(),
+                "no plane"
+            );
+            cfg.reference_plane = Some(plane);
+            let net = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
+            assert!(net.forward_t(&x, false).is_err(), "no cosines");
+            let y: Vec<f32> = net
+                .forward_geo(&x, Some(&t), false)
+                .unwrap()
+                .range_m
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let mut clamped = 0;
+            for i in 0..np {
+                let r_ref = plane.range_m(cos[i]);
+                clamped += usize::from(r_ref == 10.0);
+                let expected = match head {
+                    RangeOutput::PlaneRatio => r_ref * s[i].exp(),
+                    _ => r_ref + s[i],
+                };
+                assert!(
+                    (y[i] - expected).abs() <= 1e-5 * expected.abs().max(1.0),
+                    "{head:?} {i}: {} vs {expected}",
+                    y[i]
+                );
+            }
+            assert!(
+                clamped > 0 && clamped < np,
+                "pixels on both sides of the horizon"
+            );
+            // `predict_geo` gives the same; `predict` (no cosines) fails; wrong counts fail.
+            let p = net
+                .predict_geo(rgb, lidar, Some(&cos), [h, w], &dev)
+                .unwrap();
+            for i in (0..np).step_by(97) {
+                assert!((p.range_m[i] - y[i]).abs() <= 1e-5 * y[i].abs().max(1.0));
+            }
+            assert!(net.predict(rgb, lidar, [h, w], &dev).is_err());
+            assert!(
+                net.predict_geo(rgb, lidar, Some(&cos[1..]), [h, w], &dev)
+                    .is_err()
+            );
+        }
+    }
 
     /// `Nearest` repeats each stride-2 output over a 2×2 block (the reference); `Bilinear`
     /// interpolates between the same samples: same weights, same block means in the interior
@@ -560,7 +720,7 @@ mod tests {
         .unwrap();
         let x_d = Tensor::from_slice(&[3f32, 5.0, 0.0], (1, 1, 1, 3), &dev).unwrap();
         let got = |m| {
-            range_from_head(m, &y, &x_d)
+            range_from_head(m, &y, &x_d, None)
                 .unwrap()
                 .flatten_all()
                 .unwrap()

@@ -15,7 +15,7 @@ use serde::Serialize;
 use spf_types::rng::{Rng, mix64};
 
 use crate::checkpoint::{self, CHECKPOINT_FORMAT};
-use crate::config::SpfConfig;
+use crate::config::{SpfConfig, TrainConfig};
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
 use crate::loss::{free_space_loss, lidar_loss, loss};
@@ -23,6 +23,7 @@ use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::{AdamW, WeightAverage};
 use crate::params::ParamStore;
+use crate::reference::ReferencePlane;
 
 /// An extra loss term of the training objective.
 type LossFn = fn(&crate::model::NetForward, &data::Batch) -> Result<Tensor>;
@@ -119,7 +120,7 @@ pub fn validate(
             [1.0; 2],
             device,
         )?;
-        let out = net.forward_t(&b.input, false)?;
+        let out = net.forward_geo(&b.input, b.ray_down_cos.as_ref(), false)?;
         let mut pred: Vec<f32> = out
             .range_m
             .flatten_all()
@@ -279,6 +280,9 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
 /// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
 /// `stop_after`).
 ///
+/// A [`crate::config::RangeOutput::PlaneRatio`] model without a plane gets one fitted to the training frames
+/// first ([`fit_reference_plane`]), written into `config.json`.
+///
 /// The loop runs on a worker of its own rayon pool, as many threads as rayon's global one, on
 /// which the spf kernels then run too. Called from a thread outside any pool, the caller's
 /// thread would do candle's serial bookkeeping between kernels while the pool's idle workers
@@ -311,22 +315,28 @@ fn train_on_this_thread(
         source,
     })?;
     let ckpt_path = dir.join("checkpoint.safetensors");
-    let cfg = if run.resume {
+    let mut cfg = if run.resume {
         checkpoint::read_config(dir)?
     } else {
         run.config.validate()?;
-        checkpoint::write_config(dir, &run.config)?;
         run.config.clone()
     };
-    let t = &cfg.train;
     let frames = data::load_frames(&run.datasets, cfg.model.image_size)?;
-    let (train_idx, val_idx) = data::split(frames.len(), t.validation_fraction);
+    let (train_idx, val_idx) = data::split(frames.len(), cfg.train.validation_fraction);
     if train_idx.is_empty() {
         return Err(NetError::BadConfig {
             field: "datasets".into(),
             reason: "no training samples".into(),
         });
     }
+    if !run.resume {
+        if cfg.model.range_output.uses_reference_plane() && cfg.model.reference_plane.is_none() {
+            let train: Vec<&Frame> = train_idx.iter().map(|&i| &frames[i]).collect();
+            cfg.model.reference_plane = Some(fit_reference_plane(&train, &cfg.train)?);
+        }
+        checkpoint::write_config(dir, &cfg)?;
+    }
+    let t = &cfg.train;
     let val: Vec<&Frame> = val_idx.iter().map(|&i| &frames[i]).collect();
 
     let initial = if run.resume {
@@ -409,7 +419,7 @@ fn train_on_this_thread(
         if net.lidar_residual() {
             batch.keep_range_targets_on_lidar_pixels()?;
         }
-        let out = net.forward_t(&batch.input, true)?;
+        let out = net.forward_geo(&batch.input, batch.ray_down_cos.as_ref(), true)?;
         let l = loss(&out, &batch, t.range_loss_weight)?;
         let mut objective = l.total.clone();
         for (weight, extra) in [
@@ -510,6 +520,39 @@ fn train_on_this_thread(
     Ok(summary)
 }
 
+/// The reference plane of a reference-plane head for `frames` ([`ReferencePlane::fit`] on their
+/// rays, gravity and valid range labels), its reference range capped at the largest label
+/// range.
+///
+/// # Errors
+/// [`NetError::BadConfig`] when a frame has no pixel rays (its camera info gives no camera
+/// model) or no gravity (no finite camera pose), or as [`ReferencePlane::fit`].
+pub fn fit_reference_plane(frames: &[&Frame], t: &TrainConfig) -> Result<ReferencePlane> {
+    let mut cosines = Vec::with_capacity(frames.len());
+    for f in frames {
+        let (Some(rays), Some(down)) = (f.rays_camera.as_deref(), f.down_camera) else {
+            return Err(NetError::BadConfig {
+                field: "model.range_output".into(),
+                reason: format!(
+                    "a reference-plane head needs the camera model and pose, and {} lacks one",
+                    f.source.display()
+                ),
+            });
+        };
+        cosines.push(crate::reference::ray_down_cosines(rays, down));
+    }
+    ReferencePlane::fit(
+        frames.iter().zip(&cosines).map(|(f, c)| {
+            let labels = (0..f.label_range_m.len()).filter_map(move |i| {
+                let (y, var) = (f.label_range_m[i], f.label_variance_m2[i]);
+                data::label_valid(y, var, t).then_some((i, y))
+            });
+            (c.as_slice(), labels)
+        }),
+        t.label_range_m[1],
+    )
+}
+
 /// One frame's prediction at the frame's size.
 #[derive(Debug, Clone)]
 pub struct Prediction {
@@ -530,6 +573,19 @@ impl SpfNet {
         size: [usize; 2],
         device: &Device,
     ) -> Result<Prediction> {
+        self.predict_geo(rgb, lidar_range_m, None, size, device)
+    }
+
+    /// [`SpfNet::predict`] with the cosine between each pixel's ray and gravity (H·W,
+    /// [`crate::reference::ray_down_cosines`]), which a reference-plane head needs.
+    pub fn predict_geo(
+        &self,
+        rgb: &[f32],
+        lidar_range_m: &[f32],
+        ray_down_cos: Option<&[f32]>,
+        size: [usize; 2],
+        device: &Device,
+    ) -> Result<Prediction> {
         let [h, w] = size;
         let n = h * w;
         if rgb.len() != 3 * n || lidar_range_m.len() != n {
@@ -537,6 +593,15 @@ impl SpfNet {
                 name: "predict input",
                 got: rgb.len() + lidar_range_m.len(),
                 expected: 4 * n,
+            });
+        }
+        if let Some(c) = ray_down_cos
+            && c.len() != n
+        {
+            return Err(NetError::LengthMismatch {
+                name: "predict ray-gravity cosines",
+                got: c.len(),
+                expected: n,
             });
         }
         let mut x = Vec::with_capacity(4 * n);
@@ -547,7 +612,11 @@ impl SpfNet {
                 .map(|r| if r.is_finite() && *r > 0.0 { *r } else { 0.0 }),
         );
         let input = Tensor::from_vec(x, (1, 4, h, w), device).ctx("predict")?;
-        let out = self.forward_t(&input, false)?;
+        let cos = ray_down_cos
+            .map(|c| Tensor::from_slice(c, (1, 1, h, w), device))
+            .transpose()
+            .ctx("predict")?;
+        let out = self.forward_geo(&input, cos.as_ref(), false)?;
         let ctx = "predict";
         let mut range_m: Vec<f32> = out
             .range_m

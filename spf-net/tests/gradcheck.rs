@@ -1,6 +1,6 @@
 //! Finite-difference checks of the training gradient: ∂L/∂θ of the full training loss
 //! L = L_seg + w·L_de as `spf train` computes it ([`spf_net::data::make_batch`] →
-//! [`SpfNet::forward_t`] in training mode → [`spf_net::loss::loss`]) against central differences
+//! [`SpfNet::forward_geo`] in training mode → [`spf_net::loss::loss`]) against central differences
 //! (L(θ + h) − L(θ − h)) / 2h, for a handful of parameters of two small models: the plain test
 //! encoder (the `quick` model) and EfficientNet-B0 (squeeze-excite, swish) under the `quick`
 //! decoder. spf-kernels' gradient checks cover its ops one at a time; these cover what training
@@ -69,6 +69,20 @@ fn frame(seed: u64, size: [usize; 2]) -> Frame {
         gt_class: None,
         environment: "meadow".into(),
         source: "random".into(),
+        // Unit rays below and above a reference plane's horizon (the reference-plane heads).
+        rays_camera: Some(std::sync::Arc::new({
+            let mut r = vec![0f32; 3 * n];
+            for i in 0..n {
+                let u = [rng.range(-0.5, 0.5), rng.range(-0.6, 0.9), 1.0];
+                let norm = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+                for k in 0..3 {
+                    r[k * n + i] = (u[k] / norm) as f32;
+                }
+            }
+            r
+        })),
+        // The camera level: gravity along the optical frame's y axis.
+        down_camera: Some([0.0, 1.0, 0.0]),
     };
     let seg = f.seg_label.as_mut().expect("set above");
     for i in 0..n {
@@ -153,12 +167,16 @@ fn check(cfg: &SpfConfig, batch: usize, picks: &[Pick], f32_tol: f64) {
     let params = ParamStore::new(5).with_dtype(DType::F64);
     let net = SpfNet::new(&cfg.model, Ablation::None, &params, &dev).unwrap();
     let total = || -> f64 {
-        let out = net.forward_t(&b.input, true).unwrap();
+        let out = net
+            .forward_geo(&b.input, b.ray_down_cos.as_ref(), true)
+            .unwrap();
         let t = loss(&out, &b, w).unwrap().total;
         assert_eq!(t.dtype(), DType::F64);
         t.to_scalar::<f64>().unwrap()
     };
-    let out = net.forward_t(&b.input, true).unwrap();
+    let out = net
+        .forward_geo(&b.input, b.ray_down_cos.as_ref(), true)
+        .unwrap();
     let l = loss(&out, &b, w).unwrap();
     let l0 = l.total.to_scalar::<f64>().unwrap();
     // L_seg and L_de both enter (L_seg ≈ ln 2 for near-zero logits).
@@ -234,7 +252,9 @@ fn check(cfg: &SpfConfig, batch: usize, picks: &[Pick], f32_tol: f64) {
     let net32 = SpfNet::new(&cfg.model, Ablation::None, &p32, &dev).unwrap();
     let weights: HashMap<String, Tensor> = params.tensors().into_iter().collect();
     p32.load_from(&weights, Path::new("f64 model")).unwrap();
-    let out32 = net32.forward_t(&b32.input, true).unwrap();
+    let out32 = net32
+        .forward_geo(&b32.input, b32.ray_down_cos.as_ref(), true)
+        .unwrap();
     let l32 = loss(&out32, &b32, w).unwrap();
     assert!((l32.total.to_scalar::<f32>().unwrap() as f64 - l0).abs() < 1e-5 * l0);
     let grads32 = l32.total.backward().unwrap();
@@ -416,4 +436,37 @@ fn training_loss_gradient_of_the_lidar_gated_head_matches_finite_differences() {
         },
     ];
     check(&cfg, 2, &picks, 1e-5);
+}
+
+/// The `quick` model with the reference-plane heads (`RangeOutput::PlaneRatio`, ŷ = r_ref ·
+/// exp(s), and `PlaneOffset`, ŷ = r_ref + s): the range row of the head and a LiDAR pixel.
+#[test]
+fn training_loss_gradient_of_the_reference_plane_heads_matches_finite_differences() {
+    for head in [RangeOutput::PlaneRatio, RangeOutput::PlaneOffset] {
+        let mut cfg = Preset::Quick.config();
+        cfg.train.crop = [64, 64];
+        cfg.model.range_output = head;
+        cfg.model.reference_plane = Some(spf_net::reference::ReferencePlane {
+            height_m: 0.6,
+            max_range_m: 10.0,
+        });
+        let picks = [
+            Pick {
+                name: "decoder.head_out.weight",
+                what: "range row",
+                keep: |d, i| out_channel(d, i) == 2,
+            },
+            Pick {
+                name: "decoder.head_out.bias",
+                what: "range bias",
+                keep: |_, i| i == 2,
+            },
+            Pick {
+                name: "input",
+                what: "a LiDAR pixel",
+                keep: |d, i| channel(d, i) == 3,
+            },
+        ];
+        check(&cfg, 2, &picks, 1e-5);
+    }
 }
