@@ -53,8 +53,9 @@ impl SupportNet for SpfNetSupport {
             size,
         )
         .map_err(wrap)?;
-        // A reference-plane head: each pixel's ray (per camera) against the frame's gravity.
-        let cos = if self.model.config.model.range_output.uses_reference_plane() {
+        // Geometry (a reference-plane head, the geometry input): each pixel's ray (per camera)
+        // against the frame's gravity.
+        let cos = if self.model.config.model.needs_geometry() {
             let rays = match &self.rays {
                 Some((info, rays)) if info == input.camera_info => rays.clone(),
                 _ => {
@@ -66,8 +67,8 @@ impl SupportNet for SpfNetSupport {
             let down = input.down_camera.ok_or_else(|| {
                 wrap(spf_net::NetError::BadConfig {
                     field: "down_camera".into(),
-                    reason: "the model's range is relative to the ground plane and needs the \
-                             direction of gravity (the odometry frame's attitude)"
+                    reason: "the model needs the direction of gravity (the odometry frame's \
+                             attitude)"
                         .into(),
                 })
             })?;

@@ -58,6 +58,26 @@ pub struct ModelConfig {
     /// The plane of a [`RangeOutput::PlaneRatio`] head; fitted to the training frames before
     /// training when absent ([`crate::reference::ReferencePlane::fit`]).
     pub reference_plane: Option<crate::reference::ReferencePlane>,
+    /// A fifth input channel: the cosine between each pixel's ray and gravity
+    /// ([`crate::reference::ray_down_cosines`]), so that the network knows where each pixel
+    /// looks (CoordConv-like; not in the paper). Along one row of a fisheye image the ground's
+    /// range varies twofold, and random column crops hide the column; the cosine is the same
+    /// function of the range over flat ground in every column. Needs the camera model and
+    /// gravity at inference.
+    pub geometry_input: bool,
+}
+
+impl ModelConfig {
+    /// Channels of the encoder's input: R, G, B, LiDAR range, and the ray-gravity cosine with
+    /// [`ModelConfig::geometry_input`].
+    pub fn input_channels(&self) -> usize {
+        4 + usize::from(self.geometry_input)
+    }
+
+    /// Whether the network needs its pixels' ray-gravity cosines.
+    pub fn needs_geometry(&self) -> bool {
+        self.geometry_input || self.range_output.uses_reference_plane()
+    }
 }
 
 /// What the head's range channel predicts.
@@ -159,6 +179,7 @@ impl Default for ModelConfig {
             lidar_stem_init: LidarStemInit::Glorot,
             output_upsample: OutputUpsample::Nearest,
             reference_plane: None,
+            geometry_input: false,
             range_output: RangeOutput::Absolute,
         }
     }
@@ -341,6 +362,12 @@ pub struct TrainConfig {
     /// gains as much (0.300 over seeds 0–3 against 0.327 without; forest 0.319), so SPF's gap
     /// to it stays (0.019 m). The `cpu` preset uses p = 0.25.
     pub patch_mix_probability: f64,
+    /// Probability that a training crop narrower than the frame is put at the frame's left or
+    /// right edge (each half the time) instead of a uniform column (not in the paper; 0 = off).
+    /// Uniform origins put the outermost columns into 1 / (W − w + 1) of the crops (1/81 for
+    /// 160 of 240 columns), where a fisheye sees the ground farthest along each row; at p the
+    /// outer columns are in at least p / 2 of them.
+    pub crop_edge_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
     /// Write the resumable checkpoint every this many steps.
@@ -383,6 +410,7 @@ impl Default for TrainConfig {
             colour_jitter: true,
             modality_dropout: [0.0, 0.0],
             patch_mix_probability: 0.0,
+            crop_edge_probability: 0.0,
             validate_every: 100,
             checkpoint_every: 100,
             seed: 0,
@@ -608,11 +636,13 @@ impl SpfConfig {
                 return bad(field, format!("{w} is not a finite weight ≥ 0"));
             }
         }
-        if !(0.0..=1.0).contains(&t.patch_mix_probability) {
-            return bad(
-                "train.patch_mix_probability",
-                format!("{} is not a probability", t.patch_mix_probability),
-            );
+        for (field, p) in [
+            ("train.patch_mix_probability", t.patch_mix_probability),
+            ("train.crop_edge_probability", t.crop_edge_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad(field, format!("{p} is not a probability"));
+            }
         }
         if !(0.0..1.0).contains(&t.weight_average_decay) {
             return bad(

@@ -362,6 +362,15 @@ impl View {
             let c0 = rng.below(crop[1] - cols + 1);
             patch = Some([r0, r0 + rows, c0, c0 + cols]);
         }
+        // Drawn after everything else and only when on, for the same reason.
+        let mut origin = origin;
+        if t.crop_edge_probability > 0.0 && rng.uniform() < t.crop_edge_probability {
+            origin[1] = if rng.uniform() < 0.5 {
+                0
+            } else {
+                size[1] - crop[1]
+            };
+        }
         View {
             origin,
             flip,
@@ -587,6 +596,48 @@ mod tests {
         // Sum above 1 is a configuration error.
         let mut c = crate::config::Preset::Quick.config();
         c.train.modality_dropout = [0.6, 0.5];
+        assert!(c.validate().is_err());
+    }
+
+    /// Edge crops (`TrainConfig::crop_edge_probability`): at p = 1 every crop touches the left
+    /// or the right edge, both about half the time; at p = 0.5 the outermost column is in about
+    /// 0.5 / 2 + 0.5 / 81 of the 160-of-240 crops (uniform: 1/81); off, the random stream is
+    /// unchanged (without colour jitter: row, column, flip).
+    #[test]
+    fn edge_crops_cover_the_outer_columns() {
+        let mut t = TrainConfig {
+            crop_edge_probability: 1.0,
+            ..TrainConfig::default()
+        };
+        let mut rng = Rng::new(11);
+        let cols: Vec<usize> = (0..2000)
+            .map(|_| View::random(&mut rng, [180, 240], [180, 160], &t).origin[1])
+            .collect();
+        assert!(cols.iter().all(|&c| c == 0 || c == 80));
+        let left = cols.iter().filter(|&&c| c == 0).count();
+        // Binomial(2000, 1/2): 5 σ ≈ 112.
+        assert!((left as i64 - 1000).abs() < 112, "{left}");
+        t.crop_edge_probability = 0.5;
+        let covered = (0..20_000)
+            .filter(|_| View::random(&mut rng, [180, 240], [180, 160], &t).origin[1] == 0)
+            .count() as f64
+            / 20_000.0;
+        let expected = 0.25 + 0.5 / 81.0;
+        // Binomial(20000, 0.256): σ ≈ 0.003.
+        assert!(
+            (covered - expected).abs() < 0.015,
+            "{covered} vs {expected}"
+        );
+        t.crop_edge_probability = 0.0;
+        t.colour_jitter = false;
+        let (mut a, mut b) = (Rng::new(3), Rng::new(3));
+        let _ = View::random(&mut a, [180, 240], [180, 160], &t);
+        for _ in 0..3 {
+            b.uniform();
+        }
+        assert_eq!(a.state(), b.state());
+        let mut c = crate::config::Preset::Quick.config();
+        c.train.crop_edge_probability = 1.5;
         assert!(c.validate().is_err());
     }
 

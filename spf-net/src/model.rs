@@ -156,6 +156,10 @@ fn range_from_head(
     }
 }
 
+/// Normalisation of the geometry input channel ([`ModelConfig::geometry_input`]).
+const GEOMETRY_MEAN: f64 = 0.2;
+const GEOMETRY_STD: f64 = 0.2;
+
 /// The reference range of `plane` [N, 1, H, W] for the ray-gravity cosines `cos` [N, 1, H, W],
 /// in the dtype and on the device of `like` (geometry: no gradient).
 fn reference_range(
@@ -209,12 +213,19 @@ impl std::fmt::Debug for SpfNet {
 /// Build the encoder of `cfg` from `vb` (prefix `encoder`).
 fn build_encoder(vb: VarBuilder, cfg: &ModelConfig) -> Result<Box<dyn Encoder>> {
     match &cfg.encoder {
-        EncoderConfig::Plain { widths, depth } => {
-            Ok(Box::new(PlainEncoder::new(vb, 4, widths, *depth)?))
-        }
+        EncoderConfig::Plain { widths, depth } => Ok(Box::new(PlainEncoder::new(
+            vb,
+            cfg.input_channels(),
+            widths,
+            *depth,
+        )?)),
         EncoderConfig::EfficientNet { variant, .. } => {
             let c = EfficientNetConfig::new(EfficientNetVariant::from_name(variant)?);
-            Ok(Box::new(EfficientNetEncoder::new(vb, &c, 4)?))
+            Ok(Box::new(EfficientNetEncoder::new(
+                vb,
+                &c,
+                cfg.input_channels(),
+            )?))
         }
     }
 }
@@ -252,7 +263,7 @@ pub fn pretrained_initial(
     let (varmap, _) = EfficientNetEncoder::from_pretrained(
         &path,
         &EfficientNetConfig::new(v),
-        4,
+        cfg.input_channels(),
         cfg.lidar_stem_init,
         seed,
         device,
@@ -364,7 +375,29 @@ impl SpfNet {
             }
             _ => None,
         };
-        let feats = self.encoder.forward_t(&self.normalise(x)?, train)?;
+        let input = self.normalise(x)?;
+        let input = if self.config.geometry_input {
+            let cos = ray_down_cos.ok_or_else(|| NetError::BadConfig {
+                field: "input".into(),
+                reason: "the geometry input needs the pixels' rays and gravity".into(),
+            })?;
+            if cos.dims() != [n, 1, h, w] {
+                return Err(NetError::BadConfig {
+                    field: "ray_down_cos".into(),
+                    reason: format!("cosines are {:?}, the input is {n}×{h}×{w}", cos.dims()),
+                });
+            }
+            // Centred and scaled like the other channels (a camera tilted ≈ 20° down sees
+            // cosines of about 0.2 ± 0.2 on the ground).
+            let cos = cos
+                .to_dtype(input.dtype())
+                .and_then(|c| c.affine(1.0 / GEOMETRY_STD, -GEOMETRY_MEAN / GEOMETRY_STD))
+                .ctx("geometry input")?;
+            Tensor::cat(&[&input, &cos], 1).ctx("geometry input")?
+        } else {
+            input
+        };
+        let feats = self.encoder.forward_t(&input, train)?;
         let y = self.decoder.forward(&feats.taps, train)?;
         let y = match self.config.output_upsample {
             OutputUpsample::Nearest => ops::resize_nearest(&y, h, w)?,
@@ -509,6 +542,43 @@ mod tests {
                     .is_err()
             );
         }
+    }
+
+    /// With `geometry_input` the ray-gravity cosines enter as a fifth input channel: the
+    /// network refuses to run without them, sees them (other cosines, other outputs), and its
+    /// first convolution has five input channels.
+    #[test]
+    fn geometry_input_is_a_fifth_channel() {
+        let dev = Device::Cpu;
+        let (h, w) = (64, 88);
+        let x = Tensor::rand(0f32, 1f32, (1, 4, h, w), &dev).unwrap();
+        let mut cfg = Preset::Quick.config().model;
+        cfg.geometry_input = true;
+        assert_eq!(cfg.input_channels(), 5);
+        let params = ParamStore::new(3);
+        let net = SpfNet::new(&cfg, Ablation::OnlyLidar, &params, &dev).unwrap();
+        assert!(net.forward_t(&x, false).is_err(), "no cosines");
+        let run = |c: f32| -> Vec<f32> {
+            let cos = Tensor::full(c, (1, 1, h, w), &dev).unwrap();
+            let out = net.forward_geo(&x, Some(&cos), false).unwrap();
+            out.range_m.flatten_all().unwrap().to_vec1().unwrap()
+        };
+        let (a, b) = (run(0.1), run(0.6));
+        assert!(
+            a.iter().zip(&b).any(|(p, q)| (p - q).abs() > 1e-6),
+            "the cosines are unused"
+        );
+        assert_eq!(a, run(0.1), "deterministic");
+        // Wrong-sized cosines are refused.
+        let small = Tensor::full(0.1f32, (1, 1, h, w - 1), &dev).unwrap();
+        assert!(net.forward_geo(&x, Some(&small), false).is_err());
+        // The first convolution reads five channels.
+        let five = params
+            .tensors()
+            .into_iter()
+            .filter(|(k, t)| k.starts_with("encoder.") && t.dims().len() == 4 && t.dims()[1] == 5)
+            .count();
+        assert_eq!(five, 1);
     }
 
     /// `Nearest` repeats each stride-2 output over a 2×2 block (the reference); `Bilinear`
