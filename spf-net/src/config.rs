@@ -341,10 +341,13 @@ pub struct TrainConfig {
     /// Horizontal flip probability.
     pub flip_probability: f64,
     /// Colour jitter with p = 0.5 per training sample: x' = clamp(x^γ · b · g_c, 0, 1) on the
-    /// R, G, B channels with γ, b, g_R, g_G, g_B each U(0.9, 1.1); the LiDAR channel and the
-    /// labels are untouched. On by default; `false` turns it off (in `spf train --config FILE`:
+    /// R, G, B channels with γ, b, g_R, g_G, g_B each U(1 − s, 1 + s), s =
+    /// [`TrainConfig::colour_jitter_strength`]; the LiDAR channel and the labels are untouched.
+    /// On by default; `false` turns it off (in `spf train --config FILE`:
     /// `{"train": {"colour_jitter": false}}`).
     pub colour_jitter: bool,
+    /// Half-width s of the colour jitter's factors (0.1: U(0.9, 1.1)); in (0, 1).
+    pub colour_jitter_strength: f64,
     /// Modality dropout (not in the paper; [0, 0] = off): the probabilities that a training
     /// sample's camera image is blanked (RGB 0) or its LiDAR image (range 0: no returns). A
     /// sample loses at most one of the two; the labels stay. It keeps the network from leaning
@@ -408,6 +411,7 @@ impl Default for TrainConfig {
             seg_frames_per_batch: 0,
             flip_probability: 0.5,
             colour_jitter: true,
+            colour_jitter_strength: 0.1,
             modality_dropout: [0.0, 0.0],
             patch_mix_probability: 0.0,
             crop_edge_probability: 0.0,
@@ -635,6 +639,12 @@ impl SpfConfig {
             if !(w.is_finite() && w >= 0.0) {
                 return bad(field, format!("{w} is not a finite weight ≥ 0"));
             }
+        }
+        if !(t.colour_jitter_strength > 0.0 && t.colour_jitter_strength < 1.0) {
+            return bad(
+                "train.colour_jitter_strength",
+                format!("{} is not in (0, 1)", t.colour_jitter_strength),
+            );
         }
         for (field, p) in [
             ("train.patch_mix_probability", t.patch_mix_probability),

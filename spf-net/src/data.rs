@@ -336,8 +336,9 @@ impl View {
         let flip = rng.uniform() < t.flip_probability;
         let mut jitter = [1.0f32; 5];
         if t.colour_jitter && rng.uniform() < 0.5 {
+            let s = t.colour_jitter_strength;
             for j in &mut jitter {
-                *j = rng.range(0.9, 1.1) as f32;
+                *j = rng.range(1.0 - s, 1.0 + s) as f32;
             }
         }
         // Drawn only when on, so that runs without it keep their random streams; the
@@ -820,6 +821,28 @@ mod tests {
         }
         let other = draw(12, &t);
         assert!(views.iter().zip(&other).any(|(a, b)| a.jitter != b.jitter));
+        // A stronger jitter: the same draws, factors spread over U(0.6, 1.4) about 1.
+        let strong = TrainConfig {
+            colour_jitter_strength: 0.4,
+            ..t.clone()
+        };
+        let wide = draw(11, &strong);
+        for (a, b) in views.iter().zip(&wide) {
+            for (x, y) in a.jitter.iter().zip(&b.jitter) {
+                assert!((0.6..=1.4).contains(y));
+                // x = 1 + 0.1·(2u − 1), y = 1 + 0.4·(2u − 1).
+                assert!(((y - 1.0) - 4.0 * (x - 1.0)).abs() < 1e-5, "{x} {y}");
+            }
+        }
+        assert!(
+            wide.iter()
+                .any(|v| v.jitter.iter().any(|j| (*j - 1.0).abs() > 0.2))
+        );
+        for bad in [0.0, 1.0, f64::NAN] {
+            let mut c = crate::config::Preset::Quick.config();
+            c.train.colour_jitter_strength = bad;
+            assert!(c.validate().is_err(), "{bad}");
+        }
         // Off (`colour_jitter = false`, as a configuration file sets it): no view is jittered
         // and RGB is the frame's.
         let file: crate::config::SpfConfig =
