@@ -106,8 +106,11 @@ fn build(preset: &str, cfg: &SpfConfig) -> R<(SpfNet, ParamStore)> {
 
 fn forward_ms(net: &SpfNet, runs: usize, h: usize, w: usize) -> R<f64> {
     let x = randu(&[1, 4, h, w], 0.0, 1.0)?;
+    // Ray-gravity cosines of a camera looking down, for a model with the geometry input.
+    let cos = randu(&[1, 1, h, w], 0.0, 0.6)?;
+    let cos = net.config().needs_geometry().then_some(&cos);
     median_ms(runs, || {
-        let out = net.forward_t(&x, false)?;
+        let out = net.forward_geo(&x, cos, false)?;
         out.range_m.sum_all()?.to_scalar::<f32>()?;
         Ok(())
     })
@@ -207,11 +210,15 @@ fn train_step_ms(
         range_label_m: randu(&[n, 1, ch, cw], 1.0, 10.0)?,
         range_weight: Tensor::ones((n, 1, ch, cw), DType::F32, &dev)?,
         range_pixels: n * ch * cw,
-        ray_down_cos: None,
+        ray_down_cos: net
+            .config()
+            .needs_geometry()
+            .then(|| randu(&[n, 1, ch, cw], 0.0, 0.6))
+            .transpose()?,
     };
     let vars: Vec<_> = params.trainable().into_iter().map(|(_, v)| v).collect();
     median_ms(runs, || {
-        let out = net.forward_t(&batch.input, true)?;
+        let out = net.forward_geo(&batch.input, batch.ray_down_cos.as_ref(), true)?;
         let loss = spf_net::loss::loss(&out, &batch, cfg.train.range_loss_weight)?;
         let grads = loss.total.backward()?;
         for v in &vars {

@@ -112,11 +112,20 @@ pub enum RangeOutput {
     /// ŷ = r_ref · exp(s) for the head's output s ([`crate::reference`]). Over flat ground s is
     /// the same in every column of a fisheye image, whose range along a row varies twofold, so
     /// the labels of the path's columns teach the others. Needs the pixel rays (the camera
-    /// model) at inference. Not in the paper or the reference code.
+    /// model and gravity) at inference. Not in the paper or the reference code.
+    ///
+    /// Measured on the standard preset's data (cpu model, batch 2, 1500 steps, seed 0, fused
+    /// output against the truth, 2026-12-24), against the absolute head's 0.349 m on All:
+    /// with one fixed plane normal (the training frames' mean gravity) All 0.618, meadow 0.701
+    /// — a degree of roll moves a grazing ray's r_ref by a tenth — which led to the per-frame
+    /// gravity of [`crate::reference`]. Worse than the absolute head; an option only.
     PlaneRatio,
     /// The range as an offset from where the pixel's ray meets the reference plane of
     /// [`RangeOutput::PlaneRatio`]: ŷ = r_ref + s, in metres (as well conditioned as the
     /// absolute head at long range, where a unit of the ratio head's s is metres of range).
+    /// Measured as [`RangeOutput::PlaneRatio`]: with the frames' own gravity All 0.830 m —
+    /// meadow 0.245 (absolute: 0.251) but hillside 1.455: on slopes the horizontal plane is
+    /// metres off, and the network keeps close to it. An option only.
     PlaneOffset,
 }
 
@@ -464,7 +473,9 @@ impl Preset {
     /// `cpu`: EfficientNet-Lite0 (ImageNet weights, ReLU6, no SE) at 180×240 — the standard
     /// 360×270 camera halved (the 720×540 one divided by 3), which keeps the aspect ratio and
     /// still puts a 0.5 m grass tuft 3 m ahead at ~10 px — with a decoder of 128/64/32/16
-    /// (bottleneck 128, head 16). Chosen by measuring the forward on this project's 2-core
+    /// (bottleneck 128, head 16), and the ray-gravity cosine as a fifth input
+    /// ([`ModelConfig::geometry_input`]: the camera model and pose are needed at inference).
+    /// Chosen by measuring the forward on this project's 2-core
     /// machine (2026-12-17, `cargo bench -p spf-net --bench model` and its PyTorch peer):
     ///
     /// | input | decoder | spf-kernels | PyTorch |
@@ -494,6 +505,19 @@ impl Preset {
                     decoder_widths: vec![128, 64, 32, 16],
                     head_width: 16,
                     image_size: [180, 240],
+                    // The ray-gravity cosine as a fifth input (`ModelConfig::geometry_input`,
+                    // not in the paper). Standard preset's data, batch 2, 1500 steps, fused
+                    // output against the truth on the test recordings (2026-12-24), seeds 0–3
+                    // against the same seeds without it: All 0.331, 0.301, 0.309, 0.317
+                    // (mean 0.315) against 0.349, 0.359, 0.368, 0.345 (0.355), better in every
+                    // seed; means over seeds 0–3 meadow 0.216, hillside 0.387, forest 0.352,
+                    // urban 0.240 (seeds 0–1 without: 0.251, 0.455, 0.374, 0.208). The outer
+                    // image columns' support, predicted 0.18–0.74 m short without it (forest),
+                    // is 0.12–0.62 m short with it (seed 0). only-lidar does not gain (0.288,
+                    // 0.308 against 0.285, 0.297): the LiDAR returns already tell it where it
+                    // looks. Crops at the frame edges (`crop_edge_probability` 0.5) on top: 0.323,
+                    // 0.331, no better.
+                    geometry_input: true,
                     // The paper's absolute range head. The gated LiDAR head
                     // (`RangeOutput::LidarGate`, not in the paper) was measured on the standard
                     // preset's data, 600 steps at batch 2, fused output against the truth on

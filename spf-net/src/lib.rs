@@ -5,9 +5,11 @@
 //!   names and ImageNet weights for Lite0, the 4-channel stem of paper IV-B; [`encoder`]: the
 //!   plain test encoder), a decoder with a skip at every tap, and a head giving two mask logits
 //!   (rigid / support) and the support-surface range. Input: R, G, B in [0, 1] and the LiDAR
-//!   range image in m, normalised inside the model; the ablations `only-rgb` / `only-lidar`
-//!   zero a modality there. Convolutions, resampling and batch norm run on `spf-kernels` on the
-//!   CPU ([`ops`]), candle's built-ins elsewhere (`--features cuda`).
+//!   range image in m, normalised inside the model (the ablations `only-rgb` / `only-lidar`
+//!   zero a modality there), and optionally the cosine between each pixel's ray and gravity
+//!   ([`mod@reference`]; the `cpu` preset uses it). Convolutions, resampling and batch norm
+//!   run on `spf-kernels` on the CPU ([`ops`]), candle's built-ins elsewhere
+//!   (`--features cuda`).
 //! - **Training** ([`train::train`], paper IV-B): the loss L = L_seg + w·L_de of eq. 4–5
 //!   ([`loss`], with optional free-space and LiDAR terms), AdamW with the OneCycle schedule and
 //!   global gradient-norm clipping, optionally an average of the weights ([`optim`]), random

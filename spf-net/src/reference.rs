@@ -75,7 +75,7 @@ impl ReferencePlane {
     }
 
     /// Fit the height to training frames: the median of `y · (u · g)` over their labelled
-    /// pixels (range label `y`) whose ray points down by more than [`FIT_MIN_COSINE`].
+    /// pixels (range label `y`) whose ray points down by more than a cosine of 0.05.
     ///
     /// `frames` yields, per frame, the cosines `u · g` of its pixels ([`ray_down_cosines`]) and
     /// the labelled pixels as (index, range label) pairs.
