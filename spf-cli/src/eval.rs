@@ -107,6 +107,9 @@ pub fn evaluate_model(
     let m = load_model(model_dir, cfg.weights, device)
         .with_context(|| format!("loading the model in {}", model_dir.display()))?;
     let frames = load_frames(datasets, m.config.model.image_size)?;
+    if m.config.model.needs_geometry() {
+        spf_net::data::check_geometry(&frames)?;
+    }
     let mut out: BTreeMap<String, EnvErrors> = BTreeMap::new();
     let d = cfg.max_range_m;
     let clamped = FuseConfig {

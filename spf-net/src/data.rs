@@ -186,6 +186,30 @@ pub fn load_frames(dirs: &[PathBuf], size: [usize; 2]) -> Result<Vec<Frame>> {
         .collect()
 }
 
+/// Check that every frame has its pixel rays and gravity (what the geometry input and the
+/// reference-plane heads need).
+///
+/// # Errors
+/// [`NetError::BadConfig`] naming the first frame whose camera info gives no camera model or
+/// whose camera pose is not finite.
+pub fn check_geometry(frames: &[Frame]) -> Result<()> {
+    for f in frames {
+        let missing = match (&f.rays_camera, f.down_camera) {
+            (None, _) => "its camera info gives no camera model",
+            (_, None) => "its camera pose is not finite",
+            _ => continue,
+        };
+        return Err(NetError::BadConfig {
+            field: "model.geometry_input".into(),
+            reason: format!(
+                "the model needs each pixel's ray and gravity, and {}: {missing}",
+                f.source.display()
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Split frames into (train, validation) indices: every k-th frame, k = round(1/fraction),
 /// goes to validation (time-interleaved, so both halves see every environment).
 pub fn split(n: usize, validation_fraction: f64) -> (Vec<usize>, Vec<usize>) {
@@ -967,8 +991,16 @@ mod tests {
         // No camera model: no rays, and a batch with such a frame has no cosines.
         let mut bad = s.clone();
         bad.camera_info.k[0] = 0.0;
-        let h = frame_from_sample(&bad, [6, 8], Path::new("x")).unwrap();
+        let h = frame_from_sample(&bad, [6, 8], Path::new("bad.safetensors")).unwrap();
         assert!(h.rays_camera.is_none());
+        assert!(check_geometry(&[f.clone(), g.clone()]).is_ok());
+        let err = check_geometry(&[f.clone(), h.clone()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("bad.safetensors") && err.contains("camera model"),
+            "{err}"
+        );
         let b = make_batch(
             &[&f, &h],
             &[View::IDENTITY; 2],

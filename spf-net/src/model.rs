@@ -480,16 +480,11 @@ mod tests {
             height_m: 0.6,
             max_range_m: 10.0,
         };
+        let range =
+            |out: NetForward| -> Vec<f32> { out.range_m.flatten_all().unwrap().to_vec1().unwrap() };
         let mut cfg = Preset::Quick.config().model;
         let absolute = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
-        let s: Vec<f32> = absolute
-            .forward_t(&x, false)
-            .unwrap()
-            .range_m
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let s = range(absolute.forward_t(&x, false).unwrap());
         let t = Tensor::from_slice(&cos, (1, 1, h, w), &dev).unwrap();
         let flat: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
         let (rgb, lidar) = flat.split_at(3 * np);
@@ -503,14 +498,7 @@ mod tests {
             cfg.reference_plane = Some(plane);
             let net = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
             assert!(net.forward_t(&x, false).is_err(), "no cosines");
-            let y: Vec<f32> = net
-                .forward_geo(&x, Some(&t), false)
-                .unwrap()
-                .range_m
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let y = range(net.forward_geo(&x, Some(&t), false).unwrap());
             let mut clamped = 0;
             for i in 0..np {
                 let r_ref = plane.range_m(cos[i]);

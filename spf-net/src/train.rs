@@ -329,6 +329,9 @@ fn train_on_this_thread(
             reason: "no training samples".into(),
         });
     }
+    if cfg.model.needs_geometry() {
+        data::check_geometry(&frames)?;
+    }
     if !run.resume {
         if cfg.model.range_output.uses_reference_plane() && cfg.model.reference_plane.is_none() {
             let train: Vec<&Frame> = train_idx.iter().map(|&i| &frames[i]).collect();
