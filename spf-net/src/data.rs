@@ -464,9 +464,7 @@ pub fn make_batch(
                 if let (Some(fr), Some(g), true) =
                     (f.rays_camera.as_deref(), f.down_camera, with_rays)
                 {
-                    cosines[b * np + o] = (0..3)
-                        .map(|k| f64::from(fr[k * fnp + i]) * g[k])
-                        .sum::<f64>() as f32;
+                    cosines[b * np + o] = crate::reference::ray_down_cos_at(fr, i, g);
                 }
                 let (y, var) = (f.label_range_m[i], f.label_variance_m2[i]);
                 let valid = label_valid(y, var, t);

@@ -118,17 +118,19 @@ impl ReferencePlane {
 /// Per pixel, the cosine `u · g` of its ray `u` (planar x, y, z rays, 3·N, as
 /// [`pixel_rays`]) with gravity `down_camera` (unit, camera optical frame).
 pub fn ray_down_cosines(rays: &[f32], down_camera: [f64; 3]) -> Vec<f32> {
-    let np = rays.len() / 3;
-    let [gx, gy, gz] = down_camera;
-    (0..np)
-        .map(|i| {
-            (f64::from(rays[i]) * gx
-                + f64::from(rays[np + i]) * gy
-                + f64::from(rays[2 * np + i]) * gz) as f32
-        })
+    (0..rays.len() / 3)
+        .map(|i| ray_down_cos_at(rays, i, down_camera))
         .collect()
 }
 
+/// [`ray_down_cosines`] of pixel `i` alone.
+#[inline]
+pub fn ray_down_cos_at(rays: &[f32], i: usize, down_camera: [f64; 3]) -> f32 {
+    let np = rays.len() / 3;
+    (0..3)
+        .map(|k| f64::from(rays[k * np + i]) * down_camera[k])
+        .sum::<f64>() as f32
+}
 /// Planar unit rays (x plane, y plane, z plane; 3·H·W) of the pixels `centre` of a
 /// `camera_info` image — the source pixels the resampled frame takes its labels from
 /// ([`crate::data::resample_inputs`]). Pixels without a ray (outside a fisheye's image circle)
