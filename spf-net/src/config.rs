@@ -355,7 +355,8 @@ pub struct TrainConfig {
     /// On by default; `false` turns it off (in `spf train --config FILE`:
     /// `{"train": {"colour_jitter": false}}`).
     pub colour_jitter: bool,
-    /// Half-width s of the colour jitter's factors (0.1: U(0.9, 1.1)); in (0, 1).
+    /// Half-width s of the colour jitter's factors (0.1: U(0.9, 1.1)); in (0, 1). Measured as
+    /// `crop_edge_probability`: s = 0.3 gives All 0.335, 0.311 m against 0.331, 0.301 at 0.1.
     pub colour_jitter_strength: f64,
     /// Modality dropout (not in the paper; [0, 0] = off): the probabilities that a training
     /// sample's camera image is blanked (RGB 0) or its LiDAR image (range 0: no returns). A
@@ -378,7 +379,9 @@ pub struct TrainConfig {
     /// right edge (each half the time) instead of a uniform column (not in the paper; 0 = off).
     /// Uniform origins put the outermost columns into 1 / (W − w + 1) of the crops (1/81 for
     /// 160 of 240 columns), where a fisheye sees the ground farthest along each row; at p the
-    /// outer columns are in at least p / 2 of them.
+    /// outer columns are in at least p / 2 of them. Measured with the cpu preset's geometry
+    /// input (standard preset's data, seeds 0–1, 2026-12-24): p = 0.5 gives All 0.323, 0.331 m
+    /// against 0.331, 0.301 without; off in the presets.
     pub crop_edge_probability: f64,
     /// Validate (and keep the best checkpoint) every this many steps.
     pub validate_every: usize,
