@@ -57,7 +57,7 @@ impl SupportNet for SpfNetSupport {
         // against the frame's gravity.
         let cos = if self.model.config.model.needs_geometry() {
             let rays = match &self.rays {
-                Some((info, rays)) if info == input.camera_info => rays.clone(),
+                Some((info, rays)) if info.same_camera(input.camera_info) => rays.clone(),
                 _ => {
                     let rays = pixel_rays(input.camera_info, &centre).map_err(wrap)?;
                     self.rays = Some((input.camera_info.clone(), rays.clone()));

@@ -285,29 +285,6 @@ impl std::fmt::Debug for OnlineFilter {
     }
 }
 
-/// Whether two camera infos describe the same camera (stamp and frame id aside).
-fn same_camera(a: &CameraInfo, b: &CameraInfo) -> bool {
-    (
-        a.width,
-        a.height,
-        &a.distortion_model,
-        &a.d,
-        a.k,
-        a.binning_x,
-        a.binning_y,
-        a.roi,
-    ) == (
-        b.width,
-        b.height,
-        &b.distortion_model,
-        &b.d,
-        b.k,
-        b.binning_x,
-        b.binning_y,
-        b.roi,
-    )
-}
-
 fn check_finite(name: &'static str, iso: &Isometry) -> Result<()> {
     let t = iso.translation.vector;
     if t.iter()
@@ -363,7 +340,7 @@ impl OnlineFilter {
     /// camera's size, [`FuseError::NonFiniteTransform`], [`FuseError::Net`] from the network,
     /// [`FuseError::Project`] for an unusable new camera info.
     pub fn process(&mut self, frame: &SyncedFrame) -> Result<FilteredFrame> {
-        if !same_camera(&self.info, &frame.camera_info) {
+        if !self.info.same_camera(&frame.camera_info) {
             self.camera = camera_from_info(&frame.camera_info)?;
             self.rays = PixelRays::new(&self.camera);
         }

@@ -125,7 +125,10 @@ struct RayCache(Mutex<Vec<CameraRays>>);
 impl RayCache {
     fn rays(&self, info: &CameraInfo, size: [usize; 2], centre: &[usize]) -> Option<Arc<Vec<f32>>> {
         let mut known = self.0.lock().expect("ray cache lock");
-        if let Some((_, _, r)) = known.iter().find(|(i, s, _)| i == info && *s == size) {
+        if let Some((_, _, r)) = known
+            .iter()
+            .find(|(i, s, _)| i.same_camera(info) && *s == size)
+        {
             return r.clone();
         }
         let rays = crate::reference::pixel_rays(info, centre).ok();
@@ -620,6 +623,26 @@ mod tests {
         let mut c = crate::config::Preset::Quick.config();
         c.train.modality_dropout = [0.6, 0.5];
         assert!(c.validate().is_err());
+    }
+
+    /// The frames of one camera share one ray table, whatever their stamps; another camera
+    /// (other intrinsics) gets its own.
+    #[test]
+    fn frames_of_one_camera_share_their_rays() {
+        let cache = RayCache::default();
+        let mut s = Sample::example(8, 6);
+        let a = frame_with_rays(&s, [6, 8], Path::new("a"), &cache).unwrap();
+        s.camera_info.stamp = spf_types::Stamp(99);
+        s.stamp = spf_types::Stamp(99);
+        let b = frame_with_rays(&s, [6, 8], Path::new("b"), &cache).unwrap();
+        let (ra, rb) = (a.rays_camera.unwrap(), b.rays_camera.unwrap());
+        assert!(Arc::ptr_eq(&ra, &rb));
+        s.camera_info.k[0] *= 1.1;
+        let c = frame_with_rays(&s, [6, 8], Path::new("c"), &cache).unwrap();
+        let rc = c.rays_camera.unwrap();
+        assert!(!Arc::ptr_eq(&ra, &rc));
+        assert_ne!(*ra, *rc);
+        assert_eq!(cache.0.lock().unwrap().len(), 2);
     }
 
     /// Edge crops (`TrainConfig::crop_edge_probability`): at p = 1 every crop touches the left

@@ -69,6 +69,30 @@ pub struct CameraInfo {
 }
 
 impl CameraInfo {
+    /// Whether `other` describes the same camera model: size, distortion model and
+    /// coefficients, intrinsics, binning and ROI equal (stamp, frame id, `R` and `P` aside).
+    pub fn same_camera(&self, other: &CameraInfo) -> bool {
+        (
+            self.width,
+            self.height,
+            &self.distortion_model,
+            &self.d,
+            self.k,
+            self.binning_x,
+            self.binning_y,
+            self.roi,
+        ) == (
+            other.width,
+            other.height,
+            &other.distortion_model,
+            &other.d,
+            other.k,
+            other.binning_x,
+            other.binning_y,
+            other.roi,
+        )
+    }
+
     /// A camera with intrinsics `[fx, fy, cx, cy]` (px), distortion `d` of `model`, no
     /// rectification (`R` = I), `P = [K | 0]`, no binning and no ROI.
     pub fn new(
