@@ -51,6 +51,10 @@ pub struct CameraConfig {
     /// Up to this range grass blades are intersected one by one; beyond, their exponential free
     /// path is drawn (same mean extinction), metres.
     pub blade_range_m: f64,
+    /// Longest integration step of the grass free path beyond `blade_range_m`, metres (the
+    /// canopy fields are frozen over a step; the camera sees them at ≥ 1.5 m through pixels
+    /// ≥ 6 mm wide, so coarser steps than the LiDAR's do not show).
+    pub free_path_step_m: f64,
 }
 
 impl Default for CameraConfig {
@@ -77,6 +81,7 @@ impl Default for CameraConfig {
             max_range_m: 150.0,
             vegetation_near_clip_m: 0.4,
             blade_range_m: 1.5,
+            free_path_step_m: 0.5,
         }
     }
 }
@@ -152,6 +157,13 @@ impl CameraConfig {
             0.0,
             1000.0,
             "0..1000 m",
+        )?;
+        check_range(
+            "camera.free_path_step_m",
+            self.free_path_step_m,
+            1e-3,
+            10.0,
+            "0.001..10 m",
         )?;
         // θ_d must grow with θ over the field of view for the model to be invertible.
         let cam = FisheyeCamera::from_config(self);

@@ -240,7 +240,7 @@ impl RenderJob<'_> {
                         blade_far.max(start),
                         t_opaque,
                         tau,
-                        0.25,
+                        self.cfg.free_path_step_m,
                     )
                 })?
             })

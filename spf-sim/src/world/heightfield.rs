@@ -303,6 +303,7 @@ impl HeightField {
         dda(
             self.origin,
             bsize,
+            self.inv_cell * (1.0 / BLOCK as f64),
             self.bnx,
             self.bny,
             origin,
@@ -325,6 +326,7 @@ impl HeightField {
                 dda(
                     self.origin,
                     self.cell,
+                    self.inv_cell,
                     self.nx - 1,
                     self.ny - 1,
                     origin,
@@ -576,6 +578,7 @@ pub(crate) fn inv_xy(d: &Vector3<f64>) -> [f64; 2] {
 pub(crate) fn dda(
     origin: [f64; 2],
     cell: f64,
+    inv_cell: f64,
     nx: usize,
     ny: usize,
     o: &Vector3<f64>,
@@ -589,8 +592,8 @@ pub(crate) fn dda(
         return false;
     }
     let p = [o.x + d.x * ta, o.y + d.y * ta];
-    let gx = (p[0] - origin[0]) / cell;
-    let gy = (p[1] - origin[1]) / cell;
+    let gx = (p[0] - origin[0]) * inv_cell;
+    let gy = (p[1] - origin[1]) * inv_cell;
     let mut i = (ffloor(gx) as i64).clamp(0, nx as i64 - 1);
     let mut j = (ffloor(gy) as i64).clamp(0, ny as i64 - 1);
     let axis = |g: i64, dcomp: f64, inv: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {

@@ -199,9 +199,11 @@ impl ObstacleGrid {
         // ray), then the cells inside.
         let bsize = self.cell * COARSE as f64;
         let inv_d = super::heightfield::inv_xy(d);
+        let inv_cell = 1.0 / self.cell;
         dda(
             self.origin,
             bsize,
+            inv_cell * (1.0 / COARSE as f64),
             self.bnx,
             self.bny,
             o,
@@ -217,6 +219,7 @@ impl ObstacleGrid {
                 dda(
                     self.origin,
                     self.cell,
+                    inv_cell,
                     self.nx,
                     self.ny,
                     o,
