@@ -589,6 +589,75 @@ fn run_times(report: &Value) -> String {
     md
 }
 
+/// The targets (against ground truth, test recordings), each checked on the report's
+/// numbers for the fused output of eq. 3 and for the same with the free-space clamp (applied to
+/// every variant alike): support-range RMSE ≤ 0.5 × the raw LiDAR's in every training
+/// environment, SPF below both single-modal ablations on All, mIoU ≥ 90 on All, and the meadow
+/// test map (camera FoV) at ≤ 0.5 × Raw and ≤ 0.6 × Smooth.
+fn targets(report: &Value) -> String {
+    let gt = |abl: &str, env: &str, out: &str| {
+        report["eval"][abl]["environments"][env]["gt"][out]["rmse_m"].as_f64()
+    };
+    let verdict = |ok: Option<bool>| match ok {
+        Some(true) => "met",
+        Some(false) => "missed",
+        None => "–",
+    };
+    let num = |x: Option<f64>, digits: usize| x.map_or("–".into(), |x| format!("{x:.digits$}"));
+    let mut md = String::from(
+        "\n## Targets (against ground truth, test recordings; eq. 3 / with the free-space clamp)\n\n| target | eq. 3 | met | with clamp | met |\n|---|---|---|---|---|\n",
+    );
+    for env in TRAIN_ENVS {
+        let ratio = |out: &str| Some(gt("none", env, out)? / gt("none", env, "raw")?);
+        let (a, b) = (ratio("fused"), ratio("fused_clamped"));
+        md.push_str(&format!(
+            "| {env}: SPF / raw ≤ 0.5 | {} | {} | {} | {} |\n",
+            num(a, 2),
+            verdict(a.map(|r| r <= 0.5)),
+            num(b, 2),
+            verdict(b.map(|r| r <= 0.5)),
+        ));
+    }
+    for abl in ["only-rgb", "only-lidar"] {
+        let pair = |out: &str| Some((gt("none", "All", out)?, gt(abl, "All", out)?));
+        let cell =
+            |p: Option<(f64, f64)>| p.map_or("–".into(), |(a, b)| format!("{a:.3} vs {b:.3}"));
+        let (a, b) = (pair("fused"), pair("fused_clamped"));
+        md.push_str(&format!(
+            "| All: SPF below {abl} | {} | {} | {} | {} |\n",
+            cell(a),
+            verdict(a.map(|(s, o)| s < o)),
+            cell(b),
+            verdict(b.map(|(s, o)| s < o)),
+        ));
+    }
+    let miou = report["eval"]["none"]["environments"]["All"]["miou_gt"].as_f64();
+    md.push_str(&format!(
+        "| All: mIoU vs truth ≥ 90 | {} | {} | | |\n",
+        num(miou, 1),
+        verdict(miou.map(|m| m >= 90.0))
+    ));
+    let run = report["runs"].as_array().into_iter().flatten().find(|r| {
+        r["split"] == "test" && r["name"].as_str().is_some_and(|n| n.starts_with("meadow"))
+    });
+    if let Some(r) = run {
+        let name = r["name"].as_str().unwrap_or("");
+        let fov = |v: &Value| v["fov"]["rmse_m"].as_f64();
+        let spf = fov(&report["spf_maps"][name]["report"]["errors"]["raw"]);
+        for (layer, bound) in [("raw", 0.5), ("smooth", 0.6)] {
+            let ratio = spf
+                .zip(fov(&r["maps"]["errors"][layer]))
+                .map(|(s, b)| s / b);
+            md.push_str(&format!(
+                "| {name} map (FoV): SPF / {layer} ≤ {bound} | {} | {} | | |\n",
+                num(ratio, 2),
+                verdict(ratio.map(|x| x <= bound)),
+            ));
+        }
+    }
+    md
+}
+
 fn markdown(report: &Value) -> String {
     let p = &report["preset"];
     let m = &report["machine"];
@@ -643,7 +712,26 @@ fn markdown(report: &Value) -> String {
                 cell(&get("no-hand-label")["fused"]),
             ));
         }
+        md.push_str(&format!(
+            "\nThe same with the free-space clamp on every variant ({title}):\n\n| environment | raw | SPF + free space | only-rgb + free space | only-lidar + free space | no-hand-label + free space |\n|---|---|---|---|---|---|\n"
+        ));
+        for env in &envs {
+            let get = |abl: &str| report["eval"][abl]["environments"][env][proto].clone();
+            let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
+            if get("none").is_null() {
+                continue;
+            }
+            md.push_str(&format!(
+                "| {env} | {} | {} | {} | {} | {} |\n",
+                cell(&get("none")["raw"]),
+                cell(&get("none")["fused_clamped"]),
+                cell(&get("only-rgb")["fused_clamped"]),
+                cell(&get("only-lidar")["fused_clamped"]),
+                cell(&get("no-hand-label")["fused_clamped"]),
+            ));
+        }
     }
+    md.push_str(&targets(report));
     md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I. Support vs not support over every labelled pixel, as the paper scores its hand labels (the sky is \"not support\"; `spf labels`' `no_surface_seg`). `surfaces only`: rigid vs support on the pixels whose ray meets a surface, the sky ignored.\n\n| environment | SPF vs labels | SPF vs truth | SPF vs truth, surfaces only | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
     for env in &envs {
         let g = |abl: &str, k: &str| {
@@ -739,6 +827,67 @@ fn markdown(report: &Value) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn targets_are_checked_on_both_fusions() {
+        let e = |fused: f64, clamped: f64| {
+            json!({ "gt": {
+            "raw": { "rmse_m": 1.0 }, "fused": { "rmse_m": fused },
+            "fused_clamped": { "rmse_m": clamped } } })
+        };
+        let mut report = json!({ "eval": {
+            "none": { "environments": { "meadow": e(0.4, 0.3), "hillside": e(0.6, 0.5),
+                "forest": e(0.7, 0.45), "All": e(0.30, 0.25) } },
+            "only-rgb": { "environments": { "All": e(0.35, 0.33) } },
+            "only-lidar": { "environments": { "All": e(0.29, 0.27) } } },
+            "runs": [{ "name": "meadow_test_200", "split": "test", "maps": { "errors": {
+                "raw": { "fov": { "rmse_m": 0.3 } }, "smooth": { "fov": { "rmse_m": 0.2 } } } } }],
+            "spf_maps": { "meadow_test_200": { "report": { "errors": {
+                "raw": { "fov": { "rmse_m": 0.13 } } } } } } });
+        report["eval"]["none"]["environments"]["All"]["miou_gt"] = json!(95.0);
+        let md = targets(&report);
+        let row = |start: &str| {
+            md.lines()
+                .find(|l| l.starts_with(start))
+                .unwrap_or("")
+                .to_owned()
+        };
+        // Ratios to raw 1.0: 0.4 ≤ 0.5 met, 0.6 missed (clamped 0.5 met: ≤), 0.7 / 0.45.
+        assert_eq!(
+            row("| meadow:"),
+            "| meadow: SPF / raw ≤ 0.5 | 0.40 | met | 0.30 | met |"
+        );
+        assert_eq!(
+            row("| hillside:"),
+            "| hillside: SPF / raw ≤ 0.5 | 0.60 | missed | 0.50 | met |"
+        );
+        assert_eq!(
+            row("| forest:"),
+            "| forest: SPF / raw ≤ 0.5 | 0.70 | missed | 0.45 | met |"
+        );
+        // 0.30 vs only-lidar's 0.29: behind; clamped 0.25 vs 0.27: ahead.
+        assert_eq!(
+            row("| All: SPF below only-lidar"),
+            "| All: SPF below only-lidar | 0.300 vs 0.290 | missed | 0.250 vs 0.270 | met |"
+        );
+        assert_eq!(
+            row("| All: SPF below only-rgb"),
+            "| All: SPF below only-rgb | 0.300 vs 0.350 | met | 0.250 vs 0.330 | met |"
+        );
+        assert_eq!(
+            row("| All: mIoU"),
+            "| All: mIoU vs truth ≥ 90 | 95.0 | met | | |"
+        );
+        // 0.13 / 0.3 = 0.43 ≤ 0.5; 0.13 / 0.2 = 0.65 > 0.6.
+        assert_eq!(
+            row("| meadow_test_200 map (FoV): SPF / raw"),
+            "| meadow_test_200 map (FoV): SPF / raw ≤ 0.5 | 0.43 | met | | |"
+        );
+        assert_eq!(
+            row("| meadow_test_200 map (FoV): SPF / smooth"),
+            "| meadow_test_200 map (FoV): SPF / smooth ≤ 0.6 | 0.65 | missed | | |"
+        );
+    }
 
     #[test]
     fn run_times_sum_each_kind_and_give_the_wall_time() {
