@@ -52,8 +52,10 @@ pub struct CameraConfig {
     /// path is drawn (same mean extinction), metres.
     pub blade_range_m: f64,
     /// Longest integration step of the grass free path beyond `blade_range_m`, metres (the
-    /// canopy fields are frozen over a step; the camera sees them at ≥ 1.5 m through pixels
-    /// ≥ 6 mm wide, so coarser steps than the LiDAR's do not show).
+    /// canopy fields, whose features are metres wide, are frozen over a step; the camera sees
+    /// them at ≥ 1.5 m through pixels ≥ 4 mm wide at 720×540 (1.5 m / fx, fx ≈ 350 px), so a
+    /// coarser step than the LiDAR's 0.1 m suffices). 0.5 m against the former fixed 0.25 m:
+    /// camera frames 3 % faster (`examples/frame_cost`, meadow).
     pub free_path_step_m: f64,
 }
 
