@@ -320,7 +320,11 @@ pub struct TrainConfig {
     /// w of L = L_seg + w·L_de (paper eq. 4: 0.02).
     pub range_loss_weight: f64,
     /// Weight λ of the free-space loss, L += λ·L_fs (`loss::free_space_loss`; not in the
-    /// paper; 0 = off).
+    /// paper; 0 = off). Measured with the `cpu` preset on the standard preset's data (1500
+    /// steps at batch 2, seed 0, fused output against the truth on the test recordings,
+    /// 2026-12-24): λ = 1 gives All 0.510 m against 0.331 without, forest 0.780 against 0.359
+    /// (urban 0.538 against 0.215); the same constraint as the post-processing clamp of
+    /// `spf-fuse` (`FuseConfig::clamp_to_lidar`) improves every variant instead.
     pub free_space_loss_weight: f64,
     /// Weight of the LiDAR loss on returns without a label, L += λ·L_pc (`loss::lidar_loss`;
     /// the reference code's 2022 branches, not in the paper; 0 = off). Measured on the standard
@@ -335,7 +339,10 @@ pub struct TrainConfig {
     /// for `lidar_loss_weight`: d = 0.998 gives All 0.339 ± 0.009 m against 0.334 ± 0.005
     /// without, no change: the OneCycle schedule's long low-rate tail already averages.
     pub weight_average_decay: f64,
-    /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells).
+    /// σ² floor of the range loss, m² (σ⁻² would explode on exact foothold cells). Measured as
+    /// for `free_space_loss_weight`: 0.01 and 0.04 instead of the cpu preset's 0.001 give All
+    /// 0.333 and 0.335 m against 0.331, the hillside better (0.399, 0.378 against 0.430) and
+    /// the forest worse (0.397, 0.400 against 0.359).
     pub variance_floor_m2: f64,
     /// Label pixels with a variance above this are not used, m² (reference: 1.0).
     pub max_label_variance_m2: f64,
