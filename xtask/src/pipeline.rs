@@ -693,9 +693,10 @@ fn markdown(report: &Value) -> String {
             TRAIN_ENVS.join(", "),
             DOMAIN_SHIFT_ENVS.join(", "),
         ));
+        let get = |abl: &str, env: &str| &report["eval"][abl]["environments"][env][proto];
+        let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
         for env in &envs {
-            let get = |abl: &str| report["eval"][abl]["environments"][env][proto].clone();
-            let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
+            let get = |abl: &str| get(abl, env);
             let none = get("none");
             if none.is_null() {
                 continue;
@@ -716,8 +717,7 @@ fn markdown(report: &Value) -> String {
             "\nThe same with the free-space clamp on every variant ({title}):\n\n| environment | raw | SPF + free space | only-rgb + free space | only-lidar + free space | no-hand-label + free space |\n|---|---|---|---|---|---|\n"
         ));
         for env in &envs {
-            let get = |abl: &str| report["eval"][abl]["environments"][env][proto].clone();
-            let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
+            let get = |abl: &str| get(abl, env);
             if get("none").is_null() {
                 continue;
             }
