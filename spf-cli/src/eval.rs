@@ -6,7 +6,12 @@
 //! - **label**: `0 < label ≤ D`, label variance ≤ V and a LiDAR return `0 < x_d ≤ D` (paper);
 //! - **gt**: the pixel's true class is *support surface*, `0 < true range ≤ D` and a LiDAR
 //!   return `0 < x_d ≤ D`: how far each output is from the true support surface where the
-//!   LiDAR saw something.
+//!   LiDAR saw something;
+//! - **gt on label pixels**: the label protocol's pixels whose true class is support surface,
+//!   `0 < true range ≤ D`, scored against ground truth: the paper's pixel set (where the
+//!   robot's footholds reach) with the truth in place of the labels, so that a difference to
+//!   the label protocol is the labels' own error and a difference to **gt** is what the model
+//!   does outside the labelled region.
 //!
 //! Each protocol scores the raw LiDAR range x_d, the network's range channel, and the fused
 //! output ŷ of paper eq. 3 (`spf_fuse::fuse`, hard mask, LiDAR-covered pixels) on the same
@@ -75,6 +80,8 @@ pub struct EnvErrors {
     pub label: Triple,
     /// Against ground truth (pixels: 0 when the data has none).
     pub gt: Triple,
+    /// Against ground truth on the label protocol's pixels (pixels: 0 without ground truth).
+    pub gt_label: Triple,
     /// Mask vs segmentation labels.
     pub miou: MeanIou,
     /// Mask vs true classes as the paper scores its hand labels: every pixel is support or not
@@ -144,13 +151,13 @@ pub fn evaluate_model(
                 .add_selected(truth, &fused_clamped.range_m.data, select)?;
             Ok(())
         };
-        let sel: Vec<bool> = (0..lidar_ok.len())
+        let on_label: Vec<bool> = (0..lidar_ok.len())
             .map(|i| {
                 let (y, v) = (f.label_range_m[i], f.label_variance_m2[i]);
                 lidar_ok[i] && y > 0.0 && y <= d && v <= cfg.max_variance_m2
             })
             .collect();
-        score(&mut e.label, &f.label_range_m, &sel)?;
+        score(&mut e.label, &f.label_range_m, &on_label)?;
         let mask: Vec<u8> = p
             .support_probability
             .iter()
@@ -164,6 +171,10 @@ pub fn evaluate_model(
                 .map(|i| lidar_ok[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
                 .collect();
             score(&mut e.gt, gr, &sel)?;
+            let label_truth: Vec<bool> = (0..sel.len())
+                .map(|i| on_label[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
+                .collect();
+            score(&mut e.gt_label, gr, &label_truth)?;
             let binary: Vec<u8> = gc.iter().map(|&c| u8::from(c == 1)).collect();
             e.miou_gt.add(&mask, &binary)?;
             e.miou_gt_rigid.add(&mask, gc)?;
@@ -209,6 +220,7 @@ fn merge(into: &mut EnvErrors, e: &EnvErrors) {
     };
     m(&mut into.label, &e.label);
     m(&mut into.gt, &e.gt);
+    m(&mut into.gt_label, &e.gt_label);
     into.miou.merge(&e.miou);
     into.miou_gt.merge(&e.miou_gt);
     into.miou_gt_rigid.merge(&e.miou_gt_rigid);
@@ -250,6 +262,8 @@ pub struct Scores {
     pub label: TripleScores,
     /// Against ground truth, when the data has it.
     pub gt: Option<TripleScores>,
+    /// Against ground truth on the label protocol's pixels, when the data has it.
+    pub gt_label: Option<TripleScores>,
     /// mIoU vs segmentation labels, % (mean over seeds).
     pub miou: Option<f64>,
     /// Its std over seeds.
@@ -326,6 +340,8 @@ pub fn scores(per_seed: &[BTreeMap<String, EnvErrors>]) -> BTreeMap<String, Scor
             Scores {
                 label: triple(&es.iter().map(|e| &e.label).collect::<Vec<_>>()),
                 gt: has_gt.then(|| triple(&es.iter().map(|e| &e.gt).collect::<Vec<_>>())),
+                gt_label: has_gt
+                    .then(|| triple(&es.iter().map(|e| &e.gt_label).collect::<Vec<_>>())),
                 miou,
                 miou_std,
                 miou_gt,
@@ -418,6 +434,11 @@ pub fn markdown(scores: &BTreeMap<String, Scores>, seeds: usize) -> String {
         &mut s,
         "Against ground truth (true support surface)",
         &|sc| sc.gt.clone(),
+    );
+    table(
+        &mut s,
+        "Against ground truth on the label pixels (the paper's pixel set, true support surface)",
+        &|sc| sc.gt_label.clone(),
     );
     s.push_str(
         "\n### Mask mIoU (paper Table II)\n\nSupport vs not support over every labelled pixel, \

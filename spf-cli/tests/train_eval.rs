@@ -370,7 +370,7 @@ fn eval_writes_tables_json_and_box_plots() {
     assert_eq!(js, file);
 
     // The documented keys, as finite numbers; mean and std over the 2 seeds.
-    for protocol in ["label", "gt"] {
+    for protocol in ["label", "gt", "gt_label"] {
         for out in ["raw", "model", "fused"] {
             let v = &js[protocol][out];
             for k in ["rmse_m", "rel", "rmse_m_std", "rel_std"] {
@@ -392,12 +392,14 @@ fn eval_writes_tables_json_and_box_plots() {
     assert_eq!(envs.keys().collect::<Vec<_>>(), ["All", "meadow"]);
     assert_eq!(envs["meadow"]["label"], js["label"]);
     assert_eq!(envs["meadow"]["gt"], js["gt"]);
+    assert_eq!(envs["meadow"]["gt_label"], js["gt_label"]);
 
     // The raw numbers recomputed here from the frames at the model's size under the
     // documented protocols (spf-cli/src/eval.rs: label ≤ 5 m, variance ≤ 0.03 m², LiDAR
-    // return ≤ 5 m; gt: true class support, true range ≤ 5 m).
+    // return ≤ 5 m; gt: true class support, true range ≤ 5 m; gt on label pixels: both).
     let frames = spf_net::data::load_frames(&[data.to_owned()], [64, 88]).unwrap();
     let (mut label_sq, mut label_n, mut gt_sq, mut gt_n) = (0.0f64, 0u64, 0.0f64, 0u64);
+    let (mut gl_sq, mut gl_n) = (0.0f64, 0u64);
     for f in &frames {
         let (gr, gc) = (f.gt_range_m.as_ref().unwrap(), f.gt_class.as_ref().unwrap());
         for (i, &x) in f.lidar_range_m.iter().enumerate() {
@@ -405,24 +407,40 @@ fn eval_writes_tables_json_and_box_plots() {
                 continue;
             }
             let (y, v) = (f.label_range_m[i], f.label_variance_m2[i]);
-            if y > 0.0 && y <= 5.0 && v <= 0.03 {
+            let on_label = y > 0.0 && y <= 5.0 && v <= 0.03;
+            let on_truth = gc[i] == 1 && gr[i] > 0.0 && gr[i] <= 5.0;
+            if on_label {
                 label_sq += (x as f64 - y as f64).powi(2);
                 label_n += 1;
             }
-            if gc[i] == 1 && gr[i] > 0.0 && gr[i] <= 5.0 {
+            if on_truth {
                 gt_sq += (x as f64 - gr[i] as f64).powi(2);
                 gt_n += 1;
+            }
+            if on_label && on_truth {
+                gl_sq += (x as f64 - gr[i] as f64).powi(2);
+                gl_n += 1;
             }
         }
     }
     assert_eq!(pixels, label_n);
     assert_eq!(js["gt"]["raw"]["pixels"].as_u64().unwrap(), gt_n);
+    assert_eq!(js["gt_label"]["raw"]["pixels"].as_u64().unwrap(), gl_n);
+    // A subset of both (the label pixels that are true support), and not empty here.
+    assert!(
+        gl_n > 0 && gl_n <= label_n.min(gt_n),
+        "{gl_n} {label_n} {gt_n}"
+    );
     for (got, want) in [
         (
             &js["label"]["raw"]["rmse_m"],
             (label_sq / label_n as f64).sqrt(),
         ),
         (&js["gt"]["raw"]["rmse_m"], (gt_sq / gt_n as f64).sqrt()),
+        (
+            &js["gt_label"]["raw"]["rmse_m"],
+            (gl_sq / gl_n as f64).sqrt(),
+        ),
     ] {
         let got = num(got, "raw rmse");
         assert!((got - want).abs() < 1e-9 * want, "{got} vs {want}");
@@ -448,8 +466,9 @@ fn eval_writes_tables_json_and_box_plots() {
             num(&model["rmse_m_std"], "model std"),
         );
         assert!(md.contains(&row), "{row} not in\n{md}");
-        // And a row in each of the other two tables (ground truth, mIoU).
-        assert_eq!(md.matches(&format!("| {env} | ")).count(), 3, "{md}");
+        // And a row in each of the other three tables (ground truth, ground truth on the
+        // label pixels, mIoU).
+        assert_eq!(md.matches(&format!("| {env} | ")).count(), 4, "{md}");
     }
     // Without --json, eval prints the Markdown.
     let printed = ok(&["eval", s(m), s(data)]);
