@@ -34,6 +34,8 @@ struct Preset {
     batch_size: Option<usize>,
     /// Training crop `ROWSxCOLS` (None: the model preset's).
     crop: Option<&'static str>,
+    /// Seeds per model when `--seeds` is not given.
+    seeds: u32,
 }
 
 const PRESETS: [Preset; 3] = [
@@ -49,6 +51,7 @@ const PRESETS: [Preset; 3] = [
         steps: Some(600),
         batch_size: None,
         crop: None,
+        seeds: 1,
     },
     Preset {
         name: "standard",
@@ -63,6 +66,9 @@ const PRESETS: [Preset; 3] = [
         // truth on meadow (raw 0.75 m), against 0.34 m for full-row crops.
         batch_size: Some(2),
         crop: None,
+        // Three seeds: a mean ± std by default (one training is ±0.02–0.04 m on All from its
+        // seed alone), in ≈ 40 of the 60 minutes.
+        seeds: 3,
     },
     Preset {
         name: "paper",
@@ -73,6 +79,8 @@ const PRESETS: [Preset; 3] = [
         steps: None,
         batch_size: None,
         crop: None,
+        // As the paper.
+        seeds: 10,
     },
 ];
 
@@ -111,7 +119,7 @@ struct Args {
 fn parse(args: &[String]) -> anyhow::Result<Args> {
     let mut preset = &PRESETS[1];
     let mut out = PathBuf::from("out/pipeline");
-    let mut seeds = 1;
+    let mut seeds = None;
     let mut check = false;
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -125,11 +133,12 @@ fn parse(args: &[String]) -> anyhow::Result<Args> {
                     .with_context(|| format!("unknown preset `{v}` (quick, standard, paper)"))?;
             }
             "--out" => out = PathBuf::from(val()?),
-            "--seeds" => seeds = val()?.parse().context("--seeds")?,
+            "--seeds" => seeds = Some(val()?.parse().context("--seeds")?),
             "--check" => check = true,
             other => bail!("unknown pipeline option `{other}`"),
         }
     }
+    let seeds = seeds.unwrap_or(preset.seeds);
     if seeds == 0 {
         bail!("--seeds must be at least 1");
     }
@@ -479,7 +488,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
 fn check(report: &Value) -> anyhow::Result<()> {
     for abl in ABLATIONS {
         let all = &report["eval"][abl]["environments"]["All"];
-        for proto in ["label", "gt"] {
+        for proto in ["label", "gt", "gt_label"] {
             for out in ["raw", "model", "fused", "fused_clamped"] {
                 let v = &all[proto][out];
                 if v["rmse_m"].as_f64().is_none()
@@ -591,13 +600,11 @@ fn run_times(report: &Value) -> String {
 
 /// The issue's targets (against ground truth, test recordings), each checked on the report's
 /// numbers for the fused output of eq. 3 and for the same with the free-space clamp (applied to
-/// every variant alike): support-range RMSE ≤ 0.5 × the raw LiDAR's in every training
+/// every variant alike); the range targets on both ground-truth pixel sets (every support pixel,
+/// and the paper's label pixels): support-range RMSE ≤ 0.5 × the raw LiDAR's in every training
 /// environment, SPF below both single-modal ablations on All, mIoU ≥ 90 on All, and the meadow
 /// test map (camera FoV) at ≤ 0.5 × Raw and ≤ 0.6 × Smooth.
 fn targets(report: &Value) -> String {
-    let gt = |abl: &str, env: &str, out: &str| {
-        report["eval"][abl]["environments"][env]["gt"][out]["rmse_m"].as_f64()
-    };
     let verdict = |ok: Option<bool>| match ok {
         Some(true) => "met",
         Some(false) => "missed",
@@ -605,35 +612,43 @@ fn targets(report: &Value) -> String {
     };
     let num = |x: Option<f64>, digits: usize| x.map_or("–".into(), |x| format!("{x:.digits$}"));
     let mut md = String::from(
-        "\n## Targets (against ground truth, test recordings; eq. 3 / with the free-space clamp)\n\n| target | eq. 3 | met | with clamp | met |\n|---|---|---|---|---|\n",
+        "\n## Targets (against ground truth, test recordings)\n\nThe range targets on two pixel sets: every true support-surface pixel with a LiDAR return within 5 m (Table I against ground truth), and the paper's label pixels scored against the truth (the Table I on label pixels); each with eq. 3 and with the free-space clamp.\n\n| target | all support pixels: eq. 3 | met | with clamp | met | label pixels: eq. 3 | met | with clamp | met |\n|---|---|---|---|---|---|---|---|---|\n",
     );
+    let rmse = |proto: &str, abl: &str, env: &str, out: &str| {
+        report["eval"][abl]["environments"][env][proto][out]["rmse_m"].as_f64()
+    };
     for env in TRAIN_ENVS {
-        let ratio = |out: &str| Some(gt("none", env, out)? / gt("none", env, "raw")?);
-        let (a, b) = (ratio("fused"), ratio("fused_clamped"));
-        md.push_str(&format!(
-            "| {env}: SPF / raw ≤ 0.5 | {} | {} | {} | {} |\n",
-            num(a, 2),
-            verdict(a.map(|r| r <= 0.5)),
-            num(b, 2),
-            verdict(b.map(|r| r <= 0.5)),
-        ));
+        let mut row = format!("| {env}: SPF / raw ≤ 0.5 |");
+        for proto in ["gt", "gt_label"] {
+            for out in ["fused", "fused_clamped"] {
+                let r = rmse(proto, "none", env, out)
+                    .zip(rmse(proto, "none", env, "raw"))
+                    .map(|(s, raw)| s / raw);
+                row.push_str(&format!(
+                    " {} | {} |",
+                    num(r, 2),
+                    verdict(r.map(|r| r <= 0.5))
+                ));
+            }
+        }
+        md.push_str(&row);
+        md.push('\n');
     }
     for abl in ["only-rgb", "only-lidar"] {
-        let pair = |out: &str| Some((gt("none", "All", out)?, gt(abl, "All", out)?));
-        let cell =
-            |p: Option<(f64, f64)>| p.map_or("–".into(), |(a, b)| format!("{a:.3} vs {b:.3}"));
-        let (a, b) = (pair("fused"), pair("fused_clamped"));
-        md.push_str(&format!(
-            "| All: SPF below {abl} | {} | {} | {} | {} |\n",
-            cell(a),
-            verdict(a.map(|(s, o)| s < o)),
-            cell(b),
-            verdict(b.map(|(s, o)| s < o)),
-        ));
+        let mut row = format!("| All: SPF below {abl} |");
+        for proto in ["gt", "gt_label"] {
+            for out in ["fused", "fused_clamped"] {
+                let p = rmse(proto, "none", "All", out).zip(rmse(proto, abl, "All", out));
+                let cell = p.map_or("–".into(), |(a, b)| format!("{a:.3} vs {b:.3}"));
+                row.push_str(&format!(" {cell} | {} |", verdict(p.map(|(s, o)| s < o))));
+            }
+        }
+        md.push_str(&row);
+        md.push('\n');
     }
     let miou = report["eval"]["none"]["environments"]["All"]["miou_gt"].as_f64();
     md.push_str(&format!(
-        "| All: mIoU vs truth ≥ 90 | {} | {} | | |\n",
+        "| All: mIoU vs truth ≥ 90 | {} | {} | | | | | | |\n",
         num(miou, 1),
         verdict(miou.map(|m| m >= 90.0))
     ));
@@ -649,7 +664,7 @@ fn targets(report: &Value) -> String {
                 .zip(fov(&r["maps"]["errors"][layer]))
                 .map(|(s, b)| s / b);
             md.push_str(&format!(
-                "| {name} map (FoV): SPF / {layer} ≤ {bound} | {} | {} | | |\n",
+                "| {name} map (FoV): SPF / {layer} ≤ {bound} | {} | {} | | | | | | |\n",
                 num(ratio, 2),
                 verdict(ratio.map(|x| x <= bound)),
             ));
@@ -679,17 +694,25 @@ fn markdown(report: &Value) -> String {
         .as_object()
         .map(|o| o.keys().cloned().collect())
         .unwrap_or_default();
-    for (proto, title) in [
-        ("gt", "against ground truth (true support surface)"),
+    for (proto, title, pixels) in [
+        (
+            "gt",
+            "against ground truth (true support surface)",
+            "Pixels whose true class is support surface, with a LiDAR return and a true range within 5 m.",
+        ),
+        (
+            "gt_label",
+            "against ground truth on the label pixels (the paper's pixel set)",
+            "The label protocol's pixels (a LiDAR return and a label within 5 m, label variance ≤ 0.03 m²) whose true class is support surface, scored against the true range: the paper's pixel set, where the robot's footholds reach.",
+        ),
         (
             "label",
             "against the self-supervised labels (the paper's protocol)",
+            "Pixels with a LiDAR return and a label within 5 m (label variance ≤ 0.03 m²).",
         ),
     ] {
         md.push_str(&format!(
-            "\n## Table I: support-surface range error {title}\n\nPixels with a LiDAR return and a {} within 5 m{}. RMSE (m) / REL; mean ± std over seeds. `All` pools {}; {} (domain shift) is scored on its own. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel, `SPF + free space` the fused output with the free-space clamp (a support pixel's range raised to the LiDAR return where it falls short of it; not in the paper).\n\n| environment | pixels | raw | SPF | SPF range | SPF + free space | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|---|\n",
-            if proto == "gt" { "true support-surface pixel" } else { "label" },
-            if proto == "gt" { "" } else { " (variance ≤ 0.03 m²)" },
+            "\n## Table I: support-surface range error {title}\n\n{pixels} RMSE (m) / REL; mean ± std over seeds. `All` pools {}; {} (domain shift) is scored on its own. `SPF` is the fused output (eq. 3), `SPF range` the network's range channel, `SPF + free space` the fused output with the free-space clamp (a support pixel's range raised to the LiDAR return where it falls short of it; not in the paper).\n\n| environment | pixels | raw | SPF | SPF range | SPF + free space | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|---|---|\n",
             TRAIN_ENVS.join(", "),
             DOMAIN_SHIFT_ENVS.join(", "),
         ));
@@ -829,11 +852,27 @@ mod tests {
     use super::*;
 
     #[test]
-    fn targets_are_checked_on_both_fusions() {
+    fn seeds_default_to_the_presets_and_yield_to_the_option() {
+        let seeds = |args: &[&str]| {
+            parse(&args.iter().map(|a| a.to_string()).collect::<Vec<_>>()).map(|a| a.seeds)
+        };
+        assert_eq!(seeds(&[]).unwrap(), 3);
+        assert_eq!(seeds(&["--preset", "quick"]).unwrap(), 1);
+        assert_eq!(seeds(&["--preset", "paper"]).unwrap(), 10);
+        assert_eq!(seeds(&["--seeds", "2", "--preset", "paper"]).unwrap(), 2);
+        assert!(seeds(&["--seeds", "0"]).is_err());
+    }
+
+    #[test]
+    fn targets_are_checked_on_both_fusions_and_both_pixel_sets() {
+        // Every support pixel (`gt`) and the label pixels (`gt_label`, here each RMSE 0.1 m
+        // lower, so that the two column sets tell apart).
         let e = |fused: f64, clamped: f64| {
-            json!({ "gt": {
-            "raw": { "rmse_m": 1.0 }, "fused": { "rmse_m": fused },
-            "fused_clamped": { "rmse_m": clamped } } })
+            let t = |d: f64| {
+                json!({ "raw": { "rmse_m": 1.0 }, "fused": { "rmse_m": fused - d },
+                "fused_clamped": { "rmse_m": clamped - d } })
+            };
+            json!({ "gt": t(0.0), "gt_label": t(0.1) })
         };
         let mut report = json!({ "eval": {
             "none": { "environments": { "meadow": e(0.4, 0.3), "hillside": e(0.6, 0.5),
@@ -844,6 +883,11 @@ mod tests {
                 "raw": { "fov": { "rmse_m": 0.3 } }, "smooth": { "fov": { "rmse_m": 0.2 } } } } }],
             "spf_maps": { "meadow_test_200": { "report": { "errors": {
                 "raw": { "fov": { "rmse_m": 0.13 } } } } } } });
+        // Only-lidar's label pixels at 0.25 / 0.12: SPF's 0.20 / 0.15 ahead, then behind.
+        report["eval"]["only-lidar"]["environments"]["All"]["gt_label"]["fused"]["rmse_m"] =
+            json!(0.25);
+        report["eval"]["only-lidar"]["environments"]["All"]["gt_label"]["fused_clamped"]["rmse_m"] =
+            json!(0.12);
         report["eval"]["none"]["environments"]["All"]["miou_gt"] = json!(95.0);
         let md = targets(&report);
         let row = |start: &str| {
@@ -852,40 +896,43 @@ mod tests {
                 .unwrap_or("")
                 .to_owned()
         };
-        // Ratios to raw 1.0: 0.4 ≤ 0.5 met, 0.6 missed (clamped 0.5 met: ≤), 0.7 / 0.45.
+        // Ratios to raw 1.0: 0.4 ≤ 0.5 met, 0.6 missed (clamped 0.5 met: ≤), 0.7 / 0.45; on
+        // the label pixels 0.1 lower.
         assert_eq!(
             row("| meadow:"),
-            "| meadow: SPF / raw ≤ 0.5 | 0.40 | met | 0.30 | met |"
+            "| meadow: SPF / raw ≤ 0.5 | 0.40 | met | 0.30 | met | 0.30 | met | 0.20 | met |"
         );
         assert_eq!(
             row("| hillside:"),
-            "| hillside: SPF / raw ≤ 0.5 | 0.60 | missed | 0.50 | met |"
+            "| hillside: SPF / raw ≤ 0.5 | 0.60 | missed | 0.50 | met | 0.50 | met | 0.40 | met |"
         );
         assert_eq!(
             row("| forest:"),
-            "| forest: SPF / raw ≤ 0.5 | 0.70 | missed | 0.45 | met |"
+            "| forest: SPF / raw ≤ 0.5 | 0.70 | missed | 0.45 | met | 0.60 | missed | 0.35 | met |"
         );
         // 0.30 vs only-lidar's 0.29: behind; clamped 0.25 vs 0.27: ahead.
         assert_eq!(
             row("| All: SPF below only-lidar"),
-            "| All: SPF below only-lidar | 0.300 vs 0.290 | missed | 0.250 vs 0.270 | met |"
+            "| All: SPF below only-lidar | 0.300 vs 0.290 | missed | 0.250 vs 0.270 | met \
+             | 0.200 vs 0.250 | met | 0.150 vs 0.120 | missed |"
         );
         assert_eq!(
             row("| All: SPF below only-rgb"),
-            "| All: SPF below only-rgb | 0.300 vs 0.350 | met | 0.250 vs 0.330 | met |"
+            "| All: SPF below only-rgb | 0.300 vs 0.350 | met | 0.250 vs 0.330 | met \
+             | 0.200 vs 0.250 | met | 0.150 vs 0.230 | met |"
         );
         assert_eq!(
             row("| All: mIoU"),
-            "| All: mIoU vs truth ≥ 90 | 95.0 | met | | |"
+            "| All: mIoU vs truth ≥ 90 | 95.0 | met | | | | | | |"
         );
         // 0.13 / 0.3 = 0.43 ≤ 0.5; 0.13 / 0.2 = 0.65 > 0.6.
         assert_eq!(
             row("| meadow_test_200 map (FoV): SPF / raw"),
-            "| meadow_test_200 map (FoV): SPF / raw ≤ 0.5 | 0.43 | met | | |"
+            "| meadow_test_200 map (FoV): SPF / raw ≤ 0.5 | 0.43 | met | | | | | | |"
         );
         assert_eq!(
             row("| meadow_test_200 map (FoV): SPF / smooth"),
-            "| meadow_test_200 map (FoV): SPF / smooth ≤ 0.6 | 0.65 | missed | | |"
+            "| meadow_test_200 map (FoV): SPF / smooth ≤ 0.6 | 0.65 | missed | | | | | | |"
         );
     }
 
