@@ -3,12 +3,14 @@
 //! Stages (each cached by a key of its command line, its input files and the source of the
 //! code it runs — see [`crate::stage`]; a re-run redoes only what changed):
 //! 1. `spf sim`: a training and a test recording for `meadow`, `hillside`, `forest`, and an
-//!    `urban` test recording (domain shift), seeded;
+//!    `urban` test recording (domain shift), seeded; with `standard` and `paper` two more test
+//!    worlds per training environment (`Preset::more_test_worlds`);
 //! 2. `spf labels` on each, measured against the simulator's ground truth;
 //! 3. `spf map` on the test recordings: elevation maps Raw, Smooth and Foothold at the 10 Hz
 //!    cloud rate, errors against the true support surface accumulated in the robot frame;
 //! 4. `spf train` SPF and the ablations `only-rgb`, `only-lidar`, `no-hand-label` over the
-//!    seeds, and `spf eval` each on the test datasets (against the labels and the truth);
+//!    seeds, and `spf eval` each on the test datasets (against the labels and the truth), and
+//!    once more on every test world pooled;
 //! 5. `spf filter` the test recordings with SPF and `spf map` the filtered clouds;
 //! 6. `report.md` + `report.json`: every table, the run times, parameters and machine.
 
@@ -36,6 +38,10 @@ struct Preset {
     crop: Option<&'static str>,
     /// Seeds per model when `--seeds` is not given.
     seeds: u32,
+    /// World seeds of further test recordings per training environment (beyond the paper's one
+    /// at seed 200), evaluated pooled with it: one test world decides a target's verdict by
+    /// how much it happens to resemble the training world.
+    more_test_worlds: &'static [u64],
 }
 
 const PRESETS: [Preset; 3] = [
@@ -52,6 +58,7 @@ const PRESETS: [Preset; 3] = [
         batch_size: None,
         crop: None,
         seeds: 1,
+        more_test_worlds: &[],
     },
     Preset {
         name: "standard",
@@ -67,8 +74,12 @@ const PRESETS: [Preset; 3] = [
         batch_size: Some(2),
         crop: None,
         // Three seeds: a mean ± std by default (one training is ±0.02–0.04 m on All from its
-        // seed alone), in ≈ 40 of the 60 minutes.
+        // seed alone), in ≈ 38 of the 60 minutes (42 with the further test worlds).
         seeds: 3,
+        // The verdicts on the one test world flip between worlds (2026-12-24, the standard
+        // run's models on worlds 201 and 202: forest SPF / raw 0.64, 0.59, 0.39): two more
+        // worlds per environment, ≈ 20 s each to simulate and label.
+        more_test_worlds: &[201, 202],
     },
     Preset {
         name: "paper",
@@ -81,6 +92,7 @@ const PRESETS: [Preset; 3] = [
         crop: None,
         // As the paper.
         seeds: 10,
+        more_test_worlds: &[201, 202],
     },
 ];
 
@@ -103,6 +115,10 @@ const FILTER_JOBS: usize = 2;
 const ABLATIONS: [&str; 4] = ["none", "only-rgb", "only-lidar", "no-hand-label"];
 
 const TRAIN_ENVS: [&str; 3] = ["meadow", "hillside", "forest"];
+
+/// The split of the further test recordings (`Preset::more_test_worlds`): evaluated, not mapped
+/// or filtered.
+const MORE_TEST: &str = "test_more";
 
 /// Test environments never trained on: scored on their own, left out of `All` (the paper's All
 /// pools Grassland, Hillside and Forest; its Hönggerberg data is a qualitative domain shift).
@@ -227,9 +243,18 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     for env in DOMAIN_SHIFT_ENVS {
         runs.push((env.into(), "test".into(), 200));
     }
+    for env in TRAIN_ENVS {
+        for &seed in p.more_test_worlds {
+            runs.push((env.into(), MORE_TEST.into(), seed));
+        }
+    }
     let mut rows = Vec::new();
     for (env, split, seed) in &runs {
-        let name = format!("{env}_{split}_{seed}");
+        let name = if split == MORE_TEST {
+            format!("{env}_test_{seed}")
+        } else {
+            format!("{env}_{split}_{seed}")
+        };
         let rec = out.join("recordings").join(format!("{name}.mcap"));
         let ds = out.join("datasets").join(&name);
         let (rec_s, ds_s) = (
@@ -316,10 +341,12 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     };
     let train_sets = of_split("train");
     let test_sets = of_split("test");
+    let more_test_sets = of_split(MORE_TEST);
     let key = |ds: &Path| ds.with_extension("key");
 
     // 3–4: train SPF and the ablations over the seeds, evaluate each on the test datasets.
     let mut evals = serde_json::Map::new();
+    let mut evals_worlds = serde_json::Map::new();
     let mut t_train = serde_json::Map::new();
     for abl in ABLATIONS {
         let dir = out.join("models").join(abl);
@@ -391,6 +418,38 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         )?;
         times.push(("eval", abl.to_string(), t));
         evals.insert(abl.into(), read_json(&edir.join("eval.json"))?);
+        if !more_test_sets.is_empty() {
+            // The same over every test world: `spf eval` pools datasets by environment.
+            let wdir = out.join("eval_worlds").join(abl);
+            std::fs::create_dir_all(&wdir)?;
+            let sets: Vec<&PathBuf> = test_sets
+                .iter()
+                .chain(&more_test_sets)
+                .map(|(_, d, _)| d)
+                .collect();
+            let mut wargs = strings(&["eval", &dir.to_string_lossy()]);
+            wargs.extend(sets.iter().map(|d| d.to_string_lossy().to_string()));
+            wargs.extend(strings(&["--out", &wdir.to_string_lossy()]));
+            for env in DOMAIN_SHIFT_ENVS {
+                wargs.extend(strings(&["--domain-shift", env]));
+            }
+            let keys: Vec<PathBuf> = sets
+                .iter()
+                .map(|d| key(d))
+                .chain([dir.join("stage.key")])
+                .collect();
+            let inputs: Vec<&Path> = keys.iter().map(|p| p.as_path()).collect();
+            let (t, _) = stages.run(
+                &wargs,
+                &inputs,
+                stage::EVAL,
+                &wdir.join("stage.key"),
+                &format!("eval {abl} (every test world)"),
+                None,
+            )?;
+            times.push(("eval", format!("{abl} (every test world)"), t));
+            evals_worlds.insert(abl.into(), read_json(&wdir.join("eval.json"))?);
+        }
     }
 
     // 5–6: filter the test recordings with SPF (first seed), map the filtered clouds.
@@ -454,11 +513,12 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
         "eval": evals,
+        "eval_worlds": evals_worlds,
         "train_seconds": t_train,
         "filter": filters,
         "spf_maps": spf_maps,
@@ -501,6 +561,13 @@ fn check(report: &Value) -> anyhow::Result<()> {
         }
         if all["miou"].as_f64().is_none() {
             bail!("report: eval.{abl}.All.miou is missing");
+        }
+        let more = report["preset"]["more_test_worlds"]
+            .as_array()
+            .is_some_and(|w| !w.is_empty());
+        let pooled = &report["eval_worlds"][abl]["environments"]["All"];
+        if more && pooled["gt"]["fused"]["rmse_m"].as_f64().is_none() {
+            bail!("report: eval_worlds.{abl}.All has no RMSE against the truth");
         }
         for env in ["meadow", "hillside", "forest", "urban"] {
             if report["eval"][abl]["environments"][env].is_null() {
@@ -604,18 +671,21 @@ fn run_times(report: &Value) -> String {
 /// and the paper's label pixels): support-range RMSE ≤ 0.5 × the raw LiDAR's in every training
 /// environment, SPF below both single-modal ablations on All, mIoU ≥ 90 on All, and the meadow
 /// test map (camera FoV) at ≤ 0.5 × Raw and ≤ 0.6 × Smooth.
-fn targets(report: &Value) -> String {
+fn targets(report: &Value, eval: &str) -> String {
     let verdict = |ok: Option<bool>| match ok {
         Some(true) => "met",
         Some(false) => "missed",
         None => "–",
     };
     let num = |x: Option<f64>, digits: usize| x.map_or("–".into(), |x| format!("{x:.digits$}"));
-    let mut md = String::from(
-        "\n## Targets (against ground truth, test recordings)\n\nThe range targets on two pixel sets: every true support-surface pixel with a LiDAR return within 5 m (Table I against ground truth), and the paper's label pixels scored against the truth (the Table I on label pixels); each with eq. 3 and with the free-space clamp.\n\n| target | all support pixels: eq. 3 | met | with clamp | met | label pixels: eq. 3 | met | with clamp | met |\n|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let worlds = eval == "eval_worlds";
+    let mut md = String::from(if worlds {
+        "\n## Targets over every test world (against ground truth; the test worlds of each environment pooled)\n\nAs the targets above, on the pooled test worlds (the maps are built on the first test world only).\n\n| target | all support pixels: eq. 3 | met | with clamp | met | label pixels: eq. 3 | met | with clamp | met |\n|---|---|---|---|---|---|---|---|---|\n"
+    } else {
+        "\n## Targets (against ground truth, test recordings)\n\nThe range targets on two pixel sets: every true support-surface pixel with a LiDAR return within 5 m (Table I against ground truth), and the paper's label pixels scored against the truth (the Table I on label pixels); each with eq. 3 and with the free-space clamp.\n\n| target | all support pixels: eq. 3 | met | with clamp | met | label pixels: eq. 3 | met | with clamp | met |\n|---|---|---|---|---|---|---|---|---|\n"
+    });
     let rmse = |proto: &str, abl: &str, env: &str, out: &str| {
-        report["eval"][abl]["environments"][env][proto][out]["rmse_m"].as_f64()
+        report[eval][abl]["environments"][env][proto][out]["rmse_m"].as_f64()
     };
     for env in TRAIN_ENVS {
         let mut row = format!("| {env}: SPF / raw ≤ 0.5 |");
@@ -646,12 +716,15 @@ fn targets(report: &Value) -> String {
         md.push_str(&row);
         md.push('\n');
     }
-    let miou = report["eval"]["none"]["environments"]["All"]["miou_gt"].as_f64();
+    let miou = report[eval]["none"]["environments"]["All"]["miou_gt"].as_f64();
     md.push_str(&format!(
         "| All: mIoU vs truth ≥ 90 | {} | {} | | | | | | |\n",
         num(miou, 1),
         verdict(miou.map(|m| m >= 90.0))
     ));
+    if worlds {
+        return md;
+    }
     let run = report["runs"].as_array().into_iter().flatten().find(|r| {
         r["split"] == "test" && r["name"].as_str().is_some_and(|n| n.starts_with("meadow"))
     });
@@ -670,6 +743,53 @@ fn targets(report: &Value) -> String {
             ));
         }
     }
+    md
+}
+
+/// Table I against the truth (every support pixel, label pixels) pooled over every test world
+/// of each environment, and the targets on it; empty without further test worlds.
+fn every_test_world(report: &Value) -> String {
+    let ev = &report["eval_worlds"];
+    if ev.as_object().is_none_or(|o| o.is_empty()) {
+        return String::new();
+    }
+    let worlds: Vec<String> = report["runs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| r["split"] == "test" || r["split"] == MORE_TEST)
+        .filter(|r| r["environment"] == TRAIN_ENVS[0])
+        .map(|r| r["seed"].to_string())
+        .collect();
+    let mut md = format!(
+        "\n## Table I over every test world (worlds {} of each training environment pooled; against ground truth)\n\nRMSE (m) / REL; mean ± std over seeds; eq. 3 (`SPF`) and the free-space clamp (`+ fs`) on every variant. Per world see `eval_worlds/<ablation>/eval.md` and the first test world's tables above.\n",
+        worlds.join(", ")
+    );
+    let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
+    for (proto, title) in [("gt", "every support pixel"), ("gt_label", "label pixels")] {
+        md.push_str(&format!("\n{title}:\n\n| environment | pixels | raw | SPF | SPF + fs | only-rgb | only-rgb + fs | only-lidar | only-lidar + fs | no-hand-label |\n|---|---|---|---|---|---|---|---|---|---|\n"));
+        let envs = ev["none"]["environments"]
+            .as_object()
+            .map(|o| o.keys().cloned().collect::<Vec<_>>())
+            .unwrap_or_default();
+        for env in envs {
+            let get = |abl: &str| &ev[abl]["environments"][&env][proto];
+            let none = get("none");
+            md.push_str(&format!(
+                "| {env} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                none["raw"]["pixels"],
+                cell(&none["raw"]),
+                cell(&none["fused"]),
+                cell(&none["fused_clamped"]),
+                cell(&get("only-rgb")["fused"]),
+                cell(&get("only-rgb")["fused_clamped"]),
+                cell(&get("only-lidar")["fused"]),
+                cell(&get("only-lidar")["fused_clamped"]),
+                cell(&get("no-hand-label")["fused"]),
+            ));
+        }
+    }
+    md.push_str(&targets(report, "eval_worlds"));
     md
 }
 
@@ -754,7 +874,8 @@ fn markdown(report: &Value) -> String {
             ));
         }
     }
-    md.push_str(&targets(report));
+    md.push_str(&targets(report, "eval"));
+    md.push_str(&every_test_world(report));
     md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I. Support vs not support over every labelled pixel, as the paper scores its hand labels (the sky is \"not support\"; `spf labels`' `no_surface_seg`). `surfaces only`: rigid vs support on the pixels whose ray meets a surface, the sky ignored.\n\n| environment | SPF vs labels | SPF vs truth | SPF vs truth, surfaces only | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
     for env in &envs {
         let g = |abl: &str, k: &str| {
@@ -889,7 +1010,7 @@ mod tests {
         report["eval"]["only-lidar"]["environments"]["All"]["gt_label"]["fused_clamped"]["rmse_m"] =
             json!(0.12);
         report["eval"]["none"]["environments"]["All"]["miou_gt"] = json!(95.0);
-        let md = targets(&report);
+        let md = targets(&report, "eval");
         let row = |start: &str| {
             md.lines()
                 .find(|l| l.starts_with(start))
@@ -934,6 +1055,43 @@ mod tests {
             row("| meadow_test_200 map (FoV): SPF / smooth"),
             "| meadow_test_200 map (FoV): SPF / smooth ≤ 0.6 | 0.65 | missed | | | | | | |"
         );
+    }
+
+    #[test]
+    fn every_test_world_tables_only_with_further_worlds() {
+        assert_eq!(every_test_world(&json!({ "eval_worlds": {} })), "");
+        let t = |rmse: f64| {
+            json!({ "raw": { "rmse_m": 1.0, "pixels": 7 }, "fused": { "rmse_m": rmse },
+                "fused_clamped": { "rmse_m": rmse - 0.1 } })
+        };
+        let env = |rmse: f64| json!({ "gt": t(rmse), "gt_label": t(rmse - 0.05) });
+        let abl = |rmse: f64| json!({ "environments": { "All": env(rmse), "forest": env(rmse) } });
+        let runs: Vec<Value> = [("test", 200), (MORE_TEST, 201), ("train", 100)]
+            .iter()
+            .map(|(split, seed)| json!({ "split": split, "seed": seed, "environment": "meadow" }))
+            .collect();
+        let report = json!({ "runs": runs, "eval_worlds": {
+            "none": abl(0.4), "only-rgb": abl(0.5), "only-lidar": abl(0.3),
+            "no-hand-label": abl(0.9) } });
+        let md = every_test_world(&report);
+        // The test worlds (not the training one) in the title; both pixel sets; the targets.
+        assert!(md.contains("worlds 200, 201 of each"), "{md}");
+        assert!(md.contains(
+            "| forest | 7 | 1.000 / – | 0.400 / – | 0.300 / – | 0.500 / – | 0.400 / – | 0.300 / – \
+             | 0.200 / – | 0.900 / – |"
+        ), "{md}");
+        assert!(
+            md.contains("| forest | 7 | 1.000 / – | 0.350 / – | 0.250 / – |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "| forest: SPF / raw ≤ 0.5 | 0.40 | met | 0.30 | met | 0.35 | met | 0.25 | met |"
+            ),
+            "{md}"
+        );
+        // No map rows: the maps are of the first test world only.
+        assert!(!md.contains("map (FoV)"), "{md}");
     }
 
     #[test]
