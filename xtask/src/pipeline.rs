@@ -73,9 +73,12 @@ const PRESETS: [Preset; 3] = [
         // truth on meadow (raw 0.75 m), against 0.34 m for full-row crops.
         batch_size: Some(2),
         crop: None,
-        // Three seeds: a mean ± std by default (one training is ±0.02–0.04 m on All from its
-        // seed alone), in ≈ 38 of the 60 minutes (42 with the further test worlds).
-        seeds: 3,
+        // Two seeds: a mean ± std by default (one training is ±0.02–0.04 m on All from its
+        // seed alone). Three took 42 of the 60 minutes with the further test worlds on a fast
+        // day of the 2-core VM (2026-12-24: 32.8 min for the twelve trainings); its speed drifts
+        // by up to 2× between days, so two (≈ 33 min there) keep the budget; `--seeds 3` or
+        // more where time allows.
+        seeds: 2,
         // The verdicts on the one test world flip between worlds (2026-12-24, the standard
         // run's models on worlds 201 and 202: forest SPF / raw 0.64, 0.59, 0.39): two more
         // worlds per environment, ≈ 20 s each to simulate and label.
@@ -977,7 +980,7 @@ mod tests {
         let seeds = |args: &[&str]| {
             parse(&args.iter().map(|a| a.to_string()).collect::<Vec<_>>()).map(|a| a.seeds)
         };
-        assert_eq!(seeds(&[]).unwrap(), 3);
+        assert_eq!(seeds(&[]).unwrap(), 2);
         assert_eq!(seeds(&["--preset", "quick"]).unwrap(), 1);
         assert_eq!(seeds(&["--preset", "paper"]).unwrap(), 10);
         assert_eq!(seeds(&["--seeds", "2", "--preset", "paper"]).unwrap(), 2);
