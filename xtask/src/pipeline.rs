@@ -393,65 +393,47 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         )?;
         t_train.insert(abl.into(), json!(t));
         times.push(("train", abl.to_string(), t));
-        let edir = out.join("eval").join(abl);
-        std::fs::create_dir_all(&edir)?;
-        let mut eargs = strings(&["eval", &dir.to_string_lossy()]);
-        eargs.extend(
-            test_sets
-                .iter()
-                .map(|(_, d, _)| d.to_string_lossy().to_string()),
-        );
-        eargs.extend(strings(&["--out", &edir.to_string_lossy()]));
-        for env in DOMAIN_SHIFT_ENVS {
-            eargs.extend(strings(&["--domain-shift", env]));
-        }
-        let test_keys: Vec<PathBuf> = test_sets
-            .iter()
-            .map(|(_, d, _)| key(d))
-            .chain([dir.join("stage.key")])
-            .collect();
-        let inputs: Vec<&Path> = test_keys.iter().map(|p| p.as_path()).collect();
-        let (t, _) = stages.run(
-            &eargs,
-            &inputs,
-            stage::EVAL,
-            &edir.join("stage.key"),
-            &format!("eval {abl}"),
-            None,
-        )?;
+        // `spf eval` of this model on `sets` into `edir` (datasets pooled by environment).
+        let eval_on =
+            |sets: &[&PathBuf], edir: &Path, what: &str| -> anyhow::Result<(f64, Value)> {
+                std::fs::create_dir_all(edir)?;
+                let mut eargs = strings(&["eval", &dir.to_string_lossy()]);
+                eargs.extend(sets.iter().map(|d| d.to_string_lossy().to_string()));
+                eargs.extend(strings(&["--out", &edir.to_string_lossy()]));
+                for env in DOMAIN_SHIFT_ENVS {
+                    eargs.extend(strings(&["--domain-shift", env]));
+                }
+                let keys: Vec<PathBuf> = sets
+                    .iter()
+                    .map(|d| key(d))
+                    .chain([dir.join("stage.key")])
+                    .collect();
+                let inputs: Vec<&Path> = keys.iter().map(|p| p.as_path()).collect();
+                let (t, _) = stages.run(
+                    &eargs,
+                    &inputs,
+                    stage::EVAL,
+                    &edir.join("stage.key"),
+                    &format!("eval {what}"),
+                    None,
+                )?;
+                Ok((t, read_json(&edir.join("eval.json"))?))
+            };
+        let first: Vec<&PathBuf> = test_sets.iter().map(|(_, d, _)| d).collect();
+        let (t, ev) = eval_on(&first, &out.join("eval").join(abl), abl)?;
         times.push(("eval", abl.to_string(), t));
-        evals.insert(abl.into(), read_json(&edir.join("eval.json"))?);
+        evals.insert(abl.into(), ev);
         if !more_test_sets.is_empty() {
-            // The same over every test world: `spf eval` pools datasets by environment.
-            let wdir = out.join("eval_worlds").join(abl);
-            std::fs::create_dir_all(&wdir)?;
-            let sets: Vec<&PathBuf> = test_sets
+            // The same over every test world.
+            let every: Vec<&PathBuf> = test_sets
                 .iter()
                 .chain(&more_test_sets)
                 .map(|(_, d, _)| d)
                 .collect();
-            let mut wargs = strings(&["eval", &dir.to_string_lossy()]);
-            wargs.extend(sets.iter().map(|d| d.to_string_lossy().to_string()));
-            wargs.extend(strings(&["--out", &wdir.to_string_lossy()]));
-            for env in DOMAIN_SHIFT_ENVS {
-                wargs.extend(strings(&["--domain-shift", env]));
-            }
-            let keys: Vec<PathBuf> = sets
-                .iter()
-                .map(|d| key(d))
-                .chain([dir.join("stage.key")])
-                .collect();
-            let inputs: Vec<&Path> = keys.iter().map(|p| p.as_path()).collect();
-            let (t, _) = stages.run(
-                &wargs,
-                &inputs,
-                stage::EVAL,
-                &wdir.join("stage.key"),
-                &format!("eval {abl} (every test world)"),
-                None,
-            )?;
-            times.push(("eval", format!("{abl} (every test world)"), t));
-            evals_worlds.insert(abl.into(), read_json(&wdir.join("eval.json"))?);
+            let what = format!("{abl} (every test world)");
+            let (t, ev) = eval_on(&every, &out.join("eval_worlds").join(abl), &what)?;
+            times.push(("eval", what, t));
+            evals_worlds.insert(abl.into(), ev);
         }
     }
 
