@@ -569,6 +569,14 @@ impl Preset {
                     // rounding-level changes (the fused training convolution: 0.310–0.372 over
                     // seeds 0–5, mean 0.351, against 0.299–0.411, mean 0.337, before it).
                     patch_mix_probability: 0.25,
+                    // w = 0.1 in L = L_seg + w·L_de (the paper's 0.02 weighs the range loss for
+                    // its label scale; not the paper's value). Standard preset's data, batch 2,
+                    // 1500 steps, seeds 0–2, fused output against the truth on the three test
+                    // worlds per environment pooled (2026-12-24): All 0.313 ± 0.005 against
+                    // 0.326 ± 0.005 at 0.02 (forest 0.313 vs 0.324, hillside 0.415 vs 0.434,
+                    // meadow 0.215 vs 0.224; on the label pixels 0.181 vs 0.190), the unseen
+                    // urban lawn worse (0.234 vs 0.203); mIoU vs truth 95.2 vs 95.8.
+                    range_loss_weight: 0.1,
                     ..TrainConfig::default()
                 },
             },
