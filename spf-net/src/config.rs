@@ -575,7 +575,10 @@ impl Preset {
                     // worlds per environment pooled (2026-12-24): All 0.313 ± 0.005 against
                     // 0.326 ± 0.005 at 0.02 (forest 0.313 vs 0.324, hillside 0.415 vs 0.434,
                     // meadow 0.215 vs 0.224; on the label pixels 0.181 vs 0.190), the unseen
-                    // urban lawn worse (0.234 vs 0.203); mIoU vs truth 95.2 vs 95.8.
+                    // urban lawn worse (0.234 vs 0.203); mIoU vs truth 95.2 vs 95.8. The
+                    // ablations gain as much or more (standard pipeline, seeds 0–1, same pooled
+                    // worlds): only-lidar 0.313 → 0.285, only-rgb 0.328 → 0.330, so SPF's lead
+                    // over only-rgb narrows (0.316 vs 0.330) and only-lidar's over SPF grows.
                     range_loss_weight: 0.1,
                     ..TrainConfig::default()
                 },
