@@ -616,6 +616,20 @@ fn pm(v: &Value, key: &str) -> String {
     }
 }
 
+/// One row of a Table I: the environment, its pixel count (when given), then RMSE / REL of each
+/// entry (mean ± std over seeds).
+fn range_row(env: &str, pixels: Option<&Value>, entries: &[&Value]) -> String {
+    let mut row = format!("| {env} |");
+    if let Some(n) = pixels {
+        row.push_str(&format!(" {n} |"));
+    }
+    for v in entries {
+        row.push_str(&format!(" {} / {} |", pm(v, "rmse_m"), pm(v, "rel")));
+    }
+    row.push('\n');
+    row
+}
+
 /// The rows of the run-time table: one per kind of stage (in the order they first ran), its
 /// runs and their seconds, then the whole pipeline's wall time (cache checks and reports
 /// included).
@@ -750,7 +764,6 @@ fn every_test_world(report: &Value) -> String {
         "\n## Table I over every test world (worlds {} of each training environment pooled; against ground truth)\n\nRMSE (m) / REL; mean ± std over seeds; eq. 3 (`SPF`) and the free-space clamp (`+ fs`) on every variant. Per world see `eval_worlds/<ablation>/eval.md` and the first test world's tables above.\n",
         worlds.join(", ")
     );
-    let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
     for (proto, title) in [("gt", "every support pixel"), ("gt_label", "label pixels")] {
         md.push_str(&format!("\n{title}:\n\n| environment | pixels | raw | SPF | SPF + fs | only-rgb | only-rgb + fs | only-lidar | only-lidar + fs | no-hand-label |\n|---|---|---|---|---|---|---|---|---|---|\n"));
         let envs = ev["none"]["environments"]
@@ -760,17 +773,19 @@ fn every_test_world(report: &Value) -> String {
         for env in envs {
             let get = |abl: &str| &ev[abl]["environments"][&env][proto];
             let none = get("none");
-            md.push_str(&format!(
-                "| {env} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                none["raw"]["pixels"],
-                cell(&none["raw"]),
-                cell(&none["fused"]),
-                cell(&none["fused_clamped"]),
-                cell(&get("only-rgb")["fused"]),
-                cell(&get("only-rgb")["fused_clamped"]),
-                cell(&get("only-lidar")["fused"]),
-                cell(&get("only-lidar")["fused_clamped"]),
-                cell(&get("no-hand-label")["fused"]),
+            md.push_str(&range_row(
+                &env,
+                Some(&none["raw"]["pixels"]),
+                &[
+                    &none["raw"],
+                    &none["fused"],
+                    &none["fused_clamped"],
+                    &get("only-rgb")["fused"],
+                    &get("only-rgb")["fused_clamped"],
+                    &get("only-lidar")["fused"],
+                    &get("only-lidar")["fused_clamped"],
+                    &get("no-hand-label")["fused"],
+                ],
             ));
         }
     }
@@ -822,23 +837,24 @@ fn markdown(report: &Value) -> String {
             DOMAIN_SHIFT_ENVS.join(", "),
         ));
         let get = |abl: &str, env: &str| &report["eval"][abl]["environments"][env][proto];
-        let cell = |v: &Value| format!("{} / {}", pm(v, "rmse_m"), pm(v, "rel"));
         for env in &envs {
             let get = |abl: &str| get(abl, env);
             let none = get("none");
             if none.is_null() {
                 continue;
             }
-            md.push_str(&format!(
-                "| {env} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                none["raw"]["pixels"],
-                cell(&none["raw"]),
-                cell(&none["fused"]),
-                cell(&none["model"]),
-                cell(&none["fused_clamped"]),
-                cell(&get("only-rgb")["fused"]),
-                cell(&get("only-lidar")["fused"]),
-                cell(&get("no-hand-label")["fused"]),
+            md.push_str(&range_row(
+                env,
+                Some(&none["raw"]["pixels"]),
+                &[
+                    &none["raw"],
+                    &none["fused"],
+                    &none["model"],
+                    &none["fused_clamped"],
+                    &get("only-rgb")["fused"],
+                    &get("only-lidar")["fused"],
+                    &get("no-hand-label")["fused"],
+                ],
             ));
         }
         md.push_str(&format!(
@@ -849,13 +865,16 @@ fn markdown(report: &Value) -> String {
             if get("none").is_null() {
                 continue;
             }
-            md.push_str(&format!(
-                "| {env} | {} | {} | {} | {} | {} |\n",
-                cell(&get("none")["raw"]),
-                cell(&get("none")["fused_clamped"]),
-                cell(&get("only-rgb")["fused_clamped"]),
-                cell(&get("only-lidar")["fused_clamped"]),
-                cell(&get("no-hand-label")["fused_clamped"]),
+            md.push_str(&range_row(
+                env,
+                None,
+                &[
+                    &get("none")["raw"],
+                    &get("none")["fused_clamped"],
+                    &get("only-rgb")["fused_clamped"],
+                    &get("only-lidar")["fused_clamped"],
+                    &get("no-hand-label")["fused_clamped"],
+                ],
             ));
         }
     }
