@@ -171,9 +171,8 @@ pub fn evaluate_model(
                 .map(|i| lidar_ok[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
                 .collect();
             score(&mut e.gt, gr, &sel)?;
-            let label_truth: Vec<bool> = (0..sel.len())
-                .map(|i| on_label[i] && gc[i] == 1 && gr[i] > 0.0 && gr[i] <= d)
-                .collect();
+            // The label pixels that are also ground-truth pixels.
+            let label_truth: Vec<bool> = on_label.iter().zip(&sel).map(|(&l, &g)| l && g).collect();
             score(&mut e.gt_label, gr, &label_truth)?;
             let binary: Vec<u8> = gc.iter().map(|&c| u8::from(c == 1)).collect();
             e.miou_gt.add(&mask, &binary)?;
