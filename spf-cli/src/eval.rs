@@ -46,6 +46,11 @@ pub struct EvalConfig {
     /// Environments scored on their own but left out of `All` (the paper's All pools its
     /// three training environments; the urban Hönggerberg data is a domain-shift check).
     pub domain_shift: Vec<String>,
+    /// Score as if the camera had failed: every frame's RGB input is black (0), as the
+    /// training's RGB modality dropout blanks it (`TrainConfig::modality_dropout`), and the
+    /// LiDAR input is kept. Not in the paper: how much of a fused model's accuracy comes from
+    /// the camera on these data, and what the filter gives with a dead or covered lens.
+    pub camera_failure: bool,
 }
 
 impl Default for EvalConfig {
@@ -56,6 +61,7 @@ impl Default for EvalConfig {
             fuse: FuseConfig::default(),
             weights: Weights::Best,
             domain_shift: Vec::new(),
+            camera_failure: false,
         }
     }
 }
@@ -123,15 +129,22 @@ pub fn evaluate_model(
         clamp_to_lidar: true,
         ..cfg.fuse.clone()
     };
+    let mut black = Vec::new();
     for f in &frames {
         let cos = f
             .rays_camera
             .as_deref()
             .zip(f.down_camera)
             .map(|(rays, down)| spf_net::reference::ray_down_cosines(rays, down));
+        let rgb = if cfg.camera_failure {
+            black.resize(f.rgb.len(), 0.0);
+            &black
+        } else {
+            &f.rgb
+        };
         let p = m
             .net
-            .predict_geo(&f.rgb, &f.lidar_range_m, cos.as_deref(), f.size, device)?;
+            .predict_geo(rgb, &f.lidar_range_m, cos.as_deref(), f.size, device)?;
         let net_out = NetOutput {
             range_m: image(f, p.range_m.clone()),
             support_probability: image(f, p.support_probability.clone()),

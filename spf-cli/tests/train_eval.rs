@@ -475,6 +475,48 @@ fn eval_writes_tables_json_and_box_plots() {
     assert_eq!(printed, md);
 }
 
+#[test]
+fn camera_failure_blanks_the_rgb_input_and_nothing_else() {
+    let (m, _) = models();
+    let data = dataset();
+    let eval = |model: &Path, extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["eval", s(model), s(data), "--json"];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(&args)).unwrap()
+    };
+    let (seen, failed) = (eval(m, &[]), eval(m, &["--camera-failure"]));
+    assert_eq!(seen["camera_failure"], false);
+    assert_eq!(failed["camera_failure"], true);
+    // The LiDAR input, the labels and the truth are the same: the same pixels, the same raw
+    // LiDAR errors, under every protocol.
+    for protocol in ["label", "gt", "gt_label"] {
+        assert_eq!(seen[protocol]["raw"], failed[protocol]["raw"], "{protocol}");
+    }
+    // The fused model sees the camera: a black image changes its range channel.
+    let rmse = |js: &serde_json::Value| num(&js["gt"]["model"]["rmse_m"], "model rmse");
+    assert_ne!(rmse(&seen), rmse(&failed));
+    // The only-lidar ablation never sees the camera: its scores are unchanged to the bit.
+    let lidar = scratch("only-lidar");
+    ok(&[
+        "train",
+        s(data),
+        "--out",
+        s(&lidar),
+        "--preset",
+        "quick",
+        "--ablation",
+        "only-lidar",
+        "--steps",
+        "2",
+        "--quiet",
+    ]);
+    let (seen, failed) = (eval(&lidar, &[]), eval(&lidar, &["--camera-failure"]));
+    for protocol in ["label", "gt", "gt_label"] {
+        assert_eq!(seen[protocol], failed[protocol], "{protocol}");
+    }
+    assert_eq!(seen["miou"], failed["miou"]);
+}
+
 /// A reference-plane model (`RangeOutput::PlaneOffset`) fits its reference plane to the training
 /// frames before its first step, stores it in `config.json`, and evaluates and filters with the
 /// pixel rays of the camera: through `spf eval` and the online filter's network.

@@ -34,6 +34,10 @@ pub struct Args {
     /// pools its training environments, e.g. `--domain-shift urban`).
     #[arg(long = "domain-shift", value_name = "ENV")]
     pub domain_shift: Vec<String>,
+    /// Score as if the camera had failed: black RGB input, the LiDAR kept (as the training's
+    /// RGB modality dropout; not in the paper).
+    #[arg(long)]
+    pub camera_failure: bool,
     /// cpu | cuda | cuda:N.
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -51,6 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Weights::Best
         },
         domain_shift: args.domain_shift.clone(),
+        camera_failure: args.camera_failure,
         ..EvalConfig::default()
     };
     let models = model_dirs(&args.model)?;
@@ -61,6 +66,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sc = scores(&per_seed);
     let mut md = markdown(&sc, models.len());
     let mut js = json(&sc, &models);
+    if args.camera_failure {
+        md = format!("Camera failure: every frame scored with a black RGB input.\n{md}");
+    }
+    js["camera_failure"] = serde_json::json!(args.camera_failure);
     if !args.domain_shift.is_empty() {
         md = format!(
             "`All` leaves out the domain-shift environment(s) {}.\n{md}",
