@@ -10,7 +10,7 @@
 //!    cloud rate, errors against the true support surface accumulated in the robot frame;
 //! 4. `spf train` SPF and the ablations `only-rgb`, `only-lidar`, `no-hand-label` over the
 //!    seeds, and `spf eval` each on the test datasets (against the labels and the truth), and
-//!    once more on every test world pooled;
+//!    once more on every test world pooled; SPF once more with a failed camera (black RGB);
 //! 5. `spf filter` the test recordings with SPF and `spf map` the filtered clouds;
 //! 6. `report.md` + `report.json`: every table, the run times, parameters and machine.
 
@@ -350,6 +350,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     // 3–4: train SPF and the ablations over the seeds, evaluate each on the test datasets.
     let mut evals = serde_json::Map::new();
     let mut evals_worlds = serde_json::Map::new();
+    let mut eval_camera_failure = Value::Null;
     let mut t_train = serde_json::Map::new();
     for abl in ABLATIONS {
         let dir = out.join("models").join(abl);
@@ -393,36 +394,49 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         )?;
         t_train.insert(abl.into(), json!(t));
         times.push(("train", abl.to_string(), t));
-        // `spf eval` of this model on `sets` into `edir` (datasets pooled by environment).
-        let eval_on =
-            |sets: &[&PathBuf], edir: &Path, what: &str| -> anyhow::Result<(f64, Value)> {
-                std::fs::create_dir_all(edir)?;
-                let mut eargs = strings(&["eval", &dir.to_string_lossy()]);
-                eargs.extend(sets.iter().map(|d| d.to_string_lossy().to_string()));
-                eargs.extend(strings(&["--out", &edir.to_string_lossy()]));
-                for env in DOMAIN_SHIFT_ENVS {
-                    eargs.extend(strings(&["--domain-shift", env]));
-                }
-                let keys: Vec<PathBuf> = sets
-                    .iter()
-                    .map(|d| key(d))
-                    .chain([dir.join("stage.key")])
-                    .collect();
-                let inputs: Vec<&Path> = keys.iter().map(|p| p.as_path()).collect();
-                let (t, _) = stages.run(
-                    &eargs,
-                    &inputs,
-                    stage::EVAL,
-                    &edir.join("stage.key"),
-                    &format!("eval {what}"),
-                    None,
-                )?;
-                Ok((t, read_json(&edir.join("eval.json"))?))
-            };
+        // `spf eval` of this model on `sets` into `edir` (datasets pooled by environment), with
+        // `extra` arguments.
+        let eval_on = |sets: &[&PathBuf],
+                       edir: &Path,
+                       what: &str,
+                       extra: &[&str]|
+         -> anyhow::Result<(f64, Value)> {
+            std::fs::create_dir_all(edir)?;
+            let mut eargs = strings(&["eval", &dir.to_string_lossy()]);
+            eargs.extend(sets.iter().map(|d| d.to_string_lossy().to_string()));
+            eargs.extend(strings(&["--out", &edir.to_string_lossy()]));
+            eargs.extend(strings(extra));
+            for env in DOMAIN_SHIFT_ENVS {
+                eargs.extend(strings(&["--domain-shift", env]));
+            }
+            let keys: Vec<PathBuf> = sets
+                .iter()
+                .map(|d| key(d))
+                .chain([dir.join("stage.key")])
+                .collect();
+            let inputs: Vec<&Path> = keys.iter().map(|p| p.as_path()).collect();
+            let (t, _) = stages.run(
+                &eargs,
+                &inputs,
+                stage::EVAL,
+                &edir.join("stage.key"),
+                &format!("eval {what}"),
+                None,
+            )?;
+            Ok((t, read_json(&edir.join("eval.json"))?))
+        };
         let first: Vec<&PathBuf> = test_sets.iter().map(|(_, d, _)| d).collect();
-        let (t, ev) = eval_on(&first, &out.join("eval").join(abl), abl)?;
+        let (t, ev) = eval_on(&first, &out.join("eval").join(abl), abl, &[])?;
         times.push(("eval", abl.to_string(), t));
         evals.insert(abl.into(), ev);
+        if abl == "none" {
+            // SPF with a dead camera: how much of its accuracy the camera gives.
+            let what = "none (camera failure)";
+            let edir = out.join("eval_camera_failure").join(abl);
+            let (t, ev) = eval_on(&first, &edir, what, &["--camera-failure"])?;
+            times.push(("eval", what.to_string(), t));
+            eval_camera_failure = ev;
+        }
         if !more_test_sets.is_empty() {
             // The same over every test world.
             let every: Vec<&PathBuf> = test_sets
@@ -431,7 +445,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
                 .map(|(_, d, _)| d)
                 .collect();
             let what = format!("{abl} (every test world)");
-            let (t, ev) = eval_on(&every, &out.join("eval_worlds").join(abl), &what)?;
+            let (t, ev) = eval_on(&every, &out.join("eval_worlds").join(abl), &what, &[])?;
             times.push(("eval", what, t));
             evals_worlds.insert(abl.into(), ev);
         }
@@ -504,6 +518,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         "runs": rows,
         "eval": evals,
         "eval_worlds": evals_worlds,
+        "eval_camera_failure": eval_camera_failure,
         "train_seconds": t_train,
         "filter": filters,
         "spf_maps": spf_maps,
@@ -550,6 +565,13 @@ fn check(report: &Value) -> anyhow::Result<()> {
         let more = report["preset"]["more_test_worlds"]
             .as_array()
             .is_some_and(|w| !w.is_empty());
+        if abl == "none"
+            && report["eval_camera_failure"]["environments"]["All"]["gt"]["fused"]["rmse_m"]
+                .as_f64()
+                .is_none()
+        {
+            bail!("report: SPF's camera-failure evaluation has no RMSE against the truth");
+        }
         let pooled = &report["eval_worlds"][abl]["environments"]["All"];
         if more && pooled["gt"]["fused"]["rmse_m"].as_f64().is_none() {
             bail!("report: eval_worlds.{abl}.All has no RMSE against the truth");
@@ -608,10 +630,16 @@ fn check(report: &Value) -> anyhow::Result<()> {
     }
 }
 
+/// `v[key] ± v[key_std]` at 3 decimals (metres; "–" where missing).
 fn pm(v: &Value, key: &str) -> String {
+    pm_digits(v, key, 3)
+}
+
+/// `v[key] ± v[key_std]` at `digits` decimals ("–" where missing).
+fn pm_digits(v: &Value, key: &str, digits: usize) -> String {
     match (v[key].as_f64(), v[format!("{key}_std")].as_f64()) {
-        (Some(x), Some(s)) => format!("{x:.3} ± {s:.3}"),
-        (Some(x), None) => format!("{x:.3}"),
+        (Some(x), Some(s)) => format!("{x:.digits$} ± {s:.digits$}"),
+        (Some(x), None) => format!("{x:.digits$}"),
         _ => "–".into(),
     }
 }
@@ -793,6 +821,46 @@ fn every_test_world(report: &Value) -> String {
     md
 }
 
+/// SPF scored with a failed camera (black RGB, the LiDAR kept) beside SPF and the only-lidar
+/// ablation, on the first test world against the truth (every support pixel); empty when the
+/// report has no such evaluation.
+fn camera_failure(report: &Value) -> String {
+    let failed = &report["eval_camera_failure"];
+    let Some(envs) = failed["environments"].as_object() else {
+        return String::new();
+    };
+    let mut md = String::from(
+        "\n## SPF with a failed camera (first test world, against ground truth)\n\nSPF's models scored with a black camera image and the LiDAR kept (`spf eval --camera-failure`; the training blanks the image of a share of its samples the same way, the model preset's RGB modality dropout): what SPF keeps when the camera dies, and how much of its accuracy comes from the camera, beside the only-lidar ablation, which is trained without one. Every support pixel; RMSE (m) / REL, mean ± std over seeds; eq. 3 and the free-space clamp (`+ fs`); the mask's mIoU against the truth (%).\n\n| environment | raw | SPF | SPF + fs | SPF, camera failed | SPF, camera failed + fs | only-lidar | only-lidar + fs | mIoU: SPF | SPF, camera failed |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for env in envs.keys() {
+        let (spf, lidar, dead) = (
+            &report["eval"]["none"]["environments"][env],
+            &report["eval"]["only-lidar"]["environments"][env],
+            &failed["environments"][env],
+        );
+        let mut row = range_row(
+            env,
+            None,
+            &[
+                &spf["gt"]["raw"],
+                &spf["gt"]["fused"],
+                &spf["gt"]["fused_clamped"],
+                &dead["gt"]["fused"],
+                &dead["gt"]["fused_clamped"],
+                &lidar["gt"]["fused"],
+                &lidar["gt"]["fused_clamped"],
+            ],
+        );
+        row.pop();
+        md.push_str(&format!(
+            "{row} {} | {} |\n",
+            pm_digits(spf, "miou_gt", 1),
+            pm_digits(dead, "miou_gt", 1)
+        ));
+    }
+    md
+}
+
 fn markdown(report: &Value) -> String {
     let p = &report["preset"];
     let m = &report["machine"];
@@ -880,16 +948,10 @@ fn markdown(report: &Value) -> String {
     }
     md.push_str(&targets(report, "eval"));
     md.push_str(&every_test_world(report));
+    md.push_str(&camera_failure(report));
     md.push_str(&format!("\n## Table II: mask mIoU (%)\n\n`All` pools {} as in Table I. Support vs not support over every labelled pixel, as the paper scores its hand labels (the sky is \"not support\"; `spf labels`' `no_surface_seg`). `surfaces only`: rigid vs support on the pixels whose ray meets a surface, the sky ignored.\n\n| environment | SPF vs labels | SPF vs truth | SPF vs truth, surfaces only | only-rgb | only-lidar | no-hand-label |\n|---|---|---|---|---|---|---|\n", TRAIN_ENVS.join(", ")));
     for env in &envs {
-        let g = |abl: &str, k: &str| {
-            let e = &report["eval"][abl]["environments"][env];
-            match (e[k].as_f64(), e[format!("{k}_std")].as_f64()) {
-                (Some(x), Some(s)) => format!("{x:.1} ± {s:.1}"),
-                (Some(x), None) => format!("{x:.1}"),
-                _ => "–".into(),
-            }
-        };
+        let g = |abl: &str, k: &str| pm_digits(&report["eval"][abl]["environments"][env], k, 1);
         md.push_str(&format!(
             "| {env} | {} | {} | {} | {} | {} | {} |\n",
             g("none", "miou"),
@@ -1096,6 +1158,30 @@ mod tests {
         );
         // No map rows: the maps are of the first test world only.
         assert!(!md.contains("map (FoV)"), "{md}");
+    }
+
+    #[test]
+    fn camera_failure_table_puts_the_dead_camera_beside_spf_and_only_lidar() {
+        assert_eq!(camera_failure(&json!({})), "");
+        let ev = |rmse: f64, miou: f64| {
+            let t = json!({ "raw": { "rmse_m": 0.8 }, "fused": { "rmse_m": rmse, "rmse_m_std": 0.01 },
+                "fused_clamped": { "rmse_m": rmse - 0.02 } });
+            json!({ "environments": { "All": { "gt": t, "miou_gt": miou, "miou_gt_std": 0.5 } } })
+        };
+        let report = json!({
+            "eval": { "none": ev(0.31, 95.2), "only-lidar": ev(0.28, 95.0) },
+            "eval_camera_failure": ev(0.39, 89.4),
+        });
+        let md = camera_failure(&report);
+        // raw, SPF (eq. 3, clamp), the dead camera (eq. 3, clamp), only-lidar (eq. 3, clamp),
+        // then the two masks' mIoU.
+        assert!(
+            md.contains(
+                "| All | 0.800 / – | 0.310 ± 0.010 / – | 0.290 / – | 0.390 ± 0.010 / – | 0.370 / – \
+                 | 0.280 ± 0.010 / – | 0.260 / – | 95.2 ± 0.5 | 89.4 ± 0.5 |\n"
+            ),
+            "{md}"
+        );
     }
 
     #[test]
