@@ -546,6 +546,12 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
 
 /// The CI assertions on a finished report.
 fn check(report: &Value) -> anyhow::Result<()> {
+    if report["eval_camera_failure"]["environments"]["All"]["gt"]["fused"]["rmse_m"]
+        .as_f64()
+        .is_none()
+    {
+        bail!("report: SPF's camera-failure evaluation has no RMSE against the truth");
+    }
     for abl in ABLATIONS {
         let all = &report["eval"][abl]["environments"]["All"];
         for proto in ["label", "gt", "gt_label"] {
@@ -565,13 +571,6 @@ fn check(report: &Value) -> anyhow::Result<()> {
         let more = report["preset"]["more_test_worlds"]
             .as_array()
             .is_some_and(|w| !w.is_empty());
-        if abl == "none"
-            && report["eval_camera_failure"]["environments"]["All"]["gt"]["fused"]["rmse_m"]
-                .as_f64()
-                .is_none()
-        {
-            bail!("report: SPF's camera-failure evaluation has no RMSE against the truth");
-        }
         let pooled = &report["eval_worlds"][abl]["environments"]["All"];
         if more && pooled["gt"]["fused"]["rmse_m"].as_f64().is_none() {
             bail!("report: eval_worlds.{abl}.All has no RMSE against the truth");
