@@ -21,8 +21,8 @@ use spf_io::topics::TopicConfig;
 use spf_io::{McapWriter, Recording, WriterOptions};
 use spf_map::{
     ElevationMap, ElevationMapConfig, ErrorSummary, FovSector, GeometricTraversabilityConfig,
-    MapErrorAccumulator, RenderOptions, foothold_layer, render_png, smooth_layer,
-    traversability_geometric,
+    MapErrorAccumulator, RenderOptions, TrackRegion, TrackRegions, foothold_layer, render_png,
+    smooth_layer, traversability_geometric,
 };
 use spf_types::GridMap;
 
@@ -42,6 +42,9 @@ pub struct MapRunConfig {
     pub elevation: ElevationMapConfig,
     /// The camera's field of view in the robot frame, for the FoV error (paper Fig. 7).
     pub fov: FovSector,
+    /// The robot's track behind, under and ahead of it, for the errors where the paper reads
+    /// the Foothold baseline (Fig. 7: near zero under and behind the robot, worse ahead).
+    pub track: TrackRegions,
     /// Leg model (Foothold baseline).
     pub legs: LegModel,
     /// Foothold rule (Foothold baseline).
@@ -65,6 +68,7 @@ impl Default for MapRunConfig {
                 min_range_m: 0.5,
                 max_range_m: 4.0,
             },
+            track: TrackRegions::anymal_c(),
             legs: LegModel::default(),
             footholds: FootholdConfig::default(),
             mcap_every: 10,
@@ -79,6 +83,12 @@ pub struct LayerErrors {
     pub all: ErrorSummary,
     /// Cells in the camera's field of view.
     pub fov: ErrorSummary,
+    /// Cells of the track the robot has walked over ([`MapRunConfig::track`]).
+    pub behind: ErrorSummary,
+    /// Cells under the robot's footprint.
+    pub under: ErrorSummary,
+    /// Cells of the track the robot has not reached.
+    pub ahead: ErrorSummary,
 }
 
 /// `report.json` of `spf map`.
@@ -88,6 +98,8 @@ pub struct MapReport {
     pub points_topic: String,
     /// Map updates.
     pub updates: usize,
+    /// The track regions of [`LayerErrors`]' `behind`, `under`, `ahead`.
+    pub track: TrackRegions,
     /// Per layer (`raw`, `smooth`, `foothold`), when ground truth exists.
     pub errors: Option<std::collections::BTreeMap<String, LayerErrors>>,
     /// Median update time (fusion only), ms.
@@ -265,39 +277,46 @@ pub fn run_map(
             &RenderOptions::traversability(),
         )?;
     }
-    let errors = truth.as_ref().map(|_| {
-        acc.iter()
-            .map(|(layer, a)| {
-                let cells = a.per_cell_maps();
-                let _ = render_png(
-                    &cells,
-                    "rmse",
-                    out.join(format!("{layer}_rmse_robot_frame.png")),
-                    &RenderOptions {
-                        range: Some([0.0, 0.5]),
-                        ..Default::default()
-                    },
-                );
-                let _ = render_png(
-                    &cells,
-                    "var_abs",
-                    out.join(format!("{layer}_error_variance_robot_frame.png")),
-                    &RenderOptions::default(),
-                );
-                (
-                    layer.to_string(),
-                    LayerErrors {
-                        all: a.summary(None),
-                        fov: a.summary_in(&cfg.fov),
-                    },
-                )
-            })
-            .collect()
-    });
+    let errors = match truth {
+        None => None,
+        Some(_) => Some(
+            acc.iter()
+                .map(|(layer, a)| {
+                    let cells = a.per_cell_maps();
+                    render_png(
+                        &cells,
+                        "rmse",
+                        out.join(format!("{layer}_rmse_robot_frame.png")),
+                        &RenderOptions {
+                            range: Some([0.0, 0.5]),
+                            ..Default::default()
+                        },
+                    )?;
+                    render_png(
+                        &cells,
+                        "var_abs",
+                        out.join(format!("{layer}_error_variance_robot_frame.png")),
+                        &RenderOptions::default(),
+                    )?;
+                    Ok((
+                        layer.to_string(),
+                        LayerErrors {
+                            all: a.summary(None),
+                            fov: a.summary_in(&cfg.fov),
+                            behind: a.summary_on(&cfg.track, TrackRegion::Behind),
+                            under: a.summary_on(&cfg.track, TrackRegion::Under),
+                            ahead: a.summary_on(&cfg.track, TrackRegion::Ahead),
+                        },
+                    ))
+                })
+                .collect::<anyhow::Result<_>>()?,
+        ),
+    };
     times_ms.sort_by(f64::total_cmp);
     let report = MapReport {
         points_topic: points,
         updates: times_ms.len(),
+        track: cfg.track,
         errors,
         update_ms_median: times_ms
             .get(times_ms.len() / 2)

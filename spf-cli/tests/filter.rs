@@ -336,7 +336,18 @@ fn spf_map_reads_the_filtered_cloud() {
     let report = spf_cli::map::run_map(&out, &dir, &cfg, &Default::default()).unwrap();
     assert_eq!(report.points_topic, "/spf/points");
     assert_eq!(report.updates, FRAMES);
-    assert!(report.errors.is_some());
+    // Every layer scored on the track behind, under and ahead of the robot: disjoint parts of
+    // the robot frame's cells (the footprint always has cells: the map is centred on it).
+    let errors = report.errors.as_ref().unwrap();
+    for (layer, e) in errors {
+        let parts = [e.behind.cells, e.under.cells, e.ahead.cells];
+        assert!(e.under.cells > 0, "{layer}: {parts:?}");
+        assert!(
+            parts.iter().sum::<usize>() <= e.all.cells,
+            "{layer}: {parts:?}"
+        );
+        assert!(e.under.rmse_m.is_finite(), "{layer}");
+    }
     // `--out OUT.mcap`: the maps there (every 5th update), the rest in `OUT/`.
     let mcap = out.with_file_name("maps_here.mcap");
     let cfg = spf_cli::map::MapRunConfig {

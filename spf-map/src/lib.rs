@@ -67,7 +67,7 @@ pub use config::{ElevationMapConfig, NoiseModel, OutlierTest};
 pub use error::{MapError, Result};
 pub use fusion::{PoseNoise, UpdateReport};
 pub use map::ElevationMap;
-pub use metrics::{ErrorSummary, FovSector, MapErrorAccumulator};
+pub use metrics::{ErrorSummary, FovSector, MapErrorAccumulator, TrackRegion, TrackRegions};
 pub use plugins::{foothold_layer, min_filter_layer, smooth_layer};
 pub use render::{Colormap, RenderOptions, draw_text, render_png};
 pub use traversability::{

@@ -69,6 +69,64 @@ impl FovSector {
 }
 
 /// Error statistics over a set of robot-frame cells (notes D3 reporting).
+/// The robot's track in the robot frame, split where the paper's Fig. 7 reads the Foothold
+/// baseline: `behind` (cells the robot has walked over), `under` (its footprint) and `ahead`
+/// (cells it has not reached), all within `half_width_m` of the robot's x axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackRegions {
+    /// Half length of the footprint along robot +x, m.
+    pub half_length_m: f64,
+    /// Half width of the footprint and the track across it, m.
+    pub half_width_m: f64,
+    /// Farthest |x| counted ahead and behind, m.
+    pub max_range_m: f64,
+}
+
+impl TrackRegions {
+    /// ANYmal C's footprint: its nominal feet at x ≈ ±0.45 m, y ≈ ±0.30 m (hip 0.300 + HAA→HFE
+    /// 0.060 + KFE→foot 0.088 m forward; 0.104 + 0.084 + 0.100 + 0.013 m sideways, the
+    /// `spf-footholds` leg model) plus a foot's 0.05 m; the track out to 4 m (the map's half
+    /// size at the default 8 m × 8 m).
+    pub fn anymal_c() -> Self {
+        TrackRegions {
+            half_length_m: 0.5,
+            half_width_m: 0.35,
+            max_range_m: 4.0,
+        }
+    }
+
+    /// Which region the robot-frame point `(x, y)` lies in, if any.
+    pub fn region(&self, x_m: f64, y_m: f64) -> Option<TrackRegion> {
+        if !(y_m.abs() <= self.half_width_m && x_m.abs() <= self.max_range_m) {
+            return None;
+        }
+        Some(if x_m < -self.half_length_m {
+            TrackRegion::Behind
+        } else if x_m > self.half_length_m {
+            TrackRegion::Ahead
+        } else {
+            TrackRegion::Under
+        })
+    }
+}
+
+impl Default for TrackRegions {
+    fn default() -> Self {
+        Self::anymal_c()
+    }
+}
+
+/// A part of [`TrackRegions`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackRegion {
+    /// Walked over.
+    Behind,
+    /// Under the footprint.
+    Under,
+    /// Not reached yet.
+    Ahead,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct ErrorSummary {
     /// `√(ΣΣe² / Σn)`, m.
@@ -223,6 +281,11 @@ impl MapErrorAccumulator {
         self.summary(Some(&|x, y| fov.contains(x, y)))
     }
 
+    /// Summary over one region of the robot's track.
+    pub fn summary_on(&self, track: &TrackRegions, region: TrackRegion) -> ErrorSummary {
+        self.summary(Some(&|x, y| track.region(x, y) == Some(region)))
+    }
+
     /// Per-cell maps in the robot frame (`frame_id = "base"`, origin at the grid corner):
     /// `rmse`, `mean_abs`, `var_abs` (`Σe²/n − (Σ|e|/n)²`), `mean_signed`, `count`; NaN where
     /// no sample arrived.
@@ -295,6 +358,40 @@ fn summarise(s: f64, a: f64, q: f64, n: u64, cells: usize) -> ErrorSummary {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn track_regions_split_the_robot_frame_behind_under_and_ahead() {
+        // 0.03 m cells on 120 × 120 (±1.8 m): no cell centre lies on a region edge (±0.5 m in
+        // x, ±0.35 m in y). Columns k (x = −1.785 + 0.03 k): behind k ≤ 42 (43), under 43…76
+        // (34), ahead ≥ 77 (43); rows with |y| ≤ 0.35: 48…71 (24). The map is the truth plus
+        // 0.02 m behind, 0 under, 0.2 m ahead and 1 m off the track, so each region's RMSE is
+        // its own offset.
+        let track = TrackRegions::anymal_c();
+        let f = |x: f64, y: f64| 0.1 * x - 0.05 * y;
+        let offset = |x: f64, y: f64| match track.region(x, y) {
+            Some(TrackRegion::Behind) => 0.02,
+            Some(TrackRegion::Under) => 0.0,
+            Some(TrackRegion::Ahead) => 0.2,
+            None => 1.0,
+        };
+        let truth = plane_map(0.1, [-10.0, -10.0], 200, 200, f);
+        let map = plane_map(0.03, [-1.8, -1.8], 120, 120, |x, y| f(x, y) + offset(x, y));
+        let mut acc = MapErrorAccumulator::new(120, 120, 0.03).unwrap();
+        acc.add(&map, "elevation", &truth, "elevation", [0.0, 0.0, 0.0])
+            .unwrap();
+        for (region, cells, rmse) in [
+            (TrackRegion::Behind, 43 * 24, 0.02),
+            (TrackRegion::Under, 34 * 24, 0.0),
+            (TrackRegion::Ahead, 43 * 24, 0.2),
+        ] {
+            let s = acc.summary_on(&track, region);
+            assert_eq!(s.cells, cells, "{region:?}");
+            assert!((s.rmse_m - rmse).abs() < 1e-5, "{region:?}: {}", s.rmse_m);
+        }
+        assert_eq!(track.region(0.0, 0.4), None);
+        assert_eq!(track.region(4.1, 0.0), None);
+        assert_eq!(track.region(-4.0, 0.0), Some(TrackRegion::Behind));
+    }
 
     fn plane_map(
         res: f64,
