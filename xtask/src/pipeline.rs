@@ -598,11 +598,13 @@ fn check(report: &Value) -> anyhow::Result<()> {
     for r in runs.iter().filter(|r| r["split"] == "test") {
         let name = r["name"].as_str().unwrap_or("");
         for layer in ["raw", "smooth", "foothold"] {
-            if r["maps"]["errors"][layer]["all"]["rmse_m"]
-                .as_f64()
-                .is_none()
-            {
-                bail!("report: maps of {name} lack the {layer} RMSE");
+            for part in ["all", "fov", "under"] {
+                if r["maps"]["errors"][layer][part]["rmse_m"]
+                    .as_f64()
+                    .is_none()
+                {
+                    bail!("report: maps of {name} lack the {layer} RMSE ({part})");
+                }
             }
         }
         if report["spf_maps"][name]["report"]["errors"]["raw"]["all"]["rmse_m"]
@@ -860,6 +862,55 @@ fn camera_failure(report: &Value) -> String {
     md
 }
 
+/// Elevation-map RMSE along the robot's track, behind / under / ahead of it (`spf map`'s
+/// `behind`, `under`, `ahead`: the footprint and the strip of its width before and after it),
+/// where the paper reads the Foothold baseline (Fig. 7: near zero under and behind the robot,
+/// worse ahead); with whether Foothold's error ahead exceeds both others.
+fn track_table(report: &Value) -> String {
+    let runs: Vec<&Value> = report["runs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| !r["maps"]["errors"]["foothold"]["under"].is_null())
+        .collect();
+    if runs.is_empty() {
+        return String::new();
+    }
+    let t = &runs[0]["maps"]["track"];
+    let mut md = format!(
+        "\n## Elevation-map RMSE along the robot's track (m; behind / under / ahead of the robot)\n\nThe robot frame's cells within {} m of its x axis, split at ±{} m (the footprint): behind (walked over), under, ahead (not reached yet), out to {} m; the paper reads Foothold here (Fig. 7: near zero under and behind the robot, worse ahead).\n\n| recording | Raw | Smooth | Foothold | SPF | Foothold worst ahead |\n|---|---|---|---|---|---|\n",
+        t["half_width_m"], t["half_length_m"], t["max_range_m"]
+    );
+    for r in runs {
+        let name = r["name"].as_str().unwrap_or("");
+        let e = &r["maps"]["errors"];
+        let parts = |v: &Value| ["behind", "under", "ahead"].map(|k| v[k]["rmse_m"].as_f64());
+        let cell = |v: &Value| {
+            parts(v)
+                .map(|x| x.map_or("–".into(), |x| format!("{x:.3}")))
+                .join(" / ")
+        };
+        let worst_ahead = match parts(&e["foothold"]) {
+            [Some(b), Some(u), Some(a)] => {
+                if a > b && a > u {
+                    "yes"
+                } else {
+                    "no"
+                }
+            }
+            _ => "–",
+        };
+        md.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {worst_ahead} |\n",
+            cell(&e["raw"]),
+            cell(&e["smooth"]),
+            cell(&e["foothold"]),
+            cell(&report["spf_maps"][name]["report"]["errors"]["raw"]),
+        ));
+    }
+    md
+}
+
 fn markdown(report: &Value) -> String {
     let p = &report["preset"];
     let m = &report["machine"];
@@ -1024,6 +1075,7 @@ fn markdown(report: &Value) -> String {
             ratio(s, &e["smooth"])
         ));
     }
+    md.push_str(&track_table(report));
     md.push_str("\nPer-cell error maps: `maps/<recording>/*_rmse_robot_frame.png` (Raw, Smooth, Foothold) and `maps_spf/<recording>/raw_rmse_robot_frame.png` (SPF). Traversability (paper Fig. 8): `maps/<recording>/traversability.png` (Raw), `smooth_traversability.png` (Smooth), `maps_spf/<recording>/traversability.png` (SPF).\n");
     // Times: per kind of stage, then the whole run.
     md.push_str(
@@ -1157,6 +1209,28 @@ mod tests {
         );
         // No map rows: the maps are of the first test world only.
         assert!(!md.contains("map (FoV)"), "{md}");
+    }
+
+    #[test]
+    fn track_table_splits_each_map_behind_under_and_ahead() {
+        assert_eq!(track_table(&json!({})), "");
+        let e = |b: f64, u: f64, a: f64| json!({ "behind": { "rmse_m": b }, "under": { "rmse_m": u }, "ahead": { "rmse_m": a } });
+        let report = json!({
+            "runs": [{ "name": "meadow_test_200", "maps": {
+                "track": { "half_length_m": 0.5, "half_width_m": 0.35, "max_range_m": 4.0 }, "errors": {
+                "raw": e(0.25, 0.2, 0.3), "smooth": e(0.2, 0.18, 0.26), "foothold": e(0.01, 0.02, 0.09) } } },
+                { "name": "hillside_test_200", "maps": { "errors": {
+                "raw": e(0.3, 0.3, 0.3), "smooth": e(0.3, 0.3, 0.3), "foothold": e(0.1, 0.2, 0.15) } } }],
+            "spf_maps": { "meadow_test_200": { "report": { "errors": { "raw": e(0.12, 0.1, 0.14) } } } }
+        });
+        let md = track_table(&report);
+        assert!(
+            md.contains("within 0.35 m of its x axis, split at ±0.5 m"),
+            "{md}"
+        );
+        assert!(md.contains("| meadow_test_200 | 0.250 / 0.200 / 0.300 | 0.200 / 0.180 / 0.260 | 0.010 / 0.020 / 0.090 | 0.120 / 0.100 / 0.140 | yes |\n"), "{md}");
+        // No SPF map: dashes; Foothold worse under than ahead: not the paper's pattern.
+        assert!(md.contains("| hillside_test_200 | 0.300 / 0.300 / 0.300 | 0.300 / 0.300 / 0.300 | 0.100 / 0.200 / 0.150 | – / – / – | no |\n"), "{md}");
     }
 
     #[test]
