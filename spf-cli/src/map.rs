@@ -9,12 +9,19 @@
 //! - `smooth`: min-filter fill then 3×3 box smoothing twice of `raw` (notes E6);
 //! - `foothold`: each cell takes the nearest foothold detected so far (one point per stance
 //!   phase: the mean contact point of its foothold samples, counted once the stance has ended).
+//!
+//! With joint states, every layer is also scored against the SSDE label map, as the paper
+//! scores its maps (IV-D, Fig. 7: it has no other reference): the support surface that
+//! `spf labels` reconstructs from all the recording's footholds (the tiled GP of the local-map
+//! window of each update, cells with a posterior variance above τ_max left out, so only the
+//! strip the robot walks is scored), accumulated in the robot frame the same way.
 
 use std::path::Path;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use spf_footholds::{FootholdConfig, LegModel, StancePhase, detect_footholds_all, stance_phases};
+use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
 use spf_io::msg::PointCloud2Msg;
 use spf_io::recording::RecordingOptions;
 use spf_io::topics::TopicConfig;
@@ -24,7 +31,7 @@ use spf_map::{
     MapErrorAccumulator, RenderOptions, TrackRegion, TrackRegions, foothold_layer, render_png,
     smooth_layer, traversability_geometric,
 };
-use spf_types::GridMap;
+use spf_types::{GridMap, Stamp};
 
 /// The `[map]` section of `spf.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,8 +54,10 @@ pub struct MapRunConfig {
     pub track: TrackRegions,
     /// Leg model (Foothold baseline).
     pub legs: LegModel,
-    /// Foothold rule (Foothold baseline).
+    /// Foothold rule (Foothold baseline and SSDE reference).
     pub footholds: FootholdConfig,
+    /// The SSDE label map the layers are also scored against.
+    pub ssde: SsdeReference,
     /// Write the layers to `maps.mcap` every this many updates (0: never).
     pub mcap_every: usize,
 }
@@ -71,8 +80,87 @@ impl Default for MapRunConfig {
             track: TrackRegions::anymal_c(),
             legs: LegModel::default(),
             footholds: FootholdConfig::default(),
+            ssde: SsdeReference::default(),
             mcap_every: 10,
         }
+    }
+}
+
+/// The SSDE label map of `spf labels` as a reference for the maps (paper IV-D). Its settings
+/// default to `[labels]`' (`gp`, `windows`, `raycast.max_variance`); set them alike when those
+/// are changed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SsdeReference {
+    /// Score against it (needs joint states).
+    pub enabled: bool,
+    /// Tiled GP of the support surface.
+    pub gp: TiledGpConfig,
+    /// Local-map windows.
+    pub windows: WindowConfig,
+    /// Cells of a larger posterior variance are not scored (τ_max), m².
+    pub max_variance_m2: f64,
+}
+
+impl Default for SsdeReference {
+    fn default() -> Self {
+        let labels = crate::labels::LabelsConfig::default();
+        SsdeReference {
+            enabled: true,
+            gp: labels.gp,
+            windows: labels.windows,
+            max_variance_m2: labels.raycast.max_variance,
+        }
+    }
+}
+
+/// The SSDE reference maps, one per local-map window, with the start of each window.
+struct SsdeMaps {
+    starts: Vec<Stamp>,
+    maps: Vec<GridMap>,
+}
+
+impl SsdeMaps {
+    /// The support surfaces of `footholds` (odom frame) as `spf labels` builds them, each with
+    /// its `elevation` left NaN where the variance exceeds τ_max.
+    fn build(
+        footholds: &[(Stamp, [f64; 3])],
+        odom_frame: &str,
+        cfg: &SsdeReference,
+    ) -> anyhow::Result<Self> {
+        let gp = TiledGpConfig {
+            frame_id: odom_frame.to_owned(),
+            ..cfg.gp.clone()
+        };
+        let local = LocalMaps::build(footholds, &cfg.windows, &gp)?;
+        let mut starts = Vec::with_capacity(local.len());
+        let mut maps = Vec::with_capacity(local.len());
+        for m in local.maps {
+            let mut g = m.surface.map;
+            let var = g
+                .layer("variance")
+                .context("the SSDE support surface has no variance layer")?
+                .to_vec();
+            let z = g
+                .layer_mut("elevation")
+                .context("the SSDE support surface has no elevation layer")?;
+            for (z, v) in z.iter_mut().zip(var) {
+                // NaN variance (unpredicted) is not scored either.
+                if f64::from(v).is_nan() || f64::from(v) > cfg.max_variance_m2 {
+                    *z = f32::NAN;
+                }
+            }
+            starts.push(m.start);
+            maps.push(g);
+        }
+        Ok(SsdeMaps { starts, maps })
+    }
+
+    /// The map of the window that started most recently at or before `t` (the rule of
+    /// [`LocalMaps::map_for`]).
+    fn at(&self, t: Stamp) -> Option<&GridMap> {
+        let k = self.starts.partition_point(|s| *s <= t);
+        self.maps.get(k.saturating_sub(1))
     }
 }
 
@@ -102,6 +190,8 @@ pub struct MapReport {
     pub track: TrackRegions,
     /// Per layer (`raw`, `smooth`, `foothold`), when ground truth exists.
     pub errors: Option<std::collections::BTreeMap<String, LayerErrors>>,
+    /// Per layer against the SSDE label map, when the recording has joint states.
+    pub errors_ssde: Option<std::collections::BTreeMap<String, LayerErrors>>,
     /// Median update time (fusion only), ms.
     pub update_ms_median: f64,
 }
@@ -148,6 +238,7 @@ pub fn run_map(
 
     // Footholds for the Foothold baseline (empty without joint states).
     let mut footholds: Vec<StancePhase> = Vec::new();
+    let mut ssde: Option<SsdeMaps> = None;
     if !rec.joint_states.is_empty() {
         let traj = crate::labels::kinematic_trajectories(
             &rec,
@@ -159,6 +250,14 @@ pub fn run_map(
         // One foothold per step; a 50 ms gap bridges samples lost to noise.
         footholds = stance_phases(&samples, 0.05);
         footholds.sort_by_key(|p| p.end);
+        if cfg.ssde.enabled && !samples.is_empty() {
+            let stamped: Vec<(Stamp, [f64; 3])> =
+                samples.iter().map(|f| (f.stamp, f.position_odom)).collect();
+            ssde = Some(
+                SsdeMaps::build(&stamped, &cfg.odom_frame, &cfg.ssde)
+                    .with_context(|| format!("{}: SSDE label map", recording.display()))?,
+            );
+        }
     }
 
     let mut map = ElevationMap::new(ElevationMapConfig {
@@ -170,6 +269,7 @@ pub fn run_map(
         .into_iter()
         .map(|l| MapErrorAccumulator::new(n, n, cfg.elevation.resolution_m).map(|a| (l, a)))
         .collect::<Result<_, _>>()?;
+    let mut acc_ssde = acc.clone();
     let mut writer = if cfg.mcap_every > 0 {
         Some(McapWriter::create(&mcap_path, &WriterOptions::default())?)
     } else {
@@ -222,6 +322,12 @@ pub fn run_map(
                 for (layer, a) in &mut acc {
                     let name = if *layer == "raw" { "elevation" } else { layer };
                     a.add(&g, name, t, "elevation", [b.x, b.y, yaw])?;
+                }
+            }
+            if let Some(reference) = ssde.as_ref().and_then(|s| s.at(stamp)) {
+                for (layer, a) in &mut acc_ssde {
+                    let name = if *layer == "raw" { "elevation" } else { layer };
+                    a.add(&g, name, reference, "elevation", [b.x, b.y, yaw])?;
                 }
             }
             if let Some(w) = &mut writer
@@ -279,38 +385,11 @@ pub fn run_map(
     }
     let errors = match truth {
         None => None,
-        Some(_) => Some(
-            acc.iter()
-                .map(|(layer, a)| {
-                    let cells = a.per_cell_maps();
-                    render_png(
-                        &cells,
-                        "rmse",
-                        out.join(format!("{layer}_rmse_robot_frame.png")),
-                        &RenderOptions {
-                            range: Some([0.0, 0.5]),
-                            ..Default::default()
-                        },
-                    )?;
-                    render_png(
-                        &cells,
-                        "var_abs",
-                        out.join(format!("{layer}_error_variance_robot_frame.png")),
-                        &RenderOptions::default(),
-                    )?;
-                    Ok((
-                        layer.to_string(),
-                        LayerErrors {
-                            all: a.summary(None),
-                            fov: a.summary_in(&cfg.fov),
-                            behind: a.summary_on(&cfg.track, TrackRegion::Behind),
-                            under: a.summary_on(&cfg.track, TrackRegion::Under),
-                            ahead: a.summary_on(&cfg.track, TrackRegion::Ahead),
-                        },
-                    ))
-                })
-                .collect::<anyhow::Result<_>>()?,
-        ),
+        Some(_) => Some(layer_errors(&acc, cfg, out, "")?),
+    };
+    let errors_ssde = match ssde {
+        None => None,
+        Some(_) => Some(layer_errors(&acc_ssde, cfg, out, "_ssde")?),
     };
     times_ms.sort_by(f64::total_cmp);
     let report = MapReport {
@@ -318,6 +397,7 @@ pub fn run_map(
         updates: times_ms.len(),
         track: cfg.track,
         errors,
+        errors_ssde,
         update_ms_median: times_ms
             .get(times_ms.len() / 2)
             .copied()
@@ -329,4 +409,109 @@ pub fn run_map(
     )
     .context("writing report.json")?;
     Ok(report)
+}
+
+/// Each layer's errors, with its robot-frame RMSE and error-variance PNGs
+/// (`{layer}{suffix}_rmse_robot_frame.png`, `{layer}{suffix}_error_variance_robot_frame.png`).
+fn layer_errors(
+    acc: &[(&str, MapErrorAccumulator)],
+    cfg: &MapRunConfig,
+    out: &Path,
+    suffix: &str,
+) -> anyhow::Result<std::collections::BTreeMap<String, LayerErrors>> {
+    acc.iter()
+        .map(|(layer, a)| {
+            let cells = a.per_cell_maps();
+            render_png(
+                &cells,
+                "rmse",
+                out.join(format!("{layer}{suffix}_rmse_robot_frame.png")),
+                &RenderOptions {
+                    range: Some([0.0, 0.5]),
+                    ..Default::default()
+                },
+            )?;
+            render_png(
+                &cells,
+                "var_abs",
+                out.join(format!("{layer}{suffix}_error_variance_robot_frame.png")),
+                &RenderOptions::default(),
+            )?;
+            Ok((
+                layer.to_string(),
+                LayerErrors {
+                    all: a.summary(None),
+                    fov: a.summary_in(&cfg.fov),
+                    behind: a.summary_on(&cfg.track, TrackRegion::Behind),
+                    under: a.summary_on(&cfg.track, TrackRegion::Under),
+                    ahead: a.summary_on(&cfg.track, TrackRegion::Ahead),
+                },
+            ))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ssde_reference_is_the_footholds_surface_on_the_walked_strip_only() {
+        // Footholds every 0.05 s for 80 s along y = ±0.15 m at 0.3 m/s, on the plane
+        // z = 0.1 x + 0.02 y + 0.3. With the default windows (50 s, a start every 25 s) the
+        // windows start at 0 and 25 s, the last stretched to 80 s.
+        let plane = |x: f64, y: f64| 0.1 * x + 0.02 * y + 0.3;
+        let footholds: Vec<(Stamp, [f64; 3])> = (0..1600)
+            .map(|k| {
+                let t = k as f64 * 0.05;
+                let (x, y) = (0.3 * t, if k % 2 == 0 { 0.15 } else { -0.15 });
+                (Stamp((t * 1e9) as i64), [x, y, plane(x, y)])
+            })
+            .collect();
+        let ssde = SsdeMaps::build(&footholds, "odom", &SsdeReference::default()).unwrap();
+        assert_eq!(ssde.starts, vec![Stamp(0), Stamp(25_000_000_000)]);
+        let at = |t_s: f64| ssde.at(Stamp((t_s * 1e9) as i64)).unwrap();
+        assert!(
+            std::ptr::eq(at(-1.0), &ssde.maps[0]),
+            "before the first window: the first map"
+        );
+        assert!(std::ptr::eq(at(24.9), &ssde.maps[0]));
+        assert!(std::ptr::eq(at(25.0), &ssde.maps[1]));
+        assert!(std::ptr::eq(at(79.0), &ssde.maps[1]));
+        // NaN outside the map (it covers its window's footholds and a margin) as off the strip.
+        let height = |g: &GridMap, x: f64, y: f64| {
+            g.cell_of(x, y).map_or(f64::NAN, |(r, c)| {
+                f64::from(g.layer("elevation").unwrap()[r * g.cols + c])
+            })
+        };
+        // On the strip: the plane, to the GP's accuracy on a plane sampled every 1.5 cm (1 cm;
+        // the cell's own offset from the sample points is at most half a cell of the 0.1 slope).
+        for (t, x) in [(10.0, 4.0), (30.0, 12.0), (60.0, 20.0)] {
+            let g = at(t);
+            let (r, c) = g.cell_of(x, 0.0).unwrap();
+            let [cx, cy] = g.cell_center(r, c);
+            let z = height(g, x, 0.0);
+            assert!(
+                (z - plane(cx, cy)).abs() < 0.01,
+                "t {t}, x {x}: {z} vs {}",
+                plane(cx, cy)
+            );
+        }
+        // 0.6 m to the side (inside the map's 0.5 m padding of the footholds' ±0.15 m) the
+        // posterior variance is far above τ_max = 0.03 m²: not scored.
+        let g = at(10.0);
+        assert!(g.cell_of(4.0, 0.6).is_some(), "inside the map");
+        assert!(height(g, 4.0, 0.6).is_nan());
+        let lax = SsdeReference {
+            max_variance_m2: 10.0,
+            ..SsdeReference::default()
+        };
+        let all = SsdeMaps::build(&footholds, "odom", &lax).unwrap();
+        assert!(
+            height(&all.maps[0], 4.0, 0.6).is_finite(),
+            "predicted, only masked"
+        );
+        // A window's map holds only its own footholds: the first ends at 50 s (x = 15 m).
+        assert!(height(at(10.0), 22.0, 0.0).is_nan());
+    }
 }

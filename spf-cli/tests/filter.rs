@@ -348,6 +348,17 @@ fn spf_map_reads_the_filtered_cloud() {
         );
         assert!(e.under.rmse_m.is_finite(), "{layer}");
     }
+    // The recording has joint states: every layer also against the SSDE label map, which
+    // covers only the walked strip (fewer cells than the whole robot frame).
+    let ssde = report.errors_ssde.as_ref().expect("SSDE errors");
+    for (layer, e) in ssde {
+        assert!(
+            e.all.cells > 0 && e.all.cells < errors[layer].all.cells,
+            "{layer}"
+        );
+        assert!(e.all.rmse_m.is_finite(), "{layer}");
+    }
+    assert!(dir.join("foothold_ssde_rmse_robot_frame.png").exists());
     // `--out OUT.mcap`: the maps there (every 5th update), the rest in `OUT/`.
     let mcap = out.with_file_name("maps_here.mcap");
     let cfg = spf_cli::map::MapRunConfig {
