@@ -607,11 +607,19 @@ fn check(report: &Value) -> anyhow::Result<()> {
                 }
             }
         }
-        if report["spf_maps"][name]["report"]["errors"]["raw"]["all"]["rmse_m"]
-            .as_f64()
-            .is_none()
-        {
-            bail!("report: the SPF map of {name} has no RMSE");
+        for key in ["errors", "errors_ssde"] {
+            if report["spf_maps"][name]["report"][key]["raw"]["all"]["rmse_m"]
+                .as_f64()
+                .is_none()
+            {
+                bail!("report: the SPF map of {name} has no RMSE ({key})");
+            }
+            if r["maps"][key]["foothold"]["all"]["rmse_m"]
+                .as_f64()
+                .is_none()
+            {
+                bail!("report: the maps of {name} have no Foothold RMSE ({key})");
+            }
         }
     }
     let meadow = runs
@@ -862,6 +870,44 @@ fn camera_failure(report: &Value) -> String {
     md
 }
 
+/// One elevation-map RMSE table: each test recording's Raw, Smooth, Foothold and SPF maps
+/// against the reference of `spf map`'s report key `key` (`errors`: the truth, `errors_ssde`:
+/// the SSDE label map), all cells / FoV, and SPF's FoV ratios to Raw and Smooth.
+fn map_table(report: &Value, key: &str, title: &str, intro: &str) -> String {
+    let mut md = format!(
+        "\n## {title}\n\n{intro}| recording | Raw | Smooth | Foothold | SPF | SPF / Raw (FoV) | SPF / Smooth (FoV) |\n|---|---|---|---|---|---|---|\n"
+    );
+    let mut rows = 0;
+    for r in report["runs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| !r["maps"][key].is_null())
+    {
+        let name = r["name"].as_str().unwrap_or("");
+        let e = &r["maps"][key];
+        let s = &report["spf_maps"][name]["report"][key]["raw"];
+        let cell = |v: &Value| format!("{} / {}", f(&v["all"]["rmse_m"]), f(&v["fov"]["rmse_m"]));
+        let ratio =
+            |a: &Value, b: &Value| match (a["fov"]["rmse_m"].as_f64(), b["fov"]["rmse_m"].as_f64())
+            {
+                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}", x / y),
+                _ => "–".into(),
+            };
+        md.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} | {} |\n",
+            cell(&e["raw"]),
+            cell(&e["smooth"]),
+            cell(&e["foothold"]),
+            cell(s),
+            ratio(s, &e["raw"]),
+            ratio(s, &e["smooth"])
+        ));
+        rows += 1;
+    }
+    if rows == 0 { String::new() } else { md }
+}
+
 /// Elevation-map RMSE along the robot's track, behind / under / ahead of it (`spf map`'s
 /// `behind`, `under`, `ahead`: the footprint and the strip of its width before and after it),
 /// where the paper reads the Foothold baseline (Fig. 7: near zero under and behind the robot,
@@ -1048,35 +1094,20 @@ fn markdown(report: &Value) -> String {
         ));
     }
     // Maps.
-    md.push_str("\n## Elevation-map RMSE against the true support surface (m; robot frame, all cells / camera FoV; 10 Hz updates; paper Fig. 7)\n\n| recording | Raw | Smooth | Foothold | SPF | SPF / Raw (FoV) | SPF / Smooth (FoV) |\n|---|---|---|---|---|---|---|\n");
-    for r in report["runs"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|r| !r["maps"].is_null())
-    {
-        let name = r["name"].as_str().unwrap_or("");
-        let e = &r["maps"]["errors"];
-        let s = &report["spf_maps"][name]["report"]["errors"]["raw"];
-        let cell = |v: &Value| format!("{} / {}", f(&v["all"]["rmse_m"]), f(&v["fov"]["rmse_m"]));
-        let ratio =
-            |a: &Value, b: &Value| match (a["fov"]["rmse_m"].as_f64(), b["fov"]["rmse_m"].as_f64())
-            {
-                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}", x / y),
-                _ => "–".into(),
-            };
-        md.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {} | {} |\n",
-            cell(&e["raw"]),
-            cell(&e["smooth"]),
-            cell(&e["foothold"]),
-            cell(s),
-            ratio(s, &e["raw"]),
-            ratio(s, &e["smooth"])
-        ));
-    }
+    md.push_str(&map_table(
+        report,
+        "errors",
+        "Elevation-map RMSE against the true support surface (m; robot frame, all cells / camera FoV; 10 Hz updates; paper Fig. 7)",
+        "",
+    ));
+    md.push_str(&map_table(
+        report,
+        "errors_ssde",
+        "Elevation-map RMSE against the SSDE label map (the paper's reference; m; robot frame, all cells / camera FoV; 10 Hz updates; paper Fig. 7)",
+        "The support surface `spf labels` reconstructs from all the recording's footholds (the tiled GP of each update's local-map window, cells with a posterior variance above τ_max = 0.03 m² left out): what the paper scores its maps against, as it has no ground truth. It covers the walked strip only, so the FoV column holds the part of the strip ahead of the robot.\n\n",
+    ));
     md.push_str(&track_table(report));
-    md.push_str("\nPer-cell error maps: `maps/<recording>/*_rmse_robot_frame.png` (Raw, Smooth, Foothold) and `maps_spf/<recording>/raw_rmse_robot_frame.png` (SPF). Traversability (paper Fig. 8): `maps/<recording>/traversability.png` (Raw), `smooth_traversability.png` (Smooth), `maps_spf/<recording>/traversability.png` (SPF).\n");
+    md.push_str("\nPer-cell error maps: `maps/<recording>/*_rmse_robot_frame.png` (Raw, Smooth, Foothold) and `maps_spf/<recording>/raw_rmse_robot_frame.png` (SPF); against the SSDE label map `*_ssde_rmse_robot_frame.png`, error variances `*_error_variance_robot_frame.png`. Traversability (paper Fig. 8): `maps/<recording>/traversability.png` (Raw), `smooth_traversability.png` (Smooth), `maps_spf/<recording>/traversability.png` (SPF).\n");
     // Times: per kind of stage, then the whole run.
     md.push_str(
         "\n## Run times (s; 0 = reused from the cache)\n\n| stage | runs | seconds | of which |\n|---|---|---|---|\n",
@@ -1209,6 +1240,36 @@ mod tests {
         );
         // No map rows: the maps are of the first test world only.
         assert!(!md.contains("map (FoV)"), "{md}");
+    }
+
+    #[test]
+    fn map_table_reads_one_reference_and_skips_recordings_without_it() {
+        let e = |all: f64, fov: f64| json!({ "all": { "rmse_m": all }, "fov": { "rmse_m": fov } });
+        let maps = |k: f64| json!({ "raw": e(0.25 * k, 0.28 * k), "smooth": e(0.2 * k, 0.24 * k), "foothold": e(0.07, 0.06) });
+        let report = json!({
+            "runs": [
+                { "name": "meadow_test_200", "maps": { "errors": maps(1.0), "errors_ssde": maps(0.5) } },
+                { "name": "urban_test_200", "maps": { "errors": maps(1.0) } },
+                { "name": "meadow_train_100" }
+            ],
+            "spf_maps": { "meadow_test_200": { "report": {
+                "errors": { "raw": e(0.15, 0.14) }, "errors_ssde": { "raw": e(0.05, 0.07) } } } }
+        });
+        let md = map_table(&report, "errors_ssde", "Against SSDE", "Intro.\n\n");
+        assert!(
+            md.starts_with("\n## Against SSDE\n\nIntro.\n\n| recording |"),
+            "{md}"
+        );
+        // SPF / Raw (FoV) = 0.07 / 0.14 = 0.50, SPF / Smooth (FoV) = 0.07 / 0.12 = 0.58.
+        assert!(md.contains("| meadow_test_200 | 0.125 / 0.140 | 0.100 / 0.120 | 0.070 / 0.060 | 0.050 / 0.070 | 0.50 | 0.58 |\n"), "{md}");
+        assert!(
+            !md.contains("urban_test_200") && !md.contains("train"),
+            "{md}"
+        );
+        assert!(
+            map_table(&report, "errors", "T", "").contains("| urban_test_200 | 0.250 / 0.280 |")
+        );
+        assert_eq!(map_table(&json!({}), "errors", "T", ""), "");
     }
 
     #[test]
