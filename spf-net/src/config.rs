@@ -528,6 +528,18 @@ impl Preset {
                     // looks. Crops at the frame edges (`crop_edge_probability` 0.5) on top: 0.323,
                     // 0.331, no better.
                     geometry_input: true,
+                    // The LiDAR and geometry stem filters at the pretrained RGB filters' scale
+                    // (`LidarStemInit::MatchRgb`, not in the paper). Standard preset's data,
+                    // batch 2, 1500 steps, fused output against the truth on the three test
+                    // worlds per environment pooled (2026-12-24), seeds 0–3 against Glorot's
+                    // 0–2: All 0.314 ± 0.015 against 0.313 ± 0.005 (forest 0.325 vs 0.313,
+                    // hillside 0.412 vs 0.415, meadow 0.203 vs 0.215, urban 0.247 vs 0.234),
+                    // the same; with a failed camera (black image, LiDAR kept) 0.330 ± 0.021
+                    // against 0.393 ± 0.133 — the network uses its LiDAR channel, which a
+                    // Glorot draw leaves at a tenth of the RGB channels' scale in the stem's
+                    // batch norm, where only-lidar's norm sees the LiDAR alone. Its validation
+                    // RMSE on held-out training frames: 0.097–0.108 m against 0.119–0.142.
+                    lidar_stem_init: LidarStemInit::MatchRgb,
                     // The paper's absolute range head. The gated LiDAR head
                     // (`RangeOutput::LidarGate`, not in the paper) was measured on the standard
                     // preset's data, 600 steps at batch 2, fused output against the truth on
