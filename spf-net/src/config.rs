@@ -168,6 +168,19 @@ pub enum LidarStemInit {
     #[default]
     Glorot,
     /// The same Glorot draw rescaled to the standard deviation of the pretrained RGB filters.
+    ///
+    /// Measured with the cpu preset (the geometry channel rescaled too) on the standard
+    /// preset's data, batch 2, 1500 steps, fused output against the truth (2026-12-24). The
+    /// three test worlds per environment pooled, seeds 0–3 against Glorot's 0–2: All 0.314 ±
+    /// 0.015 against 0.313 ± 0.005 (forest 0.325 ± 0.032 vs 0.313 ± 0.005, hillside 0.412 vs
+    /// 0.415, meadow 0.203 vs 0.215); with a failed camera (black image, LiDAR kept) 0.330 ±
+    /// 0.021 against 0.393 ± 0.133 — the network then uses its LiDAR channel — and validation on
+    /// held-out training frames 0.097–0.108 m against 0.119–0.142. In the standard pipeline
+    /// (seeds 0–1, first test world) against the Glorot run: All 0.313 ± 0.030 vs 0.306 ±
+    /// 0.004, forest 0.376 ± 0.068 vs 0.333, on the label pixels 0.189 ± 0.022 vs 0.165 ±
+    /// 0.005 (forest 0.239 ± 0.057 vs 0.174 ± 0.010), camera failed 0.344 vs 0.422, meadow map
+    /// SPF / Raw 0.42 vs 0.48 (FoV). The same mean with a larger spread between seeds on the
+    /// fused output, the paper's measure: an option, not the preset.
     MatchRgb,
 }
 
@@ -528,18 +541,6 @@ impl Preset {
                     // looks. Crops at the frame edges (`crop_edge_probability` 0.5) on top: 0.323,
                     // 0.331, no better.
                     geometry_input: true,
-                    // The LiDAR and geometry stem filters at the pretrained RGB filters' scale
-                    // (`LidarStemInit::MatchRgb`, not in the paper). Standard preset's data,
-                    // batch 2, 1500 steps, fused output against the truth on the three test
-                    // worlds per environment pooled (2026-12-24), seeds 0–3 against Glorot's
-                    // 0–2: All 0.314 ± 0.015 against 0.313 ± 0.005 (forest 0.325 vs 0.313,
-                    // hillside 0.412 vs 0.415, meadow 0.203 vs 0.215, urban 0.247 vs 0.234),
-                    // the same; with a failed camera (black image, LiDAR kept) 0.330 ± 0.021
-                    // against 0.393 ± 0.133 — the network uses its LiDAR channel, which a
-                    // Glorot draw leaves at a tenth of the RGB channels' scale in the stem's
-                    // batch norm, where only-lidar's norm sees the LiDAR alone. Its validation
-                    // RMSE on held-out training frames: 0.097–0.108 m against 0.119–0.142.
-                    lidar_stem_init: LidarStemInit::MatchRgb,
                     // The paper's absolute range head. The gated LiDAR head
                     // (`RangeOutput::LidarGate`, not in the paper) was measured on the standard
                     // preset's data, 600 steps at batch 2, fused output against the truth on
