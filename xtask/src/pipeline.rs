@@ -778,6 +778,22 @@ fn targets(report: &Value, eval: &str) -> String {
                 verdict(ratio.map(|x| x <= bound)),
             ));
         }
+        // Foothold near zero under and behind the robot, worse ahead (paper Fig. 7), against
+        // the truth and against the SSDE label map (the paper's reference).
+        let mut row = format!("| {name} map: Foothold worst ahead (behind / under / ahead) |");
+        for key in ["errors", "errors_ssde"] {
+            let e = &r["maps"][key]["foothold"];
+            let parts = ["behind", "under", "ahead"].map(|k| e[k]["rmse_m"].as_f64());
+            let cell = parts.map(|x| num(x, 3)).join(" / ");
+            let ok = match parts {
+                [Some(b), Some(u), Some(a)] => Some(a > b && a > u),
+                _ => None,
+            };
+            let what = if key == "errors" { "truth" } else { "SSDE" };
+            row.push_str(&format!(" {what}: {cell} | {} |", verdict(ok)));
+        }
+        md.push_str(&row);
+        md.push_str(" | | | |\n");
     }
     md
 }
@@ -1149,7 +1165,9 @@ mod tests {
             "only-rgb": { "environments": { "All": e(0.35, 0.33) } },
             "only-lidar": { "environments": { "All": e(0.29, 0.27) } } },
             "runs": [{ "name": "meadow_test_200", "split": "test", "maps": { "errors": {
-                "raw": { "fov": { "rmse_m": 0.3 } }, "smooth": { "fov": { "rmse_m": 0.2 } } } } }],
+                "raw": { "fov": { "rmse_m": 0.3 } }, "smooth": { "fov": { "rmse_m": 0.2 } },
+                "foothold": { "behind": { "rmse_m": 0.035 }, "under": { "rmse_m": 0.012 }, "ahead": { "rmse_m": 0.051 } } },
+                "errors_ssde": { "foothold": { "behind": { "rmse_m": 0.004 }, "under": { "rmse_m": 0.06 }, "ahead": { "rmse_m": 0.036 } } } } }],
             "spf_maps": { "meadow_test_200": { "report": { "errors": {
                 "raw": { "fov": { "rmse_m": 0.13 } } } } } } });
         // Only-lidar's label pixels at 0.25 / 0.12: SPF's 0.20 / 0.15 ahead, then behind.
@@ -1202,6 +1220,11 @@ mod tests {
         assert_eq!(
             row("| meadow_test_200 map (FoV): SPF / smooth"),
             "| meadow_test_200 map (FoV): SPF / smooth ≤ 0.6 | 0.65 | missed | | | | | | |"
+        );
+        // Truth: ahead 0.051 above both; SSDE: under 0.06 above ahead 0.036.
+        assert_eq!(
+            row("| meadow_test_200 map: Foothold"),
+            "| meadow_test_200 map: Foothold worst ahead (behind / under / ahead) | truth: 0.035 / 0.012 / 0.051 | met | SSDE: 0.004 / 0.060 / 0.036 | missed | | | | |"
         );
     }
 
