@@ -114,15 +114,14 @@ impl Default for SsdeReference {
     }
 }
 
-/// The SSDE reference maps, one per local-map window, with the start of each window.
+/// The SSDE reference: `spf labels`' local maps, each surface's `elevation` left NaN where its
+/// variance exceeds τ_max.
 struct SsdeMaps {
-    starts: Vec<Stamp>,
-    maps: Vec<GridMap>,
+    local: LocalMaps,
 }
 
 impl SsdeMaps {
-    /// The support surfaces of `footholds` (odom frame) as `spf labels` builds them, each with
-    /// its `elevation` left NaN where the variance exceeds τ_max.
+    /// The support surfaces of `footholds` (odom frame) as `spf labels` builds them, masked.
     fn build(
         footholds: &[(Stamp, [f64; 3])],
         odom_frame: &str,
@@ -132,11 +131,9 @@ impl SsdeMaps {
             frame_id: odom_frame.to_owned(),
             ..cfg.gp.clone()
         };
-        let local = LocalMaps::build(footholds, &cfg.windows, &gp)?;
-        let mut starts = Vec::with_capacity(local.len());
-        let mut maps = Vec::with_capacity(local.len());
-        for m in local.maps {
-            let mut g = m.surface.map;
+        let mut local = LocalMaps::build(footholds, &cfg.windows, &gp)?;
+        for m in &mut local.maps {
+            let g = &mut m.surface.map;
             let var = g
                 .layer("variance")
                 .context("the SSDE support surface has no variance layer")?
@@ -150,17 +147,14 @@ impl SsdeMaps {
                     *z = f32::NAN;
                 }
             }
-            starts.push(m.start);
-            maps.push(g);
         }
-        Ok(SsdeMaps { starts, maps })
+        Ok(SsdeMaps { local })
     }
 
-    /// The map of the window that started most recently at or before `t` (the rule of
-    /// [`LocalMaps::map_for`]).
+    /// The reference at `t`: the map `spf labels` uses for a frame at `t`
+    /// ([`LocalMaps::map_for`]).
     fn at(&self, t: Stamp) -> Option<&GridMap> {
-        let k = self.starts.partition_point(|s| *s <= t);
-        self.maps.get(k.saturating_sub(1))
+        self.local.map_for(t).map(|m| &m.surface.map)
     }
 }
 
@@ -469,15 +463,17 @@ mod tests {
             })
             .collect();
         let ssde = SsdeMaps::build(&footholds, "odom", &SsdeReference::default()).unwrap();
-        assert_eq!(ssde.starts, vec![Stamp(0), Stamp(25_000_000_000)]);
+        let starts: Vec<Stamp> = ssde.local.maps.iter().map(|m| m.start).collect();
+        assert_eq!(starts, vec![Stamp(0), Stamp(25_000_000_000)]);
+        let maps: Vec<&GridMap> = ssde.local.maps.iter().map(|m| &m.surface.map).collect();
         let at = |t_s: f64| ssde.at(Stamp((t_s * 1e9) as i64)).unwrap();
         assert!(
-            std::ptr::eq(at(-1.0), &ssde.maps[0]),
+            std::ptr::eq(at(-1.0), maps[0]),
             "before the first window: the first map"
         );
-        assert!(std::ptr::eq(at(24.9), &ssde.maps[0]));
-        assert!(std::ptr::eq(at(25.0), &ssde.maps[1]));
-        assert!(std::ptr::eq(at(79.0), &ssde.maps[1]));
+        assert!(std::ptr::eq(at(24.9), maps[0]));
+        assert!(std::ptr::eq(at(25.0), maps[1]));
+        assert!(std::ptr::eq(at(79.0), maps[1]));
         // NaN outside the map (it covers its window's footholds and a margin) as off the strip.
         let height = |g: &GridMap, x: f64, y: f64| {
             g.cell_of(x, y).map_or(f64::NAN, |(r, c)| {
@@ -508,7 +504,7 @@ mod tests {
         };
         let all = SsdeMaps::build(&footholds, "odom", &lax).unwrap();
         assert!(
-            height(&all.maps[0], 4.0, 0.6).is_finite(),
+            height(&all.local.maps[0].surface.map, 4.0, 0.6).is_finite(),
             "predicted, only masked"
         );
         // A window's map holds only its own footholds: the first ends at 50 s (x = 15 m).
