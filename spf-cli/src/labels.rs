@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use spf_dataset::{MANIFEST_FORMAT, Manifest, Sample, SampleEntry, write_sample};
 use spf_footholds::{
-    FootTrajectories, FootTrajectory, FootholdConfig, Leg, LegModel, detect_footholds_all,
-    evaluate_against_truth, foot_trajectories_with,
+    FootTrajectories, FootTrajectory, Foothold, FootholdConfig, Leg, LegModel,
+    detect_footholds_all, evaluate_against_truth, foot_trajectories_with,
 };
 use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
 use spf_io::msg::{CompressedImageMsg, ImageMsg, PointCloud2Msg, header_stamp_of};
@@ -381,6 +381,25 @@ fn gt_contacts(rec: &Recording, topic: &str) -> anyhow::Result<BTreeMap<i64, [bo
     Ok(out)
 }
 
+/// The local support maps (tiled GP per time window) of `footholds` in `odom_frame`: the SSDE
+/// label map, as `spf labels` builds it and `spf map` scores against it.
+pub(crate) fn local_support_maps(
+    footholds: &[Foothold],
+    odom_frame: &str,
+    gp: &TiledGpConfig,
+    windows: &WindowConfig,
+) -> anyhow::Result<LocalMaps> {
+    let stamped: Vec<(Stamp, [f64; 3])> = footholds
+        .iter()
+        .map(|f| (f.stamp, f.position_odom))
+        .collect();
+    let gp = TiledGpConfig {
+        frame_id: odom_frame.to_owned(),
+        ..gp.clone()
+    };
+    Ok(LocalMaps::build(&stamped, windows, &gp)?)
+}
+
 /// Run `spf labels`. Returns the report (also written to `out/report.json` when ground truth
 /// exists).
 pub fn run_labels(
@@ -422,16 +441,8 @@ pub fn run_labels(
             rec.joint_states.len()
         );
     }
-    let stamped: Vec<(Stamp, [f64; 3])> = footholds
-        .iter()
-        .map(|f| (f.stamp, f.position_odom))
-        .collect();
     // 2. Local support maps.
-    let gp_cfg = TiledGpConfig {
-        frame_id: cfg.odom_frame.clone(),
-        ..cfg.gp.clone()
-    };
-    let maps = LocalMaps::build(&stamped, &cfg.windows, &gp_cfg)?;
+    let maps = local_support_maps(&footholds, &cfg.odom_frame, &cfg.gp, &cfg.windows)?;
     let surfaces: Vec<SupportSurface> = maps
         .maps
         .iter()

@@ -20,7 +20,9 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use spf_footholds::{FootholdConfig, LegModel, StancePhase, detect_footholds_all, stance_phases};
+use spf_footholds::{
+    Foothold, FootholdConfig, LegModel, StancePhase, detect_footholds_all, stance_phases,
+};
 use spf_gp::{LocalMaps, TiledGpConfig, WindowConfig};
 use spf_io::msg::PointCloud2Msg;
 use spf_io::recording::RecordingOptions;
@@ -123,15 +125,12 @@ struct SsdeMaps {
 impl SsdeMaps {
     /// The support surfaces of `footholds` (odom frame) as `spf labels` builds them, masked.
     fn build(
-        footholds: &[(Stamp, [f64; 3])],
+        footholds: &[Foothold],
         odom_frame: &str,
         cfg: &SsdeReference,
     ) -> anyhow::Result<Self> {
-        let gp = TiledGpConfig {
-            frame_id: odom_frame.to_owned(),
-            ..cfg.gp.clone()
-        };
-        let mut local = LocalMaps::build(footholds, &cfg.windows, &gp)?;
+        let mut local =
+            crate::labels::local_support_maps(footholds, odom_frame, &cfg.gp, &cfg.windows)?;
         for m in &mut local.maps {
             let g = &mut m.surface.map;
             let var = g
@@ -245,10 +244,8 @@ pub fn run_map(
         footholds = stance_phases(&samples, 0.05);
         footholds.sort_by_key(|p| p.end);
         if cfg.ssde.enabled && !samples.is_empty() {
-            let stamped: Vec<(Stamp, [f64; 3])> =
-                samples.iter().map(|f| (f.stamp, f.position_odom)).collect();
             ssde = Some(
-                SsdeMaps::build(&stamped, &cfg.odom_frame, &cfg.ssde)
+                SsdeMaps::build(&samples, &cfg.odom_frame, &cfg.ssde)
                     .with_context(|| format!("{}: SSDE label map", recording.display()))?,
             );
         }
@@ -312,14 +309,13 @@ pub fn run_map(
             let fh = foothold_layer(&g, &pts, None);
             g.add_layer("foothold").copy_from_slice(&fh);
             let yaw = odom_from_base.rotation.euler_angles().2;
-            if let Some(t) = &truth {
-                for (layer, a) in &mut acc {
-                    let name = if *layer == "raw" { "elevation" } else { layer };
-                    a.add(&g, name, t, "elevation", [b.x, b.y, yaw])?;
-                }
-            }
-            if let Some(reference) = ssde.as_ref().and_then(|s| s.at(stamp)) {
-                for (layer, a) in &mut acc_ssde {
+            let references = [
+                (&mut acc, truth.as_ref()),
+                (&mut acc_ssde, ssde.as_ref().and_then(|s| s.at(stamp))),
+            ];
+            for (acc, reference) in references {
+                let Some(reference) = reference else { continue };
+                for (layer, a) in acc.iter_mut() {
                     let name = if *layer == "raw" { "elevation" } else { layer };
                     a.add(&g, name, reference, "elevation", [b.x, b.y, yaw])?;
                 }
@@ -377,14 +373,12 @@ pub fn run_map(
             &RenderOptions::traversability(),
         )?;
     }
-    let errors = match truth {
-        None => None,
-        Some(_) => Some(layer_errors(&acc, cfg, out, "")?),
-    };
-    let errors_ssde = match ssde {
-        None => None,
-        Some(_) => Some(layer_errors(&acc_ssde, cfg, out, "_ssde")?),
-    };
+    let errors = truth
+        .map(|_| layer_errors(&acc, cfg, out, ""))
+        .transpose()?;
+    let errors_ssde = ssde
+        .map(|_| layer_errors(&acc_ssde, cfg, out, "_ssde"))
+        .transpose()?;
     times_ms.sort_by(f64::total_cmp);
     let report = MapReport {
         points_topic: points,
@@ -455,11 +449,16 @@ mod tests {
         // z = 0.1 x + 0.02 y + 0.3. With the default windows (50 s, a start every 25 s) the
         // windows start at 0 and 25 s, the last stretched to 80 s.
         let plane = |x: f64, y: f64| 0.1 * x + 0.02 * y + 0.3;
-        let footholds: Vec<(Stamp, [f64; 3])> = (0..1600)
+        let footholds: Vec<Foothold> = (0..1600)
             .map(|k| {
                 let t = k as f64 * 0.05;
                 let (x, y) = (0.3 * t, if k % 2 == 0 { 0.15 } else { -0.15 });
-                (Stamp((t * 1e9) as i64), [x, y, plane(x, y)])
+                Foothold {
+                    leg: spf_footholds::Leg::LF,
+                    index: k,
+                    stamp: Stamp((t * 1e9) as i64),
+                    position_odom: [x, y, plane(x, y)],
+                }
             })
             .collect();
         let ssde = SsdeMaps::build(&footholds, "odom", &SsdeReference::default()).unwrap();
