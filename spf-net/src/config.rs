@@ -65,6 +65,21 @@ pub struct ModelConfig {
     /// function of the range over flat ground in every column. Needs the camera model and
     /// gravity at inference.
     pub geometry_input: bool,
+    /// A second, plain encoder on the LiDAR channel alone (with the geometry channel when
+    /// [`ModelConfig::geometry_input`]), whose taps are concatenated with the main encoder's
+    /// at every stride before the decoder: late fusion beside the paper's early fusion, so the
+    /// decoder sees LiDAR features that the pretrained RGB stem cannot drown (not in the paper).
+    pub lidar_branch: Option<LidarBranch>,
+}
+
+/// The plain encoder of [`ModelConfig::lidar_branch`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarBranch {
+    /// Channels of its five stride-2 stages.
+    pub widths: Vec<usize>,
+    /// Convolutions per stage.
+    pub depth: usize,
 }
 
 impl ModelConfig {
@@ -72,6 +87,12 @@ impl ModelConfig {
     /// [`ModelConfig::geometry_input`].
     pub fn input_channels(&self) -> usize {
         4 + usize::from(self.geometry_input)
+    }
+
+    /// Channels of the LiDAR branch's input: the LiDAR range, and the ray-gravity cosine with
+    /// [`ModelConfig::geometry_input`].
+    pub fn lidar_branch_channels(&self) -> usize {
+        1 + usize::from(self.geometry_input)
     }
 
     /// Whether the network needs its pixels' ray-gravity cosines.
@@ -203,6 +224,7 @@ impl Default for ModelConfig {
             reference_plane: None,
             geometry_input: false,
             range_output: RangeOutput::Absolute,
+            lidar_branch: None,
         }
     }
 }
@@ -664,6 +686,17 @@ impl SpfConfig {
         }
         if let Some(p) = &m.reference_plane {
             p.validate()?;
+        }
+        if let Some(b) = &m.lidar_branch
+            && (b.widths.len() != 5 || b.widths.contains(&0) || b.depth == 0)
+        {
+            return bad(
+                "model.lidar_branch",
+                format!(
+                    "needs 5 positive stage widths and depth ≥ 1, got {:?} × {}",
+                    b.widths, b.depth
+                ),
+            );
         }
         if t.crop[0] < 32
             || t.crop[1] < 32

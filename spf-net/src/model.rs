@@ -195,6 +195,9 @@ pub struct SpfNet {
     config: ModelConfig,
     ablation: Ablation,
     encoder: Box<dyn Encoder>,
+    /// [`ModelConfig::lidar_branch`]: a plain encoder on the normalised LiDAR (and geometry)
+    /// channels.
+    lidar_branch: Option<PlainEncoder>,
     decoder: Decoder,
     mean: Tensor,
     inv_std: Tensor,
@@ -285,12 +288,29 @@ impl SpfNet {
     ) -> Result<Self> {
         let vb = params.var_builder(device);
         let encoder = build_encoder(vb.pp("encoder"), cfg)?;
-        let taps = encoder.tap_channels();
+        let mut taps = encoder.tap_channels();
         if taps.len() != 5 {
             return Err(NetError::BadConfig {
                 field: "model.encoder".into(),
                 reason: format!("the encoder has {} taps, the decoder needs 5", taps.len()),
             });
+        }
+        let lidar_branch = cfg
+            .lidar_branch
+            .as_ref()
+            .map(|b| {
+                PlainEncoder::new(
+                    vb.pp("lidar_branch"),
+                    cfg.lidar_branch_channels(),
+                    &b.widths,
+                    b.depth,
+                )
+            })
+            .transpose()?;
+        if let Some(b) = &lidar_branch {
+            for (t, c) in taps.iter_mut().zip(b.tap_channels()) {
+                *t += c;
+            }
         }
         let decoder = Decoder::new(vb.pp("decoder"), &taps, cfg)?;
         let ctx = "normalisation";
@@ -317,6 +337,7 @@ impl SpfNet {
             config: cfg.clone(),
             ablation,
             encoder,
+            lidar_branch,
             decoder,
             mean,
             inv_std,
@@ -397,8 +418,26 @@ impl SpfNet {
         } else {
             input
         };
-        let feats = self.encoder.forward_t(&input, train)?;
-        let y = self.decoder.forward(&feats.taps, train)?;
+        let mut taps = self.encoder.forward_t(&input, train)?.taps;
+        if let Some(branch) = &self.lidar_branch {
+            let c_in = input.dim(1).ctx("LiDAR branch input")?;
+            let lidar = input.narrow(1, 3, c_in - 3).ctx("LiDAR branch input")?;
+            let late = branch.forward_t(&lidar, train)?.taps;
+            for (i, (main, l)) in taps.iter_mut().zip(&late).enumerate() {
+                if main.dims()[2..] != l.dims()[2..] {
+                    return Err(NetError::BadConfig {
+                        field: "model.lidar_branch".into(),
+                        reason: format!(
+                            "tap {i} is {:?} in the encoder and {:?} in the LiDAR branch",
+                            main.dims(),
+                            l.dims()
+                        ),
+                    });
+                }
+                *main = Tensor::cat(&[&*main, l], 1).ctx("LiDAR branch taps")?;
+            }
+        }
+        let y = self.decoder.forward(&taps, train)?;
         let y = match self.config.output_upsample {
             OutputUpsample::Nearest => ops::resize_nearest(&y, h, w)?,
             OutputUpsample::Bilinear => ops::resize_bilinear(&y, h, w, false)?,
@@ -567,6 +606,67 @@ mod tests {
             .filter(|(k, t)| k.starts_with("encoder.") && t.dims().len() == 4 && t.dims()[1] == 5)
             .count();
         assert_eq!(five, 1);
+    }
+
+    /// With a LiDAR branch, a plain encoder reads the normalised LiDAR and geometry channels
+    /// (two input channels), the decoder's skips widen by its taps, and its filters get
+    /// gradients from the range.
+    #[test]
+    fn lidar_branch_reads_the_lidar_and_widens_the_skips() {
+        let dev = Device::Cpu;
+        let (h, w) = (64, 88);
+        let x = Tensor::rand(0f32, 1f32, (1, 4, h, w), &dev).unwrap();
+        let cos = Tensor::full(0.3f32, (1, 1, h, w), &dev).unwrap();
+        let mut cfg = Preset::Quick.config().model;
+        cfg.geometry_input = true;
+        cfg.lidar_branch = Some(crate::config::LidarBranch {
+            widths: vec![4, 6, 8, 10, 12],
+            depth: 1,
+        });
+        let params = ParamStore::new(4);
+        let net = SpfNet::new(&cfg, Ablation::None, &params, &dev).unwrap();
+        let shape = |name: &str| -> Vec<usize> {
+            let t = params.tensors();
+            let (_, t) = t
+                .iter()
+                .find(|(k, _)| k == name)
+                .unwrap_or_else(|| panic!("{name}"));
+            t.dims().to_vec()
+        };
+        assert_eq!(shape("lidar_branch.stages.0.0.conv.weight"), [4, 2, 3, 3]);
+        // The coarsest skip (stride 16): the plain encoder's 32 channels, the branch's 10,
+        // after the bottleneck's 48.
+        assert_eq!(shape("decoder.up.0.conv_a.weight")[1], 48 + 32 + 10);
+        let out = net.forward_geo(&x, Some(&cos), true).unwrap();
+        assert_eq!(out.range_m.dims(), &[1, 1, h, w]);
+        let grads = out.range_m.sum_all().unwrap().backward().unwrap();
+        let branch_grad: f32 = params
+            .trainable()
+            .iter()
+            .filter(|(k, _)| k.starts_with("lidar_branch.") && k.ends_with("conv.weight"))
+            .map(|(_, v)| {
+                let g = grads
+                    .get(v.as_tensor())
+                    .expect("branch filters get a gradient");
+                g.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            })
+            .sum();
+        assert!(branch_grad > 0.0);
+        // The branch is built with the config: none without it.
+        let plain = ParamStore::new(4);
+        cfg.lidar_branch = None;
+        SpfNet::new(&cfg, Ablation::None, &plain, &dev).unwrap();
+        assert!(
+            plain
+                .tensors()
+                .iter()
+                .all(|(k, _)| !k.starts_with("lidar_branch."))
+        );
     }
 
     /// `Nearest` repeats each stride-2 output over a 2×2 block (the reference); `Bilinear`
