@@ -43,6 +43,11 @@ pub struct TrainRun {
     pub weights: Option<PathBuf>,
     /// Stop after this step even if the schedule is longer (tests of resume; `None` = all).
     pub stop_after: Option<usize>,
+    /// Start every variable from this weights file of a model of the same architecture (a
+    /// `best.safetensors` or `model.safetensors`) instead of the seeded or pretrained
+    /// initialisation: fine-tuning, e.g. SPF from the only-lidar ablation's weights. Ignored on
+    /// resume.
+    pub init_from: Option<PathBuf>,
 }
 
 /// Validation metrics of one step.
@@ -342,13 +347,18 @@ fn train_on_this_thread(
     let t = &cfg.train;
     let val: Vec<&Frame> = val_idx.iter().map(|&i| &frames[i]).collect();
 
-    let initial = if run.resume {
+    let initial = if run.resume || run.init_from.is_some() {
         HashMap::new()
     } else {
         pretrained_initial(&cfg.model, t.seed, run.weights.as_deref(), device)?
     };
     let params = ParamStore::with_initial(t.seed, initial);
     let net = SpfNet::new(&cfg.model, t.ablation, &params, device)?;
+    if let (Some(path), false) = (&run.init_from, run.resume) {
+        // Every variable from the file, whose names and shapes must match the model's.
+        let (tensors, _) = checkpoint::load(path, device)?;
+        params.load_from(&tensors, path)?;
+    }
     let mut opt = AdamW::new(params.trainable())?;
     let mut average = if t.weight_average_decay > 0.0 {
         Some(WeightAverage::new(params.vars(), t.weight_average_decay)?)

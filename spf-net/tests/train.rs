@@ -83,6 +83,7 @@ fn run(
         resume,
         weights: None,
         stop_after,
+        init_from: None,
     };
     train(&r, &Device::Cpu, &mut |_| {}).unwrap()
 }
@@ -120,6 +121,7 @@ fn loss_falls_and_the_model_loads_back() {
         resume: false,
         weights: None,
         stop_after: None,
+        init_from: None,
     };
     let s = train(&r, &Device::Cpu, &mut |l| {
         losses.push(l.loss);
@@ -228,4 +230,59 @@ fn the_weight_average_is_saved_and_resumed() {
     let v = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let name = "decoder.head_out.weight";
     assert_eq!(v(&last[name]), v(&saved_c[name]));
+}
+
+/// `init_from` starts every variable from the file: with a learning rate too small to move
+/// them (1e-20, weight decay included), a one-step fine-tune of a trained model saves that
+/// model's weights (the batch norms' running statistics aside, which the step updates), where
+/// a run from scratch does not; a file of another architecture is refused, naming it.
+#[test]
+fn init_from_starts_from_the_given_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data: PathBuf = tmp.path().join("data");
+    write_dataset(&data, 6);
+    let a = tmp.path().join("a");
+    run(&a, &data, &quick(8), false, None);
+    let mut still = quick(1);
+    still.train.max_lr = 1e-20;
+    let fine_tune = |dir: &Path, cfg: &SpfConfig, from: Option<PathBuf>| {
+        train(
+            &TrainRun {
+                config: cfg.clone(),
+                datasets: vec![data.clone()],
+                out_dir: dir.to_owned(),
+                resume: false,
+                weights: None,
+                stop_after: None,
+                init_from: from,
+            },
+            &Device::Cpu,
+            &mut |_| {},
+        )
+    };
+    let from = Some(a.join("model.safetensors"));
+    let b = tmp.path().join("b");
+    fine_tune(&b, &still, from.clone()).unwrap();
+    let scratch = tmp.path().join("scratch");
+    fine_tune(&scratch, &still, None).unwrap();
+    let trained = weights(&a);
+    let max_diff = |dir: &Path| -> f32 {
+        weights(dir)
+            .iter()
+            .zip(&trained)
+            .filter(|((k, _), _)| !k.contains("running_"))
+            .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+            .fold(0.0, f32::max)
+    };
+    assert!(max_diff(&b) < 1e-6, "fine-tune moved by {}", max_diff(&b));
+    assert!(
+        max_diff(&scratch) > 1e-2,
+        "from scratch: {}",
+        max_diff(&scratch)
+    );
+    // Another architecture: refused with the file named.
+    let mut wider = still.clone();
+    wider.model.head_width += 4;
+    let err = fine_tune(&tmp.path().join("c"), &wider, from).unwrap_err();
+    assert!(err.to_string().contains("model.safetensors"), "{err}");
 }

@@ -65,6 +65,12 @@ pub struct Args {
     /// Pretrained encoder weights (default: `cargo xtask weights`' file).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Start from the weights of this model folder (`best.safetensors`, else
+    /// `model.safetensors`; with several seeds, its `seed_N` folder of each seed when it has
+    /// them) instead of the preset's initialisation: fine-tuning, e.g. SPF from the
+    /// only-lidar ablation. The architecture must be the same.
+    #[arg(long)]
+    pub init_from: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -194,6 +200,27 @@ fn parse_crop(s: &str) -> anyhow::Result<[usize; 2]> {
     ])
 }
 
+/// The weights file of `--init-from DIR` for `seed`: `DIR/seed_N/` when DIR holds one per
+/// seed, else DIR itself; `best.safetensors` there, else `model.safetensors`.
+fn init_weights(dir: &std::path::Path, seed: u64) -> anyhow::Result<PathBuf> {
+    let per_seed = dir.join(format!("seed_{seed}"));
+    let dir = if per_seed.is_dir() {
+        per_seed
+    } else {
+        dir.to_owned()
+    };
+    ["best.safetensors", "model.safetensors"]
+        .iter()
+        .map(|f| dir.join(f))
+        .find(|p| p.exists())
+        .with_context(|| {
+            format!(
+                "--init-from: no best.safetensors or model.safetensors in {}",
+                dir.display()
+            )
+        })
+}
+
 /// Run `spf train`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.seeds == 0 {
@@ -229,6 +256,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             resume: args.resume,
             weights: args.weights.clone(),
             stop_after: None,
+            init_from: args
+                .init_from
+                .as_deref()
+                .map(|dir| init_weights(dir, seed))
+                .transpose()?,
         };
         let summary = train(&run, &device, &mut |l| {
             bar.set_position(l.step as u64);
