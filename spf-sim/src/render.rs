@@ -10,7 +10,7 @@ use crate::camera::{CameraConfig, FisheyeCamera};
 use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
 use crate::rng::{Rng, hash2, mix64};
-use crate::texture::{grass_albedo, surface_albedo};
+use crate::texture::{Flowering, grass_albedo, surface_albedo};
 use crate::world::{BladeRay, BladeScratch, CastOrigin, NEAR_OBSTACLES_M, VegetationHit, World};
 
 /// One rendered camera frame with its ground truth.
@@ -271,7 +271,8 @@ impl RenderJob<'_> {
                 vh.normal
             };
             let facing = nb.dot(&l).abs();
-            let alb = grass_albedo(vh.blade, vh.along_blade, s.dry, s.bush, vh.z_rel);
+            let flower = Flowering::at(v, s.height_m, s.bush);
+            let alb = grass_albedo(vh.blade, vh.along_blade, s.dry, s.bush, vh.z_rel, flower);
             // Thin blades: diffuse on the lit side plus transmitted light (translucency).
             let sun = light.sun_irradiance * t_sun * vis * (0.25 + 0.75 * facing);
             let skyl = sky_e * ao * (0.55 + 0.45 * vh.along_blade);

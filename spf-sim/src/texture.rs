@@ -108,7 +108,7 @@ pub fn surface_albedo(material: Material, p: &Vector3<f64>, seed: u64) -> Rgb {
             let stain = value_noise3(seed ^ 0xc0d, p.x / 0.5, p.y / 0.5, p.z / 0.3);
             scale([0.5, 0.49, 0.46], (0.85 + 0.25 * n) * (0.75 + 0.35 * stain))
         }
-        Material::Grass | Material::Leaves => grass_albedo(0, 0.5, 0.0, 0.0, 0.5),
+        Material::Grass | Material::Leaves => grass_albedo(0, 0.5, 0.0, 0.0, 0.5, Flowering::NONE),
     }
 }
 
@@ -144,10 +144,48 @@ fn blob(x: f64, y: f64, cell: f64, offset: f64, seed: u64, elong: f64) -> Option
     (u * u + elong * elong * v * v < r * r * elong).then_some(h)
 }
 
+/// The flowering of grass at a canopy point: the share of its blades that carry a seed head
+/// ([`crate::world::desc::VegetationDesc::flower_height_m`]) and the heads' length along the blade.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flowering {
+    /// Share of flowering blades, 0..1.
+    pub share: f64,
+    /// Length of a head as a fraction of its blade, 0..1.
+    pub head_length: f64,
+}
+
+impl Flowering {
+    /// None: leafy grass.
+    pub const NONE: Flowering = Flowering {
+        share: 0.0,
+        head_length: 0.0,
+    };
+
+    /// The flowering of a canopy `height_m` tall, `bush` (0 grass .. 1 bush) as
+    /// [`crate::world::desc::VegetationDesc`] says: a smoothstep over `flower_height_m` to
+    /// `flower_share`, none in bushes.
+    pub fn at(v: &crate::world::desc::VegetationDesc, height_m: f64, bush: f64) -> Flowering {
+        let [h0, h1] = v.flower_height_m;
+        let t = ((height_m - h0) / (h1 - h0)).clamp(0.0, 1.0);
+        Flowering {
+            share: v.flower_share * t * t * (3.0 - 2.0 * t) * (1.0 - bush).clamp(0.0, 1.0),
+            head_length: v.flower_head_length,
+        }
+    }
+}
+
 /// Albedo of a grass blade: per-blade hue and brightness (`blade` hash), lighter and yellower
-/// tips (`along` 0 base .. 1 tip), straw where `dry`, darker leaves where `bush`; `z_rel` is the
-/// height in the canopy (0..1).
-pub fn grass_albedo(blade: u64, along: f64, dry: f64, bush: f64, z_rel: f64) -> Rgb {
+/// tips (`along` 0 base .. 1 tip), straw where `dry`, darker leaves where `bush`, and a seed
+/// head over the tip of the share of blades that `flower` says; `z_rel` is the height in the
+/// canopy (0..1).
+pub fn grass_albedo(
+    blade: u64,
+    along: f64,
+    dry: f64,
+    bush: f64,
+    z_rel: f64,
+    flower: Flowering,
+) -> Rgb {
     let u1 = unit_f64(blade);
     let u2 = unit_f64(mix64(blade ^ 0x51));
     let u3 = unit_f64(mix64(blade ^ 0x52));
@@ -173,5 +211,66 @@ pub fn grass_albedo(blade: u64, along: f64, dry: f64, bush: f64, z_rel: f64) -> 
         [c[0] * 1.6 + 0.05, c[1] * 1.3 + 0.03, c[2] * 1.1],
         tip * 0.6,
     );
+    // A seed head: a panicle from straw to purple-brown, its own hue per blade.
+    let u4 = unit_f64(mix64(blade ^ 0x53));
+    if u4 < flower.share && along > 1.0 - flower.head_length {
+        let u5 = unit_f64(mix64(blade ^ 0x54));
+        c = mix([0.34, 0.28, 0.16], [0.25, 0.16, 0.15], u5);
+    }
     scale(c, (0.7 + 0.6 * u2) * (0.75 + 0.25 * z_rel))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::desc::VegetationDesc;
+
+    /// The flowering share follows the smoothstep over `flower_height_m` to `flower_share`
+    /// (0 below, half way at the midpoint, all of it above), none in a bush; a flowering
+    /// blade's head is the panicle colour (red over green and bluish, unlike any leafy blade), its stem
+    /// below the head and the blades beyond the share are not.
+    #[test]
+    fn tall_grass_flowers_and_its_heads_are_brown() {
+        let v = VegetationDesc::default();
+        let [h0, h1] = v.flower_height_m;
+        assert_eq!(Flowering::at(&v, h0 - 0.05, 0.0).share, 0.0);
+        let mid = Flowering::at(&v, 0.5 * (h0 + h1), 0.0).share;
+        assert!((mid - 0.5 * v.flower_share).abs() < 1e-12, "{mid}");
+        assert_eq!(Flowering::at(&v, h1 + 0.2, 0.0).share, v.flower_share);
+        assert_eq!(Flowering::at(&v, h1 + 0.2, 1.0).share, 0.0);
+        let all = Flowering {
+            share: 1.0,
+            head_length: 0.25,
+        };
+        // Redder than green and bluer than any leaf or tip (which are yellow-green).
+        let reddish = |c: Rgb| c[0] > c[1] && c[2] > 0.5 * c[1];
+        let (mut heads, mut leafy) = (0, 0);
+        for blade in 0..2000u64 {
+            let b = mix64(blade);
+            heads += usize::from(reddish(grass_albedo(b, 0.9, 0.0, 0.0, 1.0, all)));
+            leafy += usize::from(reddish(grass_albedo(
+                b,
+                0.9,
+                0.0,
+                0.0,
+                1.0,
+                Flowering::NONE,
+            )));
+            assert!(
+                !reddish(grass_albedo(b, 0.5, 0.0, 0.0, 1.0, all)),
+                "stem {blade}"
+            );
+        }
+        assert_eq!(heads, 2000);
+        assert_eq!(leafy, 0);
+        // A share of 0.3 flowers about 30 % of the blades (binomial σ ≈ 1 %).
+        let some = Flowering {
+            share: 0.3,
+            head_length: 0.25,
+        };
+        let n = (0..2000u64)
+            .filter(|&k| reddish(grass_albedo(mix64(k), 0.9, 0.0, 0.0, 1.0, some)))
+            .count();
+        assert!((540..660).contains(&n), "{n}");
+    }
 }

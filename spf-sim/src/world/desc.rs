@@ -116,6 +116,16 @@ pub struct VegetationDesc {
     pub bush_height_m: [f64; 2],
     /// Relative density of bushes (multiplies `blade_density_per_m2`), 0..1.
     pub bush_density: f64,
+    /// Canopy heights over which grass comes into flower, metres: the share of blades with a
+    /// seed head (a straw- to purple-brown panicle over the top `flower_head_length` of the
+    /// blade) ramps from 0 at the first to `flower_share` at the second. Tall, unmown grass
+    /// flowers, short or grazed grass stays leafy, so in a real meadow the colour of the canopy
+    /// top tells its height; bushes do not flower.
+    pub flower_height_m: [f64; 2],
+    /// Largest share of flowering blades, 0..1.
+    pub flower_share: f64,
+    /// Length of a seed head as a fraction of its blade, 0..1.
+    pub flower_head_length: f64,
 }
 
 /// Rigid (impenetrable) obstacles.
@@ -454,6 +464,24 @@ impl WorldDesc {
             "ordered, 0.05..3 m",
         )?;
         check_range("vegetation.bush_density", v.bush_density, 0.0, 1.0, "0..1")?;
+        let fh = v.flower_height_m;
+        let expected = "ordered 0..5 m, at least 1 mm apart";
+        check_range("vegetation.flower_height_m", fh[0], 0.0, 5.0, expected)?;
+        check_range(
+            "vegetation.flower_height_m",
+            fh[1],
+            fh[0] + 1e-3,
+            5.0,
+            expected,
+        )?;
+        check_range("vegetation.flower_share", v.flower_share, 0.0, 1.0, "0..1")?;
+        check_range(
+            "vegetation.flower_head_length",
+            v.flower_head_length,
+            0.0,
+            1.0,
+            "0..1",
+        )?;
         let o = &self.obstacles;
         check_range(
             "obstacles.path_clearance_m",

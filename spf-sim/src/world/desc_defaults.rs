@@ -64,6 +64,9 @@ impl Default for VegetationDesc {
             bush_radius_m: [0.4, 0.9],
             bush_height_m: [0.6, 1.1],
             bush_density: 1.0,
+            flower_height_m: [0.3, 0.6],
+            flower_share: 0.7,
+            flower_head_length: 0.25,
         }
     }
 }
