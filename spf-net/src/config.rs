@@ -69,6 +69,17 @@ pub struct ModelConfig {
     /// [`ModelConfig::geometry_input`]), whose taps are concatenated with the main encoder's
     /// at every stride before the decoder: late fusion beside the paper's early fusion, so the
     /// decoder sees LiDAR features that the pretrained RGB stem cannot drown (not in the paper).
+    ///
+    /// Measured on the standard preset's data before the flowering grass (cpu preset, w = 0.1,
+    /// batch 2, 1500 steps, branch 16/24/32/48/64 × 2, fused output against the truth, the three
+    /// test worlds per environment pooled, 2026-12-24): SPF All 0.307 ± 0.012 over seeds 0–2
+    /// against 0.313 ± 0.005 without (forest 0.304 vs 0.313, hillside 0.428 vs 0.415, meadow
+    /// 0.181 vs 0.215, urban 0.211 vs 0.234); with a failed camera 0.344 ± 0.019 against 0.393 ±
+    /// 0.133 — the network keeps a working LiDAR path. only-lidar with the branch 0.278 ± 0.004
+    /// (seeds 0–1), so the fused model still trails it; fine-tuned from those only-lidar weights
+    /// (`spf train --init-from`, 1500 more steps) SPF reaches 0.294 ± 0.005, worse than where it
+    /// started (the camera's arrival costs the LiDAR fit: validation 0.085 → 0.22 m at step 100,
+    /// 0.103–0.109 at the end). An option.
     pub lidar_branch: Option<LidarBranch>,
 }
 

@@ -120,7 +120,12 @@ pub struct VegetationDesc {
     /// seed head (a straw- to purple-brown panicle over the top `flower_head_length` of the
     /// blade) ramps from 0 at the first to `flower_share` at the second. Tall, unmown grass
     /// flowers, short or grazed grass stays leafy, so in a real meadow the colour of the canopy
-    /// top tells its height; bushes do not flower.
+    /// top tells its height; bushes do not flower. The standard pipeline with the flowers
+    /// (efca2cf, seeds 0–1, against the truth) scored the networks as without them: first test
+    /// world SPF 0.306 ± 0.014 m against 0.306 ± 0.004, only-rgb 0.343 against 0.342, only-lidar
+    /// unchanged (its inputs are); pooled over the test worlds SPF 0.319 against 0.316 — the
+    /// colour cue to the canopy's height does not by itself make the camera worth more to the
+    /// range than the LiDAR returns.
     pub flower_height_m: [f64; 2],
     /// Largest share of flowering blades, 0..1.
     pub flower_share: f64,
