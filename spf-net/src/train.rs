@@ -48,6 +48,21 @@ pub struct TrainRun {
     /// initialisation: fine-tuning, e.g. SPF from the only-lidar ablation's weights. Ignored on
     /// resume.
     pub init_from: Option<PathBuf>,
+    /// With `init_from`: zero the stem filters of the RGB channels after loading, so that the
+    /// network starts as the model it was loaded from computes without a camera (an only-lidar
+    /// model, exactly) and the camera's influence grows from nothing as they train.
+    ///
+    /// Measured on the standard preset's data before the flowering grass (cpu preset with
+    /// [`crate::config::ModelConfig::lidar_branch`], w = 0.1, batch 2, the three test worlds
+    /// per environment pooled, fused output against the truth, 2026-12-24), starting from the
+    /// only-lidar models of seeds 0–1 (0.278 ± 0.004 m): SPF fine-tuned with the stem kept,
+    /// 1500 steps at the preset's peak learning rate, 0.294 ± 0.005 (the camera's arrival
+    /// sends the validation RMSE from 0.085 to 0.22 m in 100 steps); with the RGB stem zeroed
+    /// at a tenth of the peak (3.57e-5) 0.276 ± 0.006 — and 0.278 with a failed camera, while
+    /// the only-lidar model trained on alike, without a camera, reaches 0.277 ± 0.006. The
+    /// camera adds nothing that the LiDAR returns do not already give on these worlds; any
+    /// recipe that gives it weight costs accuracy on new ones. An option for experiments.
+    pub zero_rgb_stem: bool,
 }
 
 /// Validation metrics of one step.
@@ -358,6 +373,9 @@ fn train_on_this_thread(
         // Every variable from the file, whose names and shapes must match the model's.
         let (tensors, _) = checkpoint::load(path, device)?;
         params.load_from(&tensors, path)?;
+        if run.zero_rgb_stem {
+            zero_rgb_stem(&params)?;
+        }
     }
     let mut opt = AdamW::new(params.trainable())?;
     let mut average = if t.weight_average_decay > 0.0 {
@@ -531,6 +549,33 @@ fn train_on_this_thread(
     )
     .map_err(|source| NetError::File { path, source })?;
     Ok(summary)
+}
+
+/// Zero the RGB input filters of the encoder's first convolution (EfficientNet's
+/// `_conv_stem`, the plain encoder's first stage).
+fn zero_rgb_stem(params: &ParamStore) -> Result<()> {
+    let ctx = "zero the RGB stem";
+    let mut found = false;
+    for (name, var) in params.vars() {
+        if name != "encoder._conv_stem.weight" && name != "encoder.stages.0.0.conv.weight" {
+            continue;
+        }
+        let w = var.as_tensor();
+        let (_, c_in, _, _) = w.dims4().ctx(ctx)?;
+        let rgb = w.narrow(1, 0, 3).and_then(|t| t.zeros_like()).ctx(ctx)?;
+        let rest = w.narrow(1, 3, c_in - 3).ctx(ctx)?;
+        var.set(&Tensor::cat(&[&rgb, &rest], 1).ctx(ctx)?)
+            .ctx(ctx)?;
+        found = true;
+    }
+    if found {
+        Ok(())
+    } else {
+        Err(NetError::BadConfig {
+            field: "zero_rgb_stem".into(),
+            reason: "the encoder has no stem convolution to zero".into(),
+        })
+    }
 }
 
 /// The reference plane of a reference-plane head for `frames` ([`ReferencePlane::fit`] on their

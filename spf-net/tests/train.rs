@@ -84,6 +84,7 @@ fn run(
         weights: None,
         stop_after,
         init_from: None,
+        zero_rgb_stem: false,
     };
     train(&r, &Device::Cpu, &mut |_| {}).unwrap()
 }
@@ -122,6 +123,7 @@ fn loss_falls_and_the_model_loads_back() {
         weights: None,
         stop_after: None,
         init_from: None,
+        zero_rgb_stem: false,
     };
     let s = train(&r, &Device::Cpu, &mut |l| {
         losses.push(l.loss);
@@ -235,7 +237,8 @@ fn the_weight_average_is_saved_and_resumed() {
 /// `init_from` starts every variable from the file: with a learning rate too small to move
 /// them (1e-20, weight decay included), a one-step fine-tune of a trained model saves that
 /// model's weights (the batch norms' running statistics aside, which the step updates), where
-/// a run from scratch does not; a file of another architecture is refused, naming it.
+/// a run from scratch does not; `zero_rgb_stem` zeroes the stem's RGB filters and nothing
+/// else; a file of another architecture is refused, naming it.
 #[test]
 fn init_from_starts_from_the_given_weights() {
     let tmp = tempfile::tempdir().unwrap();
@@ -245,7 +248,7 @@ fn init_from_starts_from_the_given_weights() {
     run(&a, &data, &quick(8), false, None);
     let mut still = quick(1);
     still.train.max_lr = 1e-20;
-    let fine_tune = |dir: &Path, cfg: &SpfConfig, from: Option<PathBuf>| {
+    let fine_tune = |dir: &Path, cfg: &SpfConfig, from: Option<PathBuf>, zero: bool| {
         train(
             &TrainRun {
                 config: cfg.clone(),
@@ -255,6 +258,7 @@ fn init_from_starts_from_the_given_weights() {
                 weights: None,
                 stop_after: None,
                 init_from: from,
+                zero_rgb_stem: zero,
             },
             &Device::Cpu,
             &mut |_| {},
@@ -262,9 +266,9 @@ fn init_from_starts_from_the_given_weights() {
     };
     let from = Some(a.join("model.safetensors"));
     let b = tmp.path().join("b");
-    fine_tune(&b, &still, from.clone()).unwrap();
+    fine_tune(&b, &still, from.clone(), false).unwrap();
     let scratch = tmp.path().join("scratch");
-    fine_tune(&scratch, &still, None).unwrap();
+    fine_tune(&scratch, &still, None, false).unwrap();
     let trained = weights(&a);
     let max_diff = |dir: &Path| -> f32 {
         weights(dir)
@@ -280,9 +284,29 @@ fn init_from_starts_from_the_given_weights() {
         "from scratch: {}",
         max_diff(&scratch)
     );
+    // The RGB stem zeroed: the plain encoder's first filters [8, 4, 3, 3] keep their LiDAR
+    // input slice and lose their R, G, B ones; every other variable as loaded.
+    let z = tmp.path().join("z");
+    fine_tune(&z, &still, from.clone(), true).unwrap();
+    let stem = "encoder.stages.0.0.conv.weight";
+    let get = |w: &[(String, Vec<f32>)]| w.iter().find(|(k, _)| k == stem).unwrap().1.clone();
+    let (zw, aw) = (get(&weights(&z)), get(&trained));
+    assert_eq!(zw.len(), 8 * 4 * 9);
+    for (k, (p, q)) in zw.iter().zip(&aw).enumerate() {
+        if (k / 9) % 4 < 3 {
+            assert!(p.abs() < 1e-12, "RGB filter {k}: {p}");
+        } else {
+            assert!((p - q).abs() < 1e-6, "LiDAR filter {k}: {p} vs {q}");
+        }
+    }
+    assert!(
+        aw.iter()
+            .enumerate()
+            .any(|(k, q)| (k / 9) % 4 < 3 && q.abs() > 1e-3)
+    );
     // Another architecture: refused with the file named.
     let mut wider = still.clone();
     wider.model.head_width += 4;
-    let err = fine_tune(&tmp.path().join("c"), &wider, from).unwrap_err();
+    let err = fine_tune(&tmp.path().join("c"), &wider, from, false).unwrap_err();
     assert!(err.to_string().contains("model.safetensors"), "{err}");
 }

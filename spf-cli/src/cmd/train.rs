@@ -71,6 +71,10 @@ pub struct Args {
     /// only-lidar ablation. The architecture must be the same.
     #[arg(long)]
     pub init_from: Option<PathBuf>,
+    /// With `--init-from`: zero the RGB channels' stem filters after loading (start exactly as
+    /// an only-lidar model computes; the camera's influence grows from nothing).
+    #[arg(long, requires = "init_from")]
+    pub zero_rgb_stem: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -261,6 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .as_deref()
                 .map(|dir| init_weights(dir, seed))
                 .transpose()?,
+            zero_rgb_stem: args.zero_rgb_stem,
         };
         let summary = train(&run, &device, &mut |l| {
             bar.set_position(l.step as u64);
