@@ -179,6 +179,13 @@ pub fn value_fbm2(seed: u64, x: f64, y: f64) -> f64 {
     (value_noise2(seed, x, y) * 2.0 + value_noise2(seed ^ 0xabcd, 2.03 * x, 2.03 * y)) / 3.0
 }
 
+/// Hermite smoothstep: 0 below `e0`, 1 above `e1`, 3t² − 2t³ between (t the position in
+/// [e0, e1]).
+pub fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

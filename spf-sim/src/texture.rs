@@ -166,9 +166,10 @@ impl Flowering {
     /// `flower_share`, none in bushes.
     pub fn at(v: &crate::world::desc::VegetationDesc, height_m: f64, bush: f64) -> Flowering {
         let [h0, h1] = v.flower_height_m;
-        let t = ((height_m - h0) / (h1 - h0)).clamp(0.0, 1.0);
         Flowering {
-            share: v.flower_share * t * t * (3.0 - 2.0 * t) * (1.0 - bush).clamp(0.0, 1.0),
+            share: v.flower_share
+                * crate::noise::smoothstep(h0, h1, height_m)
+                * (1.0 - bush).clamp(0.0, 1.0),
             head_length: v.flower_head_length,
         }
     }

@@ -13,7 +13,7 @@ use super::path::RobotPath;
 use super::vegetation::{Vegetation, VegetationParams};
 use crate::Result;
 use crate::hit::Material;
-use crate::noise::{Fractal, value_fbm2};
+use crate::noise::{Fractal, smoothstep, value_fbm2};
 use crate::rng::{Rng, mix64};
 
 /// Cell edge of the obstacle grid, metres: large enough that a ray crosses few (mostly empty)
@@ -46,11 +46,6 @@ fn above_quantile(q: f64, lo: f64, hi: f64, x: f64) -> f64 {
     } else {
         smoothstep(q + lo, q + hi, x)
     }
-}
-
-fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
-    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
 }
 
 pub(super) fn build(desc: &WorldDesc) -> Result<World> {
