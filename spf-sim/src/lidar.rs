@@ -45,6 +45,11 @@ pub struct LidarConfig {
     pub free_path_step_m: f64,
     /// Vegetation closer than this is ignored (pushed aside by the robot's body), metres.
     pub vegetation_near_clip_m: f64,
+    /// Full divergence angle of a beam, milliradians: in vegetation the first blade within the
+    /// beam's widening footprint returns it ([`crate::world::Vegetation::free_path_hit`]'s
+    /// beam radius, half this angle), so returns come from higher in the canopy the farther
+    /// it is. 0 (the default) is an ideal ray.
+    pub beam_divergence_mrad: f64,
 }
 
 impl Default for LidarConfig {
@@ -65,6 +70,7 @@ impl Default for LidarConfig {
             frame_id: "lidar".into(),
             free_path_step_m: 0.1,
             vegetation_near_clip_m: 0.3,
+            beam_divergence_mrad: 0.0,
         }
     }
 }
@@ -98,6 +104,13 @@ impl LidarConfig {
             "ordered, ..90°",
         )?;
         check_positive("lidar.rate_hz", self.rate_hz)?;
+        check_range(
+            "lidar.beam_divergence_mrad",
+            self.beam_divergence_mrad,
+            0.0,
+            100.0,
+            "0..100 mrad",
+        )?;
         check_range(
             "lidar.range_noise_m",
             self.range_noise_m,
@@ -233,6 +246,7 @@ pub(crate) fn scan(
                         t_opaque,
                         tau,
                         cfg.free_path_step_m,
+                        0.5e-3 * cfg.beam_divergence_mrad,
                     )
                 });
                 let (t, cls, refl, cos_i) = match (veg, hit) {

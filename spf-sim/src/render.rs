@@ -241,6 +241,7 @@ impl RenderJob<'_> {
                         t_opaque,
                         tau,
                         self.cfg.free_path_step_m,
+                        0.0,
                     )
                 })?
             })

@@ -52,7 +52,7 @@ fn lidar_free_paths_are_exponential_with_the_model_extinction() {
         let tau = -(1.0 - rng.uniform()).ln();
         let hit = w
             .vegetation()
-            .free_path_hit(w.terrain(), &o, &d, 0.0, 50.0, tau, 0.1)
+            .free_path_hit(w.terrain(), &o, &d, 0.0, 50.0, tau, 0.1, 0.0)
             .expect("dense grass stops the ray");
         sum += hit.t;
     }
@@ -63,6 +63,42 @@ fn lidar_free_paths_are_exponential_with_the_model_extinction() {
         "mean {mean} vs 1/σ = {}",
         1.0 / sigma
     );
+}
+
+/// A diverging beam (footprint radius β·t) stops where the optical depth of the widened
+/// blades, ∫ 2n(r + β t) dt = 2n(r t + β t²/2), reaches the drawn τ: returns come sooner than
+/// the ideal ray's, the more so the farther they are.
+#[test]
+fn diverging_beams_return_where_the_widened_optical_depth_reaches_tau() {
+    let w = uniform_world();
+    let v = &w.desc().vegetation;
+    let (r, n) = (v.blade_radius_m, v.blade_density_per_m2);
+    let beta = 0.5 * 3e-3;
+    let o = Vector3::new(0.3, -1.2, 0.2);
+    let d = Vector3::new(0.6f64.cos(), 0.6f64.sin(), 0.0);
+    for tau in [0.1, 0.5, 1.0, 2.0, 4.0] {
+        let hit = |b: f64| {
+            w.vegetation()
+                .free_path_hit(w.terrain(), &o, &d, 0.0, 50.0, tau, 0.1, b)
+                .expect("dense grass stops the ray")
+                .t
+        };
+        let (ideal, beam) = (hit(0.0), hit(beta));
+        // The ideal ray: σ t = τ exactly (uniform canopy, P = 1 at z_rel 1/3).
+        assert!(
+            (2.0 * r * n * ideal / tau - 1.0).abs() < 1e-6,
+            "τ {tau}: {ideal}"
+        );
+        // The beam: the step-midpoint extinction integrates the linear growth exactly over
+        // whole steps; the last, partial step is inverted with its whole step's midpoint
+        // extinction, off by at most β·(dt/2)/r = 3 % of the local extinction here.
+        let depth = 2.0 * n * (r * beam + 0.5 * beta * beam * beam);
+        assert!(
+            (depth / tau - 1.0).abs() < 0.03,
+            "τ {tau}: {beam} (depth {depth})"
+        );
+        assert!(beam < ideal);
+    }
 }
 
 #[test]

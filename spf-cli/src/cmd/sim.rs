@@ -32,6 +32,10 @@ pub struct Args {
     /// LiDAR azimuth columns per scan.
     #[arg(long)]
     lidar_columns: Option<u32>,
+    /// LiDAR beam divergence (full angle), mrad: returns in vegetation from the first blade in
+    /// the widening footprint (default 0: an ideal ray).
+    #[arg(long)]
+    lidar_divergence_mrad: Option<f64>,
     /// Odometry drift speed, m/s (0 = none).
     #[arg(long, default_value_t = 0.0)]
     drift: f64,
@@ -72,6 +76,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     if let Some(c) = a.lidar_columns {
         cfg.lidar.columns = c;
+    }
+    if let Some(m) = a.lidar_divergence_mrad {
+        cfg.lidar.beam_divergence_mrad = m;
     }
     let sim = Simulation::new(world, cfg)?;
     if let Some(dir) = &a.preview {

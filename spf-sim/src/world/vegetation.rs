@@ -286,6 +286,13 @@ impl Vegetation {
     /// `tau_star` (draw it as `−ln U`). Along steps of at most `max_step_m` the fields are
     /// frozen at the step midpoint and the ground linearised, so `z_rel` is linear in t and the
     /// piecewise-linear profile is integrated (and inverted) exactly.
+    ///
+    /// `beam_radius_per_m` widens the ray into a diverging beam whose footprint radius grows
+    /// as `beam_radius_per_m · t` (half the full divergence angle): the first blade within the
+    /// footprint returns it, so a blade of radius r stops it across a width 2(r + β t) and the
+    /// extinction grows to σ·(1 + β t / r) (frozen at each step's midpoint, which integrates
+    /// the linear growth exactly over whole steps). 0 is the ideal ray.
+    #[allow(clippy::too_many_arguments)]
     pub fn free_path_hit(
         &self,
         ground: &HeightField,
@@ -295,6 +302,7 @@ impl Vegetation {
         t_max: f64,
         mut tau_star: f64,
         max_step_m: f64,
+        beam_radius_per_m: f64,
     ) -> Option<VegetationHit> {
         if self.n_max <= 0.0 {
             return None;
@@ -334,7 +342,10 @@ impl Vegetation {
                 }
                 continue;
             }
-            let c = c_unit * s_density;
+            let mut c = c_unit * s_density;
+            if beam_radius_per_m > 0.0 {
+                c *= 1.0 + beam_radius_per_m * tm / self.blade_radius_m;
+            }
             if c <= 0.0 {
                 t += dt;
                 continue;
