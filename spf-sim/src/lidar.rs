@@ -48,7 +48,14 @@ pub struct LidarConfig {
     /// Full divergence angle of a beam, milliradians: in vegetation the first blade within the
     /// beam's widening footprint returns it ([`crate::world::Vegetation::free_path_hit`]'s
     /// beam radius, half this angle), so returns come from higher in the canopy the farther
-    /// it is. 0 (the default) is an ideal ray.
+    /// it is. 0 is an ideal ray.
+    ///
+    /// The default, 3 mrad (a typical spinning-LiDAR beam), calibrated against the paper's raw
+    /// LiDAR errors (targets.md; Table I, Raw Pointcloud): on the standard preset's first test
+    /// worlds (seed 200, 30 s) `spf labels`' raw LiDAR RMSE goes from 0.443 to 0.515 m on
+    /// meadow (paper, Grassland: 0.503), 0.618 to 0.702 on hillside (paper 0.710), 0.337 to
+    /// 0.369 on forest (paper 0.656: this forest's undergrowth stays sparser) and 0.121 to
+    /// 0.146 on the urban lawn (2026-12-24).
     pub beam_divergence_mrad: f64,
 }
 
@@ -70,7 +77,7 @@ impl Default for LidarConfig {
             frame_id: "lidar".into(),
             free_path_step_m: 0.1,
             vegetation_near_clip_m: 0.3,
-            beam_divergence_mrad: 0.0,
+            beam_divergence_mrad: 3.0,
         }
     }
 }

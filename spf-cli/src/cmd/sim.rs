@@ -33,7 +33,7 @@ pub struct Args {
     #[arg(long)]
     lidar_columns: Option<u32>,
     /// LiDAR beam divergence (full angle), mrad: returns in vegetation from the first blade in
-    /// the widening footprint (default 0: an ideal ray).
+    /// the widening footprint (default 3; 0: an ideal ray).
     #[arg(long)]
     lidar_divergence_mrad: Option<f64>,
     /// Odometry drift speed, m/s (0 = none).
