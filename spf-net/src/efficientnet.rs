@@ -311,6 +311,10 @@ impl EfficientNetEncoder {
 }
 
 impl Encoder for EfficientNetEncoder {
+    fn stem_weight_name(&self) -> &'static str {
+        "_conv_stem.weight"
+    }
+
     fn in_channels(&self) -> usize {
         self.in_channels
     }

@@ -24,6 +24,9 @@ pub trait Encoder: Send + Sync {
     fn tap_channels(&self) -> Vec<usize>;
     /// Run on `x` [N, in_channels, H, W]; `train` selects batch statistics in batch norms.
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Features>;
+    /// Name of the first convolution's filters [C_out, in_channels, k, k] in the encoder's
+    /// variables (the one that reads the input channels).
+    fn stem_weight_name(&self) -> &'static str;
 }
 
 /// conv3×3 (stride 1 or 2) + BN + ReLU.
@@ -96,6 +99,10 @@ impl PlainEncoder {
 impl Encoder for PlainEncoder {
     fn in_channels(&self) -> usize {
         self.in_channels
+    }
+
+    fn stem_weight_name(&self) -> &'static str {
+        "stages.0.0.conv.weight"
     }
 
     fn tap_channels(&self) -> Vec<usize> {

@@ -350,6 +350,12 @@ impl SpfNet {
         &self.config
     }
 
+    /// The variable name of the encoder's first convolution filters (the ones reading the
+    /// input channels, R, G, B first).
+    pub fn stem_weight_name(&self) -> String {
+        format!("encoder.{}", self.encoder.stem_weight_name())
+    }
+
     /// The ablation the network was built with.
     pub fn ablation(&self) -> Ablation {
         self.ablation

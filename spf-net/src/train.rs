@@ -374,7 +374,7 @@ fn train_on_this_thread(
         let (tensors, _) = checkpoint::load(path, device)?;
         params.load_from(&tensors, path)?;
         if run.zero_rgb_stem {
-            zero_rgb_stem(&params)?;
+            zero_rgb_stem(&params, &net.stem_weight_name())?;
         }
     }
     let mut opt = AdamW::new(params.trainable())?;
@@ -551,31 +551,23 @@ fn train_on_this_thread(
     Ok(summary)
 }
 
-/// Zero the RGB input filters of the encoder's first convolution (EfficientNet's
-/// `_conv_stem`, the plain encoder's first stage).
-fn zero_rgb_stem(params: &ParamStore) -> Result<()> {
+/// Zero the RGB input filters (input channels 0–2) of the variable `stem` (the encoder's
+/// first convolution, [`SpfNet::stem_weight_name`]).
+fn zero_rgb_stem(params: &ParamStore, stem: &str) -> Result<()> {
     let ctx = "zero the RGB stem";
-    let mut found = false;
-    for (name, var) in params.vars() {
-        if name != "encoder._conv_stem.weight" && name != "encoder.stages.0.0.conv.weight" {
-            continue;
-        }
-        let w = var.as_tensor();
-        let (_, c_in, _, _) = w.dims4().ctx(ctx)?;
-        let rgb = w.narrow(1, 0, 3).and_then(|t| t.zeros_like()).ctx(ctx)?;
-        let rest = w.narrow(1, 3, c_in - 3).ctx(ctx)?;
-        var.set(&Tensor::cat(&[&rgb, &rest], 1).ctx(ctx)?)
-            .ctx(ctx)?;
-        found = true;
-    }
-    if found {
-        Ok(())
-    } else {
-        Err(NetError::BadConfig {
+    let (_, var) = params
+        .vars()
+        .into_iter()
+        .find(|(name, _)| name == stem)
+        .ok_or_else(|| NetError::BadConfig {
             field: "zero_rgb_stem".into(),
-            reason: "the encoder has no stem convolution to zero".into(),
-        })
-    }
+            reason: format!("the model has no variable `{stem}`"),
+        })?;
+    let w = var.as_tensor();
+    let (_, c_in, _, _) = w.dims4().ctx(ctx)?;
+    let rgb = w.narrow(1, 0, 3).and_then(|t| t.zeros_like()).ctx(ctx)?;
+    let rest = w.narrow(1, 3, c_in - 3).ctx(ctx)?;
+    var.set(&Tensor::cat(&[&rgb, &rest], 1).ctx(ctx)?).ctx(ctx)
 }
 
 /// The reference plane of a reference-plane head for `frames` ([`ReferencePlane::fit`] on their
