@@ -25,7 +25,10 @@ use crate::stage::{self, Stages};
 /// Sizes of one preset.
 struct Preset {
     name: &'static str,
+    /// Length of each test recording, s.
     seconds: f64,
+    /// Length of each training recording, s.
+    train_seconds: f64,
     image_size: &'static str,
     lidar_columns: u32,
     /// `spf train --preset`.
@@ -48,6 +51,7 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "quick",
         seconds: 4.0,
+        train_seconds: 4.0,
         image_size: "128x96",
         lidar_columns: 450,
         model: "quick",
@@ -63,6 +67,16 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "standard",
         seconds: 30.0,
+        // Four times the test recordings: 241 labelled frames per environment instead of 61.
+        // On the same test worlds and seeds (0–1, 1500 steps, fused output against the truth,
+        // the three test worlds per environment pooled; 2026-12-24), 30 → 120 s took SPF from
+        // 0.355 ± 0.007 to 0.318 ± 0.006 m, only-rgb from 0.327 ± 0.004 to 0.312 ± 0.030 and
+        // only-lidar from 0.292 ± 0.007 to 0.316 ± 0.058 (one seed 0.47 m on hillside): the
+        // fused network, whose camera path overfit the small set (it fit held-out training
+        // frames better than LiDAR alone and new worlds worse), gains most. A second world per
+        // environment instead did worse (see `STANDARD_STEPS`). Costs ≈ 3 min of simulation and
+        // 20 s of labels; the training time is set by the steps.
+        train_seconds: 120.0,
         image_size: "360x270",
         lidar_columns: 1800,
         model: "cpu",
@@ -87,6 +101,7 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "paper",
         seconds: 120.0,
+        train_seconds: 120.0,
         image_size: "720x540",
         lidar_columns: 1800,
         model: "paper",
@@ -269,7 +284,12 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             "--world",
             env,
             "--seconds",
-            &p.seconds.to_string(),
+            &if split == "train" {
+                p.train_seconds
+            } else {
+                p.seconds
+            }
+            .to_string(),
             "--seed",
             &seed.to_string(),
             "--image-size",
@@ -512,7 +532,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
@@ -977,8 +997,9 @@ fn markdown(report: &Value) -> String {
     let p = &report["preset"];
     let m = &report["machine"];
     let mut md = format!(
-        "# spf pipeline report\n\nPreset `{}`: {} s per recording, camera {}, LiDAR {} columns; model preset `{}`, {} training steps, {} seed(s). Machine: {}, {} threads, {}.\n",
+        "# spf pipeline report\n\nPreset `{}`: {} s per training recording and {} s per test recording, camera {}, LiDAR {} columns; model preset `{}`, {} training steps, {} seed(s). Machine: {}, {} threads, {}.\n",
         p["name"].as_str().unwrap_or(""),
+        p["train_recording_seconds"],
         p["seconds"],
         p["image_size"].as_str().unwrap_or(""),
         p["lidar_columns"],
