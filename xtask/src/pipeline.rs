@@ -74,9 +74,10 @@ const PRESETS: [Preset; 3] = [
         // only-lidar from 0.292 ± 0.007 to 0.316 ± 0.058 (one seed 0.47 m on hillside): the
         // fused network, whose camera path overfit the small set (it fit held-out training
         // frames better than LiDAR alone and new worlds worse), gains most. A second world per
-        // environment instead did worse (see `STANDARD_STEPS`). Seeds 2–3 of SPF on the 120 s
-        // recordings: 0.359 ± 0.031, so over four seeds 0.338 — the seeds spread more than the
-        // gain. Costs ≈ 4 min of simulation and 1 min of labels on a slow day of the 2-core VM;
+        // environment instead did worse (see `STANDARD_STEPS`). But seeds 2–3 of SPF give 0.359 ±
+        // 0.031 on the 120 s recordings and 0.328 ± 0.016 on the 30 s ones: over four seeds 0.338
+        // against 0.342, no measurable gain; kept as the paper-shaped split (minutes of walking
+        // per environment, as the paper preset). Costs ≈ 4 min of simulation and 1 min of labels on a slow day of the 2-core VM;
         // the training time is set by the steps.
         train_seconds: 120.0,
         image_size: "360x270",
