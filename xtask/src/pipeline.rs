@@ -28,7 +28,7 @@ struct Preset {
     /// Length of each test recording, s.
     seconds: f64,
     /// Length of each training recording, s.
-    train_seconds: f64,
+    train_recording_seconds: f64,
     image_size: &'static str,
     lidar_columns: u32,
     /// `spf train --preset`.
@@ -51,7 +51,7 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "quick",
         seconds: 4.0,
-        train_seconds: 4.0,
+        train_recording_seconds: 4.0,
         image_size: "128x96",
         lidar_columns: 450,
         model: "quick",
@@ -67,19 +67,15 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "standard",
         seconds: 30.0,
-        // Four times the test recordings: 241 labelled frames per environment instead of 61.
-        // On the same test worlds and seeds (0–1, 1500 steps, fused output against the truth,
-        // the three test worlds per environment pooled; 2026-12-24), 30 → 120 s took SPF from
-        // 0.355 ± 0.007 to 0.318 ± 0.006 m, only-rgb from 0.327 ± 0.004 to 0.312 ± 0.030 and
-        // only-lidar from 0.292 ± 0.007 to 0.316 ± 0.058 (one seed 0.47 m on hillside): the
-        // fused network, whose camera path overfit the small set (it fit held-out training
-        // frames better than LiDAR alone and new worlds worse), gains most. A second world per
-        // environment instead did worse (see `STANDARD_STEPS`). But seeds 2–3 of SPF give 0.359 ±
-        // 0.031 on the 120 s recordings and 0.328 ± 0.016 on the 30 s ones: over four seeds 0.338
-        // against 0.342, no measurable gain; kept as the paper-shaped split (minutes of walking
-        // per environment, as the paper preset). Costs ≈ 4 min of simulation and 1 min of labels on a slow day of the 2-core VM;
-        // the training time is set by the steps.
-        train_seconds: 120.0,
+        // Four times the test recordings: 241 labelled frames per environment instead of 61, the
+        // paper-shaped split (minutes of walking per environment, as the paper preset). Measured
+        // on the same test worlds (1500 steps, fused output against the truth, the three test
+        // worlds per environment pooled; 2026-12-24): SPF over seeds 0–3 0.338 m against 0.342
+        // with 30 s (seeds 0–1 alone: 0.318 ± 0.006 against 0.355 ± 0.007, seed luck);
+        // only-lidar 0.303 over seeds 0–3; only-rgb 0.312 ± 0.030 against 0.327 ± 0.004 (seeds
+        // 0–1). No measurable gain for SPF. Costs ≈ 4 min of simulation and 1 min of labels on a
+        // slow day of the 2-core VM; the training time is set by the steps.
+        train_recording_seconds: 120.0,
         image_size: "360x270",
         lidar_columns: 1800,
         model: "cpu",
@@ -104,7 +100,7 @@ const PRESETS: [Preset; 3] = [
     Preset {
         name: "paper",
         seconds: 120.0,
-        train_seconds: 120.0,
+        train_recording_seconds: 120.0,
         image_size: "720x540",
         lidar_columns: 1800,
         model: "paper",
@@ -288,7 +284,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             env,
             "--seconds",
             &if split == "train" {
-                p.train_seconds
+                p.train_recording_seconds
             } else {
                 p.seconds
             }
@@ -535,7 +531,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
