@@ -604,6 +604,16 @@ impl Preset {
                     // and seeds; the kernels round differently): All 0.391 ± 0.029, forest
                     // 0.456 ± 0.069, against only-lidar's 0.318 — so the gain above is within
                     // the spread between machines, and RGB still costs SPF against LiDAR alone.
+                    // Measured again with today's preset (its 120 s training recordings, batch
+                    // 2, 1500 steps, seeds 0–3, the three test worlds per environment pooled,
+                    // fused output against the truth, 2026-12-24): P_RGB = 0.5 gives All 0.338
+                    // (seeds 0–1 0.318 ± 0.006, 2–3 0.359 ± 0.031), 0.25 gives 0.319 ± 0.018
+                    // and 0 (the paper) 0.318 ± 0.018; held-out training frames 0.145, 0.130
+                    // and 0.118 m. With the camera failed (first test world, `spf eval
+                    // --camera-failure`) they give 0.314 ± 0.034 (seeds 0–1), 0.657 ± 0.195
+                    // and 0.790 ± 0.220: below 0.5 the fused model has no working LiDAR-only
+                    // mode. Kept at 0.5: ≈ 0.02 m with the camera (about one standard deviation
+                    // of four seeds) for a dead camera at the LiDAR-only ablation's accuracy.
                     modality_dropout: [0.5, 0.0],
                     // Patch mixing at p = 0.25 (see `TrainConfig::patch_mix_probability`):
                     // SPF All 0.344 → 0.319 m over seeds 0–3, forest 0.408 → 0.353. In the
