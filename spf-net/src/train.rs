@@ -59,9 +59,15 @@ pub struct TrainRun {
     /// 1500 steps at the preset's peak learning rate, 0.294 ± 0.005 (the camera's arrival
     /// sends the validation RMSE from 0.085 to 0.22 m in 100 steps); with the RGB stem zeroed
     /// at a tenth of the peak (3.57e-5) 0.276 ± 0.006 — and 0.278 with a failed camera, while
-    /// the only-lidar model trained on alike, without a camera, reaches 0.277 ± 0.006. The
-    /// camera adds nothing that the LiDAR returns do not already give on these worlds; any
-    /// recipe that gives it weight costs accuracy on new ones. An option for experiments.
+    /// the only-lidar model trained on alike, without a camera, reaches 0.277 ± 0.006: the
+    /// fine-tuned fused network learns nothing from the camera. Yet the camera holds something
+    /// the LiDAR returns do not: on today's preset (120 s training recordings, first test
+    /// world, range channel against the truth, 2026-12-24) the per-pixel average of an
+    /// only-rgb and an only-lidar model of one seed scores 0.300 m (seed 0; members 0.343,
+    /// 0.297) and 0.256 (seed 1; members 0.280, 0.280), while two seeds of one model average
+    /// to 0.275 (only-lidar; members 0.297, 0.280), 0.298 (only-rgb) and 0.298 (SPF): the two
+    /// modalities' errors are less alike (cosine 0.67–0.76) than two seeds' of one model
+    /// (0.82–0.84). The fused network does not use it. An option for experiments.
     pub zero_rgb_stem: bool,
 }
 
