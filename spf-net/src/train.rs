@@ -67,7 +67,10 @@ pub struct TrainRun {
     /// 0.297) and 0.256 (seed 1; members 0.280, 0.280), while two seeds of one model average
     /// to 0.275 (only-lidar; members 0.297, 0.280), 0.298 (only-rgb) and 0.298 (SPF): the two
     /// modalities' errors are less alike (cosine 0.67–0.76) than two seeds' of one model
-    /// (0.82–0.84). The fused network does not use it. An option for experiments.
+    /// (0.82–0.84). Fine-tuned so on today's preset (seeds 0–1, the three test worlds per
+    /// environment pooled, fused output), SPF scores 0.313 and 0.280 against 0.330 and 0.280
+    /// for the same only-lidar models continued alike without the camera: at most a small gain
+    /// of uneven size. An option for experiments.
     pub zero_rgb_stem: bool,
 }
 
