@@ -136,11 +136,16 @@ fn blob(x: f64, y: f64, cell: f64, offset: f64, seed: u64, elong: f64) -> Option
         i + 0.3 + 0.4 * unit_f64(h),
         j + 0.3 + 0.4 * unit_f64(mix64(h ^ 1)),
     );
+    let (dx, dy) = (gx - cx, gy - cy);
+    let r = 0.28 + 0.17 * unit_f64(mix64(h ^ 3));
+    // The ellipse's semi-axes are r √elong and r / √elong: beyond the longer one the point is
+    // outside whatever the rotation (most points; no sin_cos for them).
+    if dx * dx + dy * dy > r * r * elong.max(1.0 / elong) {
+        return None;
+    }
     let a = std::f64::consts::PI * unit_f64(mix64(h ^ 2));
     let (sa, ca) = a.sin_cos();
-    let (dx, dy) = (gx - cx, gy - cy);
     let (u, v) = (ca * dx + sa * dy, -sa * dx + ca * dy);
-    let r = 0.28 + 0.17 * unit_f64(mix64(h ^ 3));
     (u * u + elong * elong * v * v < r * r * elong).then_some(h)
 }
 

@@ -32,9 +32,6 @@ pub struct Vegetation {
     inv_cell: f64,
     nx: usize,
     ny: usize,
-    /// Per node: support height, canopy height, relative density (the free path's per-step
-    /// fields, one look-up for all three).
-    steps: Vec<[f32; 4]>,
     /// Canopy top (support + canopy height + 1 cm), for entry casts.
     canopy_top: HeightField,
     /// Blade radius, metres.
@@ -141,9 +138,6 @@ impl Vegetation {
             nx * ny,
             "vegetation grid ≠ support grid"
         );
-        let steps: Vec<[f32; 4]> = (ground.node_heights().iter().zip(&nodes))
-            .map(|(&g, n)| [g, n[0], n[1], 0.0])
-            .collect();
         let canopy_top = HeightField::from_nodes([x0, y0], cell, nx, ny, bound);
         let blade_cell_m = if p.n_max > 0.0 {
             1.0 / p.n_max.sqrt()
@@ -152,7 +146,6 @@ impl Vegetation {
         };
         Vegetation {
             nodes,
-            steps,
             origin: [x0, y0],
             inv_cell: 1.0 / cell,
             nx,
@@ -166,10 +159,10 @@ impl Vegetation {
         }
     }
 
-    /// The four nodes of `fields` around (x, y) (`[i, j]`, `[i+1, j]`, `[i, j+1]`,
-    /// `[i+1, j+1]`) and the local coordinates (u, v) in [0, 1], clamped to the grid.
+    /// The index of node `[i, j]` of the cell around (x, y) (its other nodes: `+ 1`, `+ nx`,
+    /// `+ nx + 1`) and the local coordinates (u, v) in [0, 1], clamped to the grid.
     #[inline(always)]
-    fn cell_nodes(&self, fields: &[[f32; 4]], x: f64, y: f64) -> ([[f32; 4]; 4], f64, f64) {
+    fn cell_index(&self, x: f64, y: f64) -> (usize, f64, f64) {
         // As `HeightField::locate`: clamped, one conversion each.
         let gx = fmin(
             fmax((x - self.origin[0]) * self.inv_cell, 0.0),
@@ -181,16 +174,19 @@ impl Vegetation {
         );
         let i = (gx as i64 as usize).min(self.nx - 2);
         let j = (gy as i64 as usize).min(self.ny - 2);
-        let k = j * self.nx + i;
+        (j * self.nx + i, gx - i as i64 as f64, gy - j as i64 as f64)
+    }
+
+    /// The four nodes of `fields` (on the vegetation's grid) around (x, y) (`[i, j]`,
+    /// `[i+1, j]`, `[i, j+1]`, `[i+1, j+1]`) and the local coordinates (u, v).
+    #[inline(always)]
+    fn cell_nodes<T: Copy>(&self, fields: &[T], x: f64, y: f64) -> ([T; 4], f64, f64) {
+        let (k, u, v) = self.cell_index(x, y);
+        let nx = self.nx;
         (
-            [
-                fields[k],
-                fields[k + 1],
-                fields[k + self.nx],
-                fields[k + self.nx + 1],
-            ],
-            gx - i as i64 as f64,
-            gy - j as i64 as f64,
+            [fields[k], fields[k + 1], fields[k + nx], fields[k + nx + 1]],
+            u,
+            v,
         )
     }
 
@@ -225,20 +221,29 @@ impl Vegetation {
     }
 
     /// Support height, its gradient (dz/dx, dz/dy), canopy height and relative density at
-    /// (x, y), with one cell look-up: the same values as [`HeightField::height_gradient`] of the
-    /// support and [`Vegetation::sample`].
+    /// (x, y) (`ground`: the support surface this vegetation was built on, on the same grid),
+    /// with one cell look-up: the same values as [`HeightField::height_gradient`] of the
+    /// support and [`Vegetation::sample`]. The support's node heights are the ones the ray's
+    /// walk just read (in cache), and the vegetation nodes the ones a hit's sample reads.
     #[inline]
-    fn step_fields(&self, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
-        let ([n00, n10, n01, n11], u, v) = self.cell_nodes(&self.steps, x, y);
+    fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
+        let (k, u, v) = self.cell_index(x, y);
+        let (z, nx) = (ground.node_heights(), self.nx);
+        let [z00, z10, z01, z11] = [z[k], z[k + 1], z[k + nx], z[k + nx + 1]].map(f64::from);
+        let [n00, n10, n01, n11] = [
+            self.nodes[k],
+            self.nodes[k + 1],
+            self.nodes[k + nx],
+            self.nodes[k + nx + 1],
+        ];
         // Support: the height field's coefficient form.
-        let h00 = f64::from(n00[0]);
-        let (b, c) = (f64::from(n10[0]) - h00, f64::from(n01[0]) - h00);
-        let dd = h00 - f64::from(n10[0]) - f64::from(n01[0]) + f64::from(n11[0]);
-        let g = h00 + b * u + c * v + dd * u * v;
+        let (b, c) = (z10 - z00, z01 - z00);
+        let dd = z00 - z10 - z01 + z11;
+        let g = z00 + b * u + c * v + dd * u * v;
         let grad = [(b + dd * v) * self.inv_cell, (c + dd * u) * self.inv_cell];
         // Vegetation: the sample's lerp form.
         let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
-        (g, grad, f(1), f(2))
+        (g, grad, f(0), f(1))
     }
 
     /// The first crossing of the canopy top (support + canopy height + 1 cm) in
@@ -320,7 +325,7 @@ impl Vegetation {
             let dt = max_step_m.min(t_max - t);
             let tm = t + 0.5 * dt;
             let pm = o + d * tm;
-            let (g, grad, s_height, s_density) = self.step_fields(pm.x, pm.y);
+            let (g, grad, s_height, s_density) = self.step_fields(ground, pm.x, pm.y);
             let (k, zm) = if s_height > 1e-3 {
                 let inv_h = 1.0 / s_height;
                 (
