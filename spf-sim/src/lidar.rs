@@ -224,7 +224,11 @@ pub(crate) fn scan(
         })
         .collect();
     // The obstacles near the sensor, listed once for the scan's rays (most returns are near).
-    let from = world.cast_origin(o, crate::world::NEAR_OBSTACLES_M);
+    let from = world.cast_origin(
+        o,
+        crate::world::NEAR_OBSTACLES_M,
+        cfg.vegetation_near_clip_m,
+    );
     let rows: Vec<BeamRow> = (0..nb)
         .into_par_iter()
         .map(|b| {

@@ -356,9 +356,11 @@ impl RenderJob<'_> {
         let (read_var, shot_var_per_dn) = (read * read, shot * shot / 255.0);
         let tone = ToneCurve::get();
         // Most pixels see the ground within a few metres: the obstacles near the camera, once.
-        let from = self
-            .world
-            .cast_origin(self.odom_from_camera.translation.vector, NEAR_OBSTACLES_M);
+        let from = self.world.cast_origin(
+            self.odom_from_camera.translation.vector,
+            NEAR_OBSTACLES_M,
+            self.cfg.vegetation_near_clip_m,
+        );
         // Bands of TILE rows, each tile by tile (its pixels' casts, then their blades together,
         // then their shading: a tile's casts stay in cache), then the sensor row by row.
         rgb.par_chunks_mut(wd * 3 * TILE)

@@ -327,16 +327,44 @@ fn casts_from_a_prepared_origin_equal_plain_casts() {
     // prepared origin's horizons (canopy and obstacles) answer many of them without a walk.
     let w = World::build(&small_desc("forest")).unwrap();
     let mut rng = spf_sim::rng::Rng::new(5);
-    let (mut rigid_near, mut rays) = (0, 0);
+    let (mut rigid_near, mut rays, mut starts) = (0, 0, 0);
     for _ in 0..40 {
         let (x, y) = (rng.range(-12.0, 12.0), rng.range(-12.0, 12.0));
         let o = Vector3::new(x, y, w.support_height(x, y) + rng.range(0.3, 1.5));
-        let from = w.cast_origin(o, 4.0);
+        let from = w.cast_origin(o, 4.0, 0.0);
+        // With a near clip the walk may start there: the same opaque hits, and the first
+        // canopy entry at or after the clip (a cast from the point at the clip, shifted).
+        let clip = 0.4;
+        let clipped = w.cast_origin(o, 4.0, clip);
+        let start = clipped.walk_start_m();
+        assert!(start == 0.0 || start == clip);
+        starts += usize::from(start > 0.0);
         for _ in 0..400 {
             let d = Vector3::new(rng.normal(), rng.normal(), 0.6 * rng.normal()).normalize();
             let plain = w.cast_with_canopy(&o, &d, 60.0);
             let prepared = w.cast_with_canopy_from(&from, &d, 60.0);
             assert_eq!(plain, prepared, "origin {o:?}, direction {d:?}");
+            let (hit, entry) = w.cast_with_canopy_from(&clipped, &d, 60.0);
+            // The same hit, to rounding (the walk's cell boundaries come from its start).
+            match (hit, plain.0) {
+                (Some(a), Some(b)) => assert!(
+                    (a.range_m - b.range_m).abs() < 1e-9
+                        && (a.point - b.point).norm() < 1e-9
+                        && (a.normal - b.normal).norm() < 1e-9
+                        && (a.class, a.material) == (b.class, b.material),
+                    "clipped: {a:?} vs {b:?}"
+                ),
+                (a, b) => assert_eq!(a, b, "clipped: origin {o:?}, direction {d:?}"),
+            }
+            if start > 0.0 {
+                let later = w.cast_with_canopy(&(o + d * start), &d, 60.0 - start).1;
+                match (entry, later) {
+                    (Some(a), Some(b)) => assert!((a - (b + start)).abs() < 1e-9, "{a} vs {b}"),
+                    (a, b) => assert_eq!(a, b, "clipped entry: origin {o:?}, direction {d:?}"),
+                }
+            } else {
+                assert_eq!(entry, plain.1);
+            }
             rigid_near += usize::from(
                 plain
                     .0
@@ -348,5 +376,10 @@ fn casts_from_a_prepared_origin_equal_plain_casts() {
     assert!(
         rigid_near > rays / 100,
         "{rigid_near} near rigid hits of {rays}"
+    );
+    // Origins 0.3..1.5 m above the support: the clip is usable from many, not from all.
+    assert!(
+        (1..40).contains(&starts),
+        "walk started at the clip from {starts} of 40"
     );
 }

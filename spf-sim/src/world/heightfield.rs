@@ -189,6 +189,27 @@ impl HeightField {
         (i, j, gx - i as f64, gy - j as f64)
     }
 
+    /// An upper bound of the surface over the square of half-width `half_m` around (x, y):
+    /// the highest node of the cells it overlaps (a bilinear patch lies below its highest
+    /// node; outside the grid the surface continues its edge, so the square is clamped).
+    pub(crate) fn max_around(&self, x: f64, y: f64, half_m: f64) -> f64 {
+        let index = |v: f64, o: f64, n: usize| {
+            fmin(fmax((v - o) * self.inv_cell, 0.0), (n - 1) as f64) as i64 as usize
+        };
+        let (i0, i1) = (
+            index(x - half_m, self.origin[0], self.nx),
+            (index(x + half_m, self.origin[0], self.nx) + 1).min(self.nx - 1),
+        );
+        let (j0, j1) = (
+            index(y - half_m, self.origin[1], self.ny),
+            (index(y + half_m, self.origin[1], self.ny) + 1).min(self.ny - 1),
+        );
+        (j0..=j1)
+            .flat_map(|j| (i0..=i1).map(move |i| (i, j)))
+            .map(|(i, j)| self.node(i, j))
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     /// Index (`j * nx + i`) of the node nearest to (x, y), clamped to the grid.
     #[inline]
     pub(crate) fn nearest_node(&self, x: f64, y: f64) -> usize {

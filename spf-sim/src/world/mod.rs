@@ -55,6 +55,17 @@ pub struct CastOrigin {
     horizon: Option<heightfield::Horizon>,
     /// The same for the rigid obstacles' bounding boxes.
     rigid_horizon: Option<heightfield::Horizon>,
+    /// Where the canopy and support walk of every ray starts, metres along the ray: the
+    /// sensor's near clip when the support surface cannot be met before it, else 0.
+    walk_start_m: f64,
+}
+
+impl CastOrigin {
+    /// Where every ray's canopy and support walk starts, metres along the ray (the near clip
+    /// given to [`World::cast_origin`] where the support surface cannot be met before it).
+    pub fn walk_start_m(&self) -> f64 {
+        self.walk_start_m
+    }
 }
 
 /// A built world: everything a sensor or the robot needs to query, immutable and `Sync`.
@@ -189,6 +200,7 @@ impl World {
             near: Vec::new(),
             horizon: None,
             rigid_horizon: None,
+            walk_start_m: 0.0,
         };
         self.cast_with_canopy_from(&single, dir, max_range_m)
     }
@@ -199,8 +211,20 @@ impl World {
     /// horizons of the canopy and of the obstacles around it are bounded once, so that rays
     /// rising above them (the sky of a camera frame, a dome LiDAR's upper beams) skip the
     /// height-field and obstacle-grid walks.
-    pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64) -> CastOrigin {
+    ///
+    /// `near_clip_m` is the sensor's vegetation near clip: the canopy is searched from there
+    /// on (a canopy entry before it is reported at it, or at the ray's next entry after it),
+    /// and when the support surface cannot be met before it (the origin is more than
+    /// `near_clip_m` above the support around it) the height-field walk starts there, which
+    /// saves the cells next to the sensor. Support and obstacle hits are the same as from 0.
+    pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64, near_clip_m: f64) -> CastOrigin {
+        let near_clip_m = near_clip_m.max(0.0);
+        // Any point of a ray within `near_clip_m` lies within that distance of the origin
+        // horizontally and no lower than `origin.z - near_clip_m`.
+        let clear = near_clip_m > 0.0
+            && origin.z - near_clip_m > self.terrain.max_around(origin.x, origin.y, near_clip_m);
         CastOrigin {
+            walk_start_m: if clear { near_clip_m } else { 0.0 },
             origin,
             radius_m,
             near: if radius_m > 0.0 {
@@ -236,8 +260,13 @@ impl World {
         let (entry, ground) = if from.horizon.as_ref().is_some_and(|h| h.clears(&ray)) {
             (None, None)
         } else {
-            self.vegetation
-                .canopy_entry_and_support(&self.terrain, origin, dir, 0.0, max_range_m)
+            self.vegetation.canopy_entry_and_support(
+                &self.terrain,
+                origin,
+                dir,
+                from.walk_start_m,
+                max_range_m,
+            )
         };
         (self.cast_from(from, dir, &ray, ground, max_range_m), entry)
     }
