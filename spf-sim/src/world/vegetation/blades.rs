@@ -58,8 +58,8 @@ struct Blade {
 #[derive(Debug, Default)]
 pub struct BladeScratch {
     blades: Vec<Blade>,
-    /// Per blade (in `blades`' order): α and the axis, what the rays' first test reads.
-    keys: Vec<[f64; 3]>,
+    /// Per blade (in `blades`' order): α, β and the axis, what the rays' first tests read.
+    keys: Vec<[f64; 4]>,
     rays: Vec<Prepared>,
 }
 
@@ -70,8 +70,12 @@ struct Prepared {
     /// |ds_xy|² and its inverse.
     a: f64,
     inv_a: f64,
-    /// dα/dt (0: the ray is not searched).
+    /// dα/dt (0: the ray is not searched), and dβ/dt.
     alpha_rate: f64,
+    beta_rate: f64,
+    /// An upper bound of `a · r_eff²` over the bundle's blades: a blade whose axis is farther
+    /// from the ray's line ((α, β) cross product² / a) cannot be met.
+    reach2_a: f64,
 }
 
 impl Vegetation {
@@ -153,6 +157,8 @@ impl Vegetation {
                 a,
                 inv_a: 1.0 / a,
                 alpha_rate: if live { 1.0 } else { 0.0 },
+                beta_rate: 0.0,
+                reach2_a: f64::INFINITY,
             });
         }
         if !prep.iter().any(|p| p.alpha_rate > 0.0) {
@@ -188,6 +194,7 @@ impl Vegetation {
                 wedge = false;
             }
             p.alpha_rate = along;
+            p.beta_rate = across;
             a_lo = a_lo.min(ray.t_min * along);
             a_hi = a_hi.max(ray.t_max * along);
             let k = across / along;
@@ -231,6 +238,20 @@ impl Vegetation {
         } else {
             bbox
         };
+        // Per ray, the widest a blade of the region can be: r_eff grows with the closest
+        // approach t_c = (axis − os)·ds / a, linear in the axis, so its largest value over
+        // the region is at a vertex, plus the axis' jitter from its cell centre (s √2 / 4).
+        let jitter = s * std::f64::consts::SQRT_2 / 4.0;
+        for p in prep.iter_mut().filter(|p| p.alpha_rate != 0.0) {
+            let proj = region
+                .iter()
+                .map(|v| (v[0] - os[0]) * p.ds[0] + (v[1] - os[1]) * p.ds[1])
+                .fold(f64::NEG_INFINITY, f64::max)
+                + jitter * p.a.sqrt();
+            let r_hi = r + 0.5 * footprint_per_m * fmax(proj * p.inv_a, 0.0);
+            // A relative margin far above rounding: the exact test decides every blade kept.
+            p.reach2_a = p.a * r_hi * r_hi * (1.0 + 1e-9);
+        }
         // The blades of the cells whose centres lie in the region, sorted along u.
         let blades = &mut scratch.blades;
         blades.clear();
@@ -247,7 +268,10 @@ impl Vegetation {
         }
         let keys = &mut scratch.keys;
         keys.clear();
-        keys.extend(blades.iter().map(|b| [b.alpha, b.axis[0], b.axis[1]]));
+        keys.extend(blades.iter().map(|b| {
+            let beta = -(b.axis[0] - os[0]) * uy + (b.axis[1] - os[1]) * ux;
+            [b.alpha, beta, b.axis[0], b.axis[1]]
+        }));
         for ((p, ray), slot) in prep.iter().zip(rays).zip(out.iter_mut()) {
             if p.alpha_rate == 0.0 {
                 continue;
@@ -262,9 +286,14 @@ impl Vegetation {
             };
             let mut best: Option<(f64, usize)> = None;
             let mut t_end = ray.t_max;
-            for (k, &[alpha, ax, ay]) in keys.iter().enumerate().skip(first) {
+            for (k, &[alpha, beta, ax, ay]) in keys.iter().enumerate().skip(first) {
                 if wedge && alpha - reach > t_end * p.alpha_rate {
                     break;
+                }
+                // Farther from the ray's line than any blade of the bundle reaches: 4 flops.
+                let cross = p.alpha_rate * beta - p.beta_rate * alpha;
+                if cross * cross > p.reach2_a {
+                    continue;
                 }
                 // Most blades are passed at a distance: the chord's discriminant first, from
                 // the compact keys.
@@ -488,6 +517,8 @@ mod tests {
             a,
             inv_a: 1.0 / a,
             alpha_rate: 1.0,
+            beta_rate: 0.0,
+            reach2_a: f64::INFINITY,
         };
         let ends = [ray.t_min, ray.t_max].map(|t| [os[0] + t * ds[0], os[1] + t * ds[1]]);
         let s = v.blade_cell_m;
