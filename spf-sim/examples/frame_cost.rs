@@ -2,7 +2,7 @@
 //! simulator: the best of `REPS` renders of each of `FRAMES` frames, and an FNV-1a hash of
 //! every frame and scan (so a change that should be output-neutral can be checked to be).
 //!
-//! `cargo run --release -p spf-sim --example frame_cost -- [WORLD] [REPS] [FRAMES] [nolidar]`
+//! `cargo run --release -p spf-sim --example frame_cost -- [WORLD] [REPS] [FRAMES] [nolidar|nocamera]`
 //!
 //! Wall times on a shared VM drift by ±20 % between runs; for a deterministic measure count
 //! instructions and branch mispredictions of one frame instead, e.g.
@@ -27,7 +27,9 @@ fn main() {
     let frames: usize = args
         .next()
         .map_or(4, |s| s.parse().expect("FRAMES: 1 to 4"));
-    let lidar = args.next().is_none_or(|s| s != "nolidar");
+    let only = args.next();
+    let lidar = only.as_deref() != Some("nolidar");
+    let camera = only.as_deref() != Some("nocamera");
     let sim = Simulation::new(
         World::preset(&world).expect("a preset world"),
         SimConfig::default(),
@@ -38,12 +40,14 @@ fn main() {
     for &t in times {
         let (mut best_c, mut best_l) = (f64::INFINITY, f64::INFINITY);
         for _ in 0..reps.max(1) {
-            let t0 = Instant::now();
-            let f = sim.render_camera(t);
-            best_c = best_c.min(t0.elapsed().as_secs_f64());
-            let rgb = f.rgb.data.iter().map(|&b| u32::from(b));
-            let range = f.gt_range_m.data.iter().map(|r| r.to_bits());
-            eprintln!("frame t={t} hash {:016x}", fnv(rgb.chain(range)));
+            if camera {
+                let t0 = Instant::now();
+                let f = sim.render_camera(t);
+                best_c = best_c.min(t0.elapsed().as_secs_f64());
+                let rgb = f.rgb.data.iter().map(|&b| u32::from(b));
+                let range = f.gt_range_m.data.iter().map(|r| r.to_bits());
+                eprintln!("frame t={t} hash {:016x}", fnv(rgb.chain(range)));
+            }
             if lidar {
                 let t0 = Instant::now();
                 let c = sim.lidar_scan(t);
@@ -52,7 +56,7 @@ fn main() {
                 eprintln!("scan t={t} hash {:016x}", fnv(xyz));
             }
         }
-        camera_s += best_c;
+        camera_s += if camera { best_c } else { 0.0 };
         lidar_s += if lidar { best_l } else { 0.0 };
     }
     let n = times.len() as f64;
