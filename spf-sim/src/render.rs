@@ -121,6 +121,42 @@ impl ToneCurve {
     }
 }
 
+/// `e^(−x)` for `x ≥ 0` (transmittances and haze), tabulated over `[0, X_MAX]` and
+/// interpolated linearly: three per pixel through libm's `exp` were 2.7 % of a frame's
+/// instructions.
+struct NegExp {
+    table: Vec<f64>,
+}
+
+impl NegExp {
+    /// Table end: beyond it `e^(−x) < 1.3·10⁻¹⁴`, returned as 0.
+    const X_MAX: f64 = 32.0;
+    /// Table steps. Interpolation error ≤ h² max|f''| / 8 = (32 / 32768)² / 8 ≈ 1.2·10⁻⁷
+    /// (absolute; the radiance it scales is quantised to 1 / 255 of its range).
+    const STEPS: usize = 32_768;
+
+    fn get() -> &'static NegExp {
+        static TABLE: std::sync::OnceLock<NegExp> = std::sync::OnceLock::new();
+        TABLE.get_or_init(|| NegExp {
+            table: (0..=Self::STEPS)
+                .map(|k| (-(k as f64) * Self::X_MAX / Self::STEPS as f64).exp())
+                .collect(),
+        })
+    }
+
+    #[inline]
+    fn at(&self, x: f64) -> f64 {
+        let g = x.max(0.0) * (Self::STEPS as f64 / Self::X_MAX);
+        if g >= Self::STEPS as f64 {
+            return 0.0;
+        }
+        let k = g as i64 as usize;
+        let f = g - k as f64;
+        let (a, b) = (self.table[k], self.table[k + 1]);
+        a + f * (b - a)
+    }
+}
+
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
 const TILE: usize = 8;
 
@@ -251,6 +287,7 @@ impl RenderJob<'_> {
         let sky_e = light.sky_irradiance * w.sky_openness();
         let v = &w.desc().vegetation;
         let sigma_unit = 2.0 * v.blade_radius_m * v.blade_density_per_m2;
+        let neg_exp = NegExp::get();
         let (radiance, dist) = if let Some(vh) = veg {
             let p = o + d * vh.t;
             let s = vh.sample;
@@ -259,8 +296,8 @@ impl RenderJob<'_> {
             let (hx, hy) = (l.x - lean[0] * l.z, l.y - lean[1] * l.z);
             let horiz_l = (hx * hx + hy * hy).sqrt();
             let sig = sigma_unit * s.density;
-            let t_sun = (-sig * 0.6 * horiz_l * depth / l.z.max(0.05)).exp();
-            let ao = (-sig * 0.45 * depth).exp();
+            let t_sun = neg_exp.at(sig * 0.6 * horiz_l * depth / l.z.max(0.05));
+            let ao = neg_exp.at(sig * 0.45 * depth);
             let vis = if t_sun > 0.02 {
                 w.sun_visibility(&p)
             } else {
@@ -299,10 +336,10 @@ impl RenderJob<'_> {
                 let s = w.vegetation_at(p.x, p.y);
                 if s.height_m > 0.0 {
                     let sig = sigma_unit * s.density;
-                    t_sun = (-sig * 0.75 * s.height_m / l.z.max(0.05)
-                        * (1.0 - l.z * l.z).sqrt().max(0.3))
-                    .exp();
-                    ao = (-sig * 0.5 * s.height_m).exp();
+                    t_sun = neg_exp
+                        .at(sig * 0.75 * s.height_m / l.z.max(0.05)
+                            * (1.0 - l.z * l.z).sqrt().max(0.3));
+                    ao = neg_exp.at(sig * 0.5 * s.height_m);
                 }
             }
             let vis = if ndl > 0.0 && t_sun > 0.02 {
@@ -318,7 +355,7 @@ impl RenderJob<'_> {
         };
         // Aerial perspective.
         let radiance = if dist.is_finite() {
-            let k = 1.0 - (-dist / light.haze_distance_m).exp();
+            let k = 1.0 - neg_exp.at(dist / light.haze_distance_m);
             let hz = [0.75, 0.82, 0.95];
             [
                 radiance[0] + k * (hz[0] - radiance[0]),
@@ -439,7 +476,22 @@ impl RenderJob<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::ToneCurve;
+    use super::{NegExp, ToneCurve};
+
+    #[test]
+    fn tabulated_negative_exponential_matches_libm_within_its_bound() {
+        // Bound from NegExp's doc: h² max|f''| / 8 ≈ 1.2e-7 (f'' ≤ 1 on x ≥ 0).
+        let t = NegExp::get();
+        let mut worst: f64 = 0.0;
+        for k in 0..500_000 {
+            let x = k as f64 * 40.0 / 500_000.0 + 3.7e-8;
+            worst = worst.max((t.at(x) - (-x).exp()).abs());
+        }
+        assert!(worst < 1.3e-7, "worst {worst}");
+        assert_eq!(t.at(0.0), 1.0);
+        assert_eq!(t.at(-1.0), 1.0);
+        assert_eq!(t.at(1e300), 0.0);
+    }
 
     #[test]
     fn tabulated_tone_curve_matches_the_exact_one_below_the_read_noise() {

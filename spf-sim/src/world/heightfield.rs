@@ -35,6 +35,9 @@ pub struct HeightField {
     block_plane: Vec<[f64; 3]>,
     /// Per cell (`j * (nx − 1) + i`): maximum of its four nodes (the bilinear patch's maximum).
     cell_max: Vec<f32>,
+    /// Per node: the surface gradient (dz/dx, dz/dy) by central differences (one-sided at the
+    /// edges), what [`HeightField::smooth_normal`] interpolates.
+    node_slope: Vec<[f32; 2]>,
     bnx: usize,
     bny: usize,
     z_max: f64,
@@ -118,6 +121,18 @@ impl HeightField {
             .collect();
         let z_max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
         let z_min = z.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64;
+        let node_slope = (0..nx * ny)
+            .map(|k| {
+                let (i, j) = (k % nx, k / nx);
+                let h = |i: usize, j: usize| f64::from(z[j * nx + i]);
+                let (il, ir) = (i.saturating_sub(1), (i + 1).min(nx - 1));
+                let (jl, jr) = (j.saturating_sub(1), (j + 1).min(ny - 1));
+                [
+                    ((h(ir, j) - h(il, j)) / ((ir - il) as f64 * cell_m)) as f32,
+                    ((h(i, jr) - h(i, jl)) / ((jr - jl) as f64 * cell_m)) as f32,
+                ]
+            })
+            .collect();
         HeightField {
             origin: origin_xy_m,
             cell: cell_m,
@@ -128,6 +143,7 @@ impl HeightField {
             block_max,
             block_plane,
             cell_max,
+            node_slope,
             bnx,
             bny,
             z_max,
@@ -252,15 +268,9 @@ impl HeightField {
     /// A smooth shading normal: node normals by central differences, bilinearly interpolated.
     pub fn smooth_normal(&self, x: f64, y: f64) -> Vector3<f64> {
         let (i, j, u, v) = self.locate(x, y);
-        let g = |i: usize, j: usize| {
-            let (il, ir) = (i.saturating_sub(1), (i + 1).min(self.nx - 1));
-            let (jl, jr) = (j.saturating_sub(1), (j + 1).min(self.ny - 1));
-            [
-                (self.node(ir, j) - self.node(il, j)) / ((ir - il) as f64 * self.cell),
-                (self.node(i, jr) - self.node(i, jl)) / ((jr - jl) as f64 * self.cell),
-            ]
-        };
-        let (g00, g10, g01, g11) = (g(i, j), g(i + 1, j), g(i, j + 1), g(i + 1, j + 1));
+        let k = j * self.nx + i;
+        let g = |k: usize| self.node_slope[k].map(f64::from);
+        let (g00, g10, g01, g11) = (g(k), g(k + 1), g(k + self.nx), g(k + self.nx + 1));
         let lerp2 = |k: usize| {
             let a = g00[k] + u * (g10[k] - g00[k]);
             let b = g01[k] + u * (g11[k] - g01[k]);
