@@ -173,6 +173,15 @@ struct TileScratch {
     found: Vec<Option<VegetationHit>>,
 }
 
+/// Buffers of one band of rows, reused over the bands a rayon job renders.
+#[derive(Default)]
+struct BandScratch {
+    radiance: Vec<Rgb>,
+    casts: Vec<PixelCast>,
+    tile: Vec<usize>,
+    tile_scratch: TileScratch,
+}
+
 /// A pixel's casts against the opaque scene and the canopy (before its blades are known).
 struct PixelCast {
     /// The pixel's ray, camera frame (vignetting) and world frame.
@@ -404,44 +413,54 @@ impl RenderJob<'_> {
             .zip(range.par_chunks_mut(wd * TILE))
             .zip(class.par_chunks_mut(wd * TILE))
             .enumerate()
-            .for_each(|(band, ((rgb_band, range_band), class_band))| {
-                let first = band * TILE * wd;
-                let rows = range_band.len() / wd;
-                let mut radiance = vec![[0.0; 3]; range_band.len()];
-                let (mut casts, mut tile) = (Vec::new(), Vec::new());
-                let mut scratch = TileScratch::default();
-                for col0 in (0..wd).step_by(TILE) {
-                    let cols = col0..(col0 + TILE).min(wd);
-                    tile.clear();
-                    tile.extend((0..rows).flat_map(|row| cols.clone().map(move |c| row * wd + c)));
-                    casts.clear();
-                    casts.extend(tile.iter().map(|&k| self.cast_pixel(&from, first + k)));
-                    let found = self.tile_blades(&casts, &mut scratch);
-                    for ((&k, px), &blade) in tile.iter().zip(&casts).zip(found) {
-                        let (rad, r, c) = self.shade_pixel(px, blade);
-                        radiance[k] = rad;
-                        range_band[k] = r;
-                        class_band[k] = c;
-                    }
-                }
-                for (in_band, (rgb_row, rad_row)) in rgb_band
-                    .chunks_mut(wd * 3)
-                    .zip(radiance.chunks(wd))
-                    .enumerate()
-                {
-                    let row = band * TILE + in_band;
-                    let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
-                    for (rgb_px, rad) in rgb_row.chunks_mut(3).zip(rad_row) {
-                        for ch in 0..3 {
-                            // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
-                            let dn = tone.dn(exposure * rad[ch]);
-                            let sd = (read_var + shot_var_per_dn * dn).sqrt();
-                            rgb_px[ch] =
-                                (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
+            .for_each_init(
+                BandScratch::default,
+                |band_scratch, (band, ((rgb_band, range_band), class_band))| {
+                    let first = band * TILE * wd;
+                    let rows = range_band.len() / wd;
+                    let BandScratch {
+                        radiance,
+                        casts,
+                        tile,
+                        tile_scratch: scratch,
+                    } = band_scratch;
+                    // Every pixel of the band is written below: no need to clear what is reused.
+                    radiance.resize(range_band.len(), [0.0; 3]);
+                    for col0 in (0..wd).step_by(TILE) {
+                        let cols = col0..(col0 + TILE).min(wd);
+                        tile.clear();
+                        tile.extend(
+                            (0..rows).flat_map(|row| cols.clone().map(move |c| row * wd + c)),
+                        );
+                        casts.clear();
+                        casts.extend(tile.iter().map(|&k| self.cast_pixel(&from, first + k)));
+                        let found = self.tile_blades(casts, scratch);
+                        for ((&k, px), &blade) in tile.iter().zip(casts.iter()).zip(found) {
+                            let (rad, r, c) = self.shade_pixel(px, blade);
+                            radiance[k] = rad;
+                            range_band[k] = r;
+                            class_band[k] = c;
                         }
                     }
-                }
-            });
+                    for (in_band, (rgb_row, rad_row)) in rgb_band
+                        .chunks_mut(wd * 3)
+                        .zip(radiance.chunks(wd))
+                        .enumerate()
+                    {
+                        let row = band * TILE + in_band;
+                        let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
+                        for (rgb_px, rad) in rgb_row.chunks_mut(3).zip(rad_row) {
+                            for ch in 0..3 {
+                                // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
+                                let dn = tone.dn(exposure * rad[ch]);
+                                let sd = (read_var + shot_var_per_dn * dn).sqrt();
+                                rgb_px[ch] =
+                                    (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
+                            }
+                        }
+                    }
+                },
+            );
         let frame_id = self.cfg.frame_id.clone();
         let mk = |channels: u32| (self.camera.width, self.camera.height, channels);
         let (w, h, _) = mk(3);
