@@ -74,11 +74,42 @@ fn sky(world: &World, d: &Vector3<f64>) -> Rgb {
     c
 }
 
+/// A function of `x ≥ 0` tabulated at `steps + 1` equally spaced points over `[0, x_max]`
+/// (as f32) and interpolated linearly; `None` beyond `x_max` (below 0, the value at 0).
+struct LinearTable {
+    values: Vec<f32>,
+    per_unit: f64,
+}
+
+impl LinearTable {
+    fn new(x_max: f64, steps: usize, f: impl Fn(f64) -> f64) -> Self {
+        LinearTable {
+            values: (0..=steps)
+                .map(|k| f(k as f64 * x_max / steps as f64) as f32)
+                .collect(),
+            per_unit: steps as f64 / x_max,
+        }
+    }
+
+    #[inline]
+    fn at(&self, x: f64) -> Option<f64> {
+        let g = x.max(0.0) * self.per_unit;
+        if g >= (self.values.len() - 1) as f64 {
+            return None;
+        }
+        // `as i64` is one conversion instruction where `as usize` takes a dozen on x86-64.
+        let k = g as i64 as usize;
+        let f = g - k as f64;
+        let (a, b) = (f64::from(self.values[k]), f64::from(self.values[k + 1]));
+        Some(a + f * (b - a))
+    }
+}
+
 /// Exposed radiance `x` → 8-bit sRGB level before noise: the soft-shoulder curve
 /// `1 − e^(−x)`, then sRGB encoding, times 255. Tabulated over `[0, X_MAX]` and interpolated
 /// linearly (the `exp` and `powf` were a tenth of a frame's time).
 struct ToneCurve {
-    dn: Vec<f32>,
+    dn: LinearTable,
 }
 
 impl ToneCurve {
@@ -101,23 +132,13 @@ impl ToneCurve {
     fn get() -> &'static ToneCurve {
         static TONE: std::sync::OnceLock<ToneCurve> = std::sync::OnceLock::new();
         TONE.get_or_init(|| ToneCurve {
-            dn: (0..=Self::STEPS)
-                .map(|k| Self::exact(k as f64 * Self::X_MAX / Self::STEPS as f64) as f32)
-                .collect(),
+            dn: LinearTable::new(Self::X_MAX, Self::STEPS, Self::exact),
         })
     }
 
     #[inline]
     fn dn(&self, x: f64) -> f64 {
-        let g = x.max(0.0) * (Self::STEPS as f64 / Self::X_MAX);
-        if g >= Self::STEPS as f64 {
-            return Self::exact(x);
-        }
-        // `as i64` is one conversion instruction where `as usize` takes a dozen on x86-64.
-        let k = g as i64 as usize;
-        let f = g - k as f64;
-        let (a, b) = (f64::from(self.dn[k]), f64::from(self.dn[k + 1]));
-        a + f * (b - a)
+        self.dn.at(x).unwrap_or_else(|| Self::exact(x))
     }
 }
 
@@ -125,35 +146,27 @@ impl ToneCurve {
 /// interpolated linearly: three per pixel through libm's `exp` were 2.7 % of a frame's
 /// instructions.
 struct NegExp {
-    table: Vec<f64>,
+    table: LinearTable,
 }
 
 impl NegExp {
     /// Table end: beyond it `e^(−x) < 1.3·10⁻¹⁴`, returned as 0.
     const X_MAX: f64 = 32.0;
-    /// Table steps. Interpolation error ≤ h² max|f''| / 8 = (32 / 32768)² / 8 ≈ 1.2·10⁻⁷
-    /// (absolute; the radiance it scales is quantised to 1 / 255 of its range).
+    /// Table steps. Interpolation error ≤ h² max|f''| / 8 = (32 / 32768)² / 8 ≈ 1.2·10⁻⁷,
+    /// plus ≤ 6·10⁻⁸ from the f32 table (absolute; the radiance it scales is quantised to
+    /// 1 / 255 of its range).
     const STEPS: usize = 32_768;
 
     fn get() -> &'static NegExp {
         static TABLE: std::sync::OnceLock<NegExp> = std::sync::OnceLock::new();
         TABLE.get_or_init(|| NegExp {
-            table: (0..=Self::STEPS)
-                .map(|k| (-(k as f64) * Self::X_MAX / Self::STEPS as f64).exp())
-                .collect(),
+            table: LinearTable::new(Self::X_MAX, Self::STEPS, |x| (-x).exp()),
         })
     }
 
     #[inline]
     fn at(&self, x: f64) -> f64 {
-        let g = x.max(0.0) * (Self::STEPS as f64 / Self::X_MAX);
-        if g >= Self::STEPS as f64 {
-            return 0.0;
-        }
-        let k = g as i64 as usize;
-        let f = g - k as f64;
-        let (a, b) = (self.table[k], self.table[k + 1]);
-        a + f * (b - a)
+        self.table.at(x).unwrap_or(0.0)
     }
 }
 
@@ -499,14 +512,15 @@ mod tests {
 
     #[test]
     fn tabulated_negative_exponential_matches_libm_within_its_bound() {
-        // Bound from NegExp's doc: h² max|f''| / 8 ≈ 1.2e-7 (f'' ≤ 1 on x ≥ 0).
+        // Bound from NegExp's doc: h² max|f''| / 8 ≈ 1.2e-7 (f'' ≤ 1 on x ≥ 0) plus the f32
+        // rounding of the table, ≤ 6e-8.
         let t = NegExp::get();
         let mut worst: f64 = 0.0;
         for k in 0..500_000 {
             let x = k as f64 * 40.0 / 500_000.0 + 3.7e-8;
             worst = worst.max((t.at(x) - (-x).exp()).abs());
         }
-        assert!(worst < 1.3e-7, "worst {worst}");
+        assert!(worst < 1.9e-7, "worst {worst}");
         assert_eq!(t.at(0.0), 1.0);
         assert_eq!(t.at(-1.0), 1.0);
         assert_eq!(t.at(1e300), 0.0);
