@@ -79,6 +79,8 @@ fn sky(world: &World, d: &Vector3<f64>) -> Rgb {
 struct LinearTable {
     values: Vec<f32>,
     per_unit: f64,
+    /// `values.len() − 1` as f64 (a usize → f64 conversion is a dozen instructions on x86-64).
+    steps: f64,
 }
 
 impl LinearTable {
@@ -88,13 +90,14 @@ impl LinearTable {
                 .map(|k| f(k as f64 * x_max / steps as f64) as f32)
                 .collect(),
             per_unit: steps as f64 / x_max,
+            steps: steps as f64,
         }
     }
 
     #[inline]
     fn at(&self, x: f64) -> Option<f64> {
         let g = x.max(0.0) * self.per_unit;
-        if g >= (self.values.len() - 1) as f64 {
+        if g >= self.steps {
             return None;
         }
         // `as i64` is one conversion instruction where `as usize` takes a dozen on x86-64.
