@@ -100,9 +100,9 @@ impl LinearTable {
         if g >= self.steps {
             return None;
         }
-        // `as i64` is one conversion instruction where `as usize` takes a dozen on x86-64.
-        let k = g as i64 as usize;
-        let f = g - k as f64;
+        // Through i64: one conversion instruction each way, where f64 ↔ usize take several.
+        let ki = g as i64;
+        let (k, f) = (ki as usize, g - ki as f64);
         let (a, b) = (f64::from(self.values[k]), f64::from(self.values[k + 1]));
         Some(a + f * (b - a))
     }

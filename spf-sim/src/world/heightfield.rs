@@ -166,8 +166,8 @@ impl HeightField {
         [
             self.origin,
             [
-                self.origin[0] + (self.nx - 1) as f64 * self.cell,
-                self.origin[1] + (self.ny - 1) as f64 * self.cell,
+                self.origin[0] + (self.nx - 1) as i64 as f64 * self.cell,
+                self.origin[1] + (self.ny - 1) as i64 as f64 * self.cell,
             ],
         ]
     }
@@ -190,19 +190,19 @@ impl HeightField {
     /// Cell indices and local coordinates (u, v) in [0, 1] of (x, y), clamped to the grid.
     #[inline]
     fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
-        // Clamped to the grid (a NaN coordinate lands on 0); `as i64` is one conversion
-        // where `as usize` takes a dozen instructions on x86-64.
+        // Clamped to the grid (a NaN coordinate lands on 0). Conversions go through i64:
+        // one instruction, where f64 ↔ usize take several on x86-64.
         let gx = fmin(
             fmax((x - self.origin[0]) * self.inv_cell, 0.0),
-            (self.nx - 1) as f64,
+            (self.nx - 1) as i64 as f64,
         );
         let gy = fmin(
             fmax((y - self.origin[1]) * self.inv_cell, 0.0),
-            (self.ny - 1) as f64,
+            (self.ny - 1) as i64 as f64,
         );
         let i = (gx as i64 as usize).min(self.nx - 2);
         let j = (gy as i64 as usize).min(self.ny - 2);
-        (i, j, gx - i as f64, gy - j as f64)
+        (i, j, gx - i as i64 as f64, gy - j as i64 as f64)
     }
 
     /// An upper bound of the surface over the square of half-width `half_m` around (x, y):
@@ -423,8 +423,8 @@ impl HeightField {
         }
         let [a, b, c] = self.block_plane[k];
         let half = BLOCK as f64 / 2.0;
-        let xc = self.origin[0] + (bi as f64 * BLOCK as f64 + half) * self.cell;
-        let yc = self.origin[1] + (bj as f64 * BLOCK as f64 + half) * self.cell;
+        let xc = self.origin[0] + (bi as i64 as f64 * BLOCK as f64 + half) * self.cell;
+        let yc = self.origin[1] + (bj as i64 as f64 * BLOCK as f64 + half) * self.cell;
         // Height of the ray over the plane, linear in t.
         let f0 = o.z - a - b * (o.x - xc) - c * (o.y - yc);
         let f1 = d.z - b * d.x - c * d.y;

@@ -80,8 +80,9 @@ impl ObstacleGrid {
     pub fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
         let i = (x - self.origin[0]) / self.cell;
         let j = (y - self.origin[1]) / self.cell;
-        (i >= 0.0 && j >= 0.0 && i < self.nx as f64 && j < self.ny as f64)
-            .then(|| j as usize * self.nx + i as usize)
+        // Conversions through i64 (one instruction; f64 ↔ usize take several on x86-64).
+        (i >= 0.0 && j >= 0.0 && i < self.nx as i64 as f64 && j < self.ny as i64 as f64)
+            .then(|| j as i64 as usize * self.nx + i as i64 as usize)
     }
 
     /// Cells where some obstacle may shadow a point from the sun (unit `sun_dir`, pointing to the
@@ -151,10 +152,10 @@ impl ObstacleGrid {
     pub fn ids_at(&self, x: f64, y: f64) -> &[u32] {
         let i = (x - self.origin[0]) / self.cell;
         let j = (y - self.origin[1]) / self.cell;
-        if i < 0.0 || j < 0.0 || i >= self.nx as f64 || j >= self.ny as f64 {
+        if i < 0.0 || j < 0.0 || i >= self.nx as i64 as f64 || j >= self.ny as i64 as f64 {
             return &[];
         }
-        let c = j as usize * self.nx + i as usize;
+        let c = j as i64 as usize * self.nx + i as i64 as usize;
         &self.ids[self.start[c] as usize..self.start[c + 1] as usize]
     }
 
