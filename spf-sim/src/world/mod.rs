@@ -212,11 +212,12 @@ impl World {
     /// rising above them (the sky of a camera frame, a dome LiDAR's upper beams) skip the
     /// height-field and obstacle-grid walks.
     ///
-    /// `near_clip_m` is the sensor's vegetation near clip: the canopy is searched from there
-    /// on (a canopy entry before it is reported at it, or at the ray's next entry after it),
-    /// and when the support surface cannot be met before it (the origin is more than
-    /// `near_clip_m` above the support around it) the height-field walk starts there, which
-    /// saves the cells next to the sensor. Support and obstacle hits are the same as from 0.
+    /// `near_clip_m` is the sensor's vegetation near clip (its callers search the canopy from
+    /// there on). When the support surface cannot be met before it (the origin is more than
+    /// `near_clip_m` above the highest support node around it) the height-field walk of
+    /// every ray starts there, which saves the cells next to the sensor: support and obstacle
+    /// hits are those of a walk from 0 (to rounding), and a canopy entry before the clip is
+    /// reported at the clip if the ray is in the canopy there, else at its next entry.
     pub fn cast_origin(&self, origin: Vector3<f64>, radius_m: f64, near_clip_m: f64) -> CastOrigin {
         let near_clip_m = near_clip_m.max(0.0);
         // Any point of a ray within `near_clip_m` lies within that distance of the origin
@@ -247,7 +248,8 @@ impl World {
         }
     }
 
-    /// [`World::cast_with_canopy`] from a prepared origin; the same hits.
+    /// [`World::cast_with_canopy`] from a prepared origin: the same opaque hits (to rounding),
+    /// and the canopy entry from the origin's walk start on ([`World::cast_origin`]).
     pub fn cast_with_canopy_from(
         &self,
         from: &CastOrigin,
