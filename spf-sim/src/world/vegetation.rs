@@ -182,12 +182,14 @@ impl Vegetation {
     #[inline(always)]
     fn cell_nodes<T: Copy>(&self, fields: &[T], x: f64, y: f64) -> ([T; 4], f64, f64) {
         let (k, u, v) = self.cell_index(x, y);
+        (self.corners(fields, k), u, v)
+    }
+
+    /// The nodes `[k, k + 1, k + nx, k + nx + 1]` of `fields` (on the vegetation's grid).
+    #[inline(always)]
+    fn corners<T: Copy>(&self, fields: &[T], k: usize) -> [T; 4] {
         let nx = self.nx;
-        (
-            [fields[k], fields[k + 1], fields[k + nx], fields[k + nx + 1]],
-            u,
-            v,
-        )
+        [fields[k], fields[k + 1], fields[k + nx], fields[k + nx + 1]]
     }
 
     /// The vegetation state at (x, y).
@@ -223,19 +225,12 @@ impl Vegetation {
     /// Support height, its gradient (dz/dx, dz/dy), canopy height and relative density at
     /// (x, y) (`ground`: the support surface this vegetation was built on, on the same grid),
     /// with one cell look-up: the same values as [`HeightField::height_gradient`] of the
-    /// support and [`Vegetation::sample`]. The support's node heights are the ones the ray's
-    /// walk just read (in cache), and the vegetation nodes the ones a hit's sample reads.
+    /// support and [`Vegetation::sample`].
     #[inline]
     fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
         let (k, u, v) = self.cell_index(x, y);
-        let (z, nx) = (ground.node_heights(), self.nx);
-        let [z00, z10, z01, z11] = [z[k], z[k + 1], z[k + nx], z[k + nx + 1]].map(f64::from);
-        let [n00, n10, n01, n11] = [
-            self.nodes[k],
-            self.nodes[k + 1],
-            self.nodes[k + nx],
-            self.nodes[k + nx + 1],
-        ];
+        let [z00, z10, z01, z11] = self.corners(ground.node_heights(), k).map(f64::from);
+        let [n00, n10, n01, n11] = self.corners(&self.nodes, k);
         // Support: the height field's coefficient form.
         let (b, c) = (z10 - z00, z01 - z00);
         let dd = z00 - z10 - z01 + z11;
