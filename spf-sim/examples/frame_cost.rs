@@ -8,6 +8,9 @@
 //! instructions and branch mispredictions of one frame instead, e.g.
 //! `RAYON_NUM_THREADS=1 valgrind --tool=cachegrind --cache-sim=no --branch-sim=yes
 //! target/release/examples/frame_cost meadow 1 2 nolidar` minus the same with `1` frame.
+//! Valgrind does not decode AVX-512, which the workspace's `target-cpu=native` uses where the
+//! CPU has it: build the example for valgrind with `RUSTFLAGS="-C target-cpu=x86-64-v3"` (and
+//! its own `CARGO_TARGET_DIR`), and compare counts only between builds of the same flags.
 
 use std::time::Instant;
 
