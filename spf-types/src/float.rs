@@ -1,4 +1,4 @@
-//! NaN-free `min` / `max` for hot loops over values known not to be NaN (validated inputs, ray
+//! NaN-free `min` / `max`, and index ↔ f64 conversions, for hot loops over values known not to be NaN (validated inputs, ray
 //! parameters, heights): each is one `minsd` / `maxsd`, where `f64::min`'s NaN handling costs
 //! several more instructions. If an argument is NaN the first one is returned.
 
@@ -14,9 +14,33 @@ pub fn max(a: f64, b: f64) -> f64 {
     if b > a { b } else { a }
 }
 
+/// `n as f64` for indices and counts below 2⁶³, through i64: one conversion instruction, where
+/// `usize → f64` takes several on x86-64 without AVX-512.
+#[inline(always)]
+pub fn index_to_f64(n: usize) -> f64 {
+    n as i64 as f64
+}
+
+/// `x as usize` for `x` in [0, 2⁶³) (truncation toward zero), through i64: one conversion
+/// instruction, where `f64 → usize` takes several on x86-64 without AVX-512.
+#[inline(always)]
+pub fn f64_to_index(x: f64) -> usize {
+    x as i64 as usize
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{max, min};
+    use super::{f64_to_index, index_to_f64, max, min};
+
+    #[test]
+    fn index_conversions_agree_with_the_plain_casts() {
+        for n in [0usize, 1, 7, 1 << 20, (1 << 53) + 2] {
+            assert_eq!(index_to_f64(n), n as f64);
+        }
+        for x in [0.0, 0.3, 1.0, 2.999, 1e6 + 0.5, 9.0e15] {
+            assert_eq!(f64_to_index(x), x as usize);
+        }
+    }
 
     #[test]
     fn agree_with_std_on_ordered_values() {

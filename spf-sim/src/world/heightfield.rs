@@ -8,7 +8,7 @@
 use nalgebra::Vector3;
 
 use crate::noise::ffloor;
-use spf_types::float::{max as fmax, min as fmin};
+use spf_types::float::{f64_to_index, index_to_f64, max as fmax, min as fmin};
 
 /// Cells per acceleration block along each axis (16: fewest instructions per meadow frame of 4, 8, 16
 /// and 32, with the block planes).
@@ -166,8 +166,8 @@ impl HeightField {
         [
             self.origin,
             [
-                self.origin[0] + (self.nx - 1) as i64 as f64 * self.cell,
-                self.origin[1] + (self.ny - 1) as i64 as f64 * self.cell,
+                self.origin[0] + index_to_f64(self.nx - 1) * self.cell,
+                self.origin[1] + index_to_f64(self.ny - 1) * self.cell,
             ],
         ]
     }
@@ -190,19 +190,18 @@ impl HeightField {
     /// Cell indices and local coordinates (u, v) in [0, 1] of (x, y), clamped to the grid.
     #[inline]
     fn locate(&self, x: f64, y: f64) -> (usize, usize, f64, f64) {
-        // Clamped to the grid (a NaN coordinate lands on 0). Conversions go through i64:
-        // one instruction, where f64 ↔ usize take several on x86-64.
+        // Clamped to the grid (a NaN coordinate lands on 0).
         let gx = fmin(
             fmax((x - self.origin[0]) * self.inv_cell, 0.0),
-            (self.nx - 1) as i64 as f64,
+            index_to_f64(self.nx - 1),
         );
         let gy = fmin(
             fmax((y - self.origin[1]) * self.inv_cell, 0.0),
-            (self.ny - 1) as i64 as f64,
+            index_to_f64(self.ny - 1),
         );
-        let i = (gx as i64 as usize).min(self.nx - 2);
-        let j = (gy as i64 as usize).min(self.ny - 2);
-        (i, j, gx - i as i64 as f64, gy - j as i64 as f64)
+        let i = f64_to_index(gx).min(self.nx - 2);
+        let j = f64_to_index(gy).min(self.ny - 2);
+        (i, j, gx - index_to_f64(i), gy - index_to_f64(j))
     }
 
     /// An upper bound of the surface over the square of half-width `half_m` around (x, y):
@@ -210,7 +209,10 @@ impl HeightField {
     /// node; outside the grid the surface continues its edge, so the square is clamped).
     pub(crate) fn max_around(&self, x: f64, y: f64, half_m: f64) -> f64 {
         let index = |v: f64, o: f64, n: usize| {
-            fmin(fmax((v - o) * self.inv_cell, 0.0), (n - 1) as f64) as i64 as usize
+            f64_to_index(fmin(
+                fmax((v - o) * self.inv_cell, 0.0),
+                index_to_f64(n - 1),
+            ))
         };
         let (i0, i1) = (
             index(x - half_m, self.origin[0], self.nx),
@@ -229,10 +231,10 @@ impl HeightField {
     /// Index (`j * nx + i`) of the node nearest to (x, y), clamped to the grid.
     #[inline]
     pub(crate) fn nearest_node(&self, x: f64, y: f64) -> usize {
-        let i = (fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
-            .min(self.nx - 1);
-        let j = (fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
-            .min(self.ny - 1);
+        let i =
+            f64_to_index(fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0)).min(self.nx - 1);
+        let j =
+            f64_to_index(fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0)).min(self.ny - 1);
         j * self.nx + i
     }
 
@@ -423,8 +425,8 @@ impl HeightField {
         }
         let [a, b, c] = self.block_plane[k];
         let half = BLOCK as f64 / 2.0;
-        let xc = self.origin[0] + (bi as i64 as f64 * BLOCK as f64 + half) * self.cell;
-        let yc = self.origin[1] + (bj as i64 as f64 * BLOCK as f64 + half) * self.cell;
+        let xc = self.origin[0] + (index_to_f64(bi) * BLOCK as f64 + half) * self.cell;
+        let yc = self.origin[1] + (index_to_f64(bj) * BLOCK as f64 + half) * self.cell;
         // Height of the ray over the plane, linear in t.
         let f0 = o.z - a - b * (o.x - xc) - c * (o.y - yc);
         let f1 = d.z - b * d.x - c * d.y;
@@ -497,8 +499,8 @@ impl HeightField {
         }
         let [a, b, c, dd] = self.coeffs(i, j);
         // Local coordinates at t0, and their rates per unit t.
-        let u0 = (o.x + d.x * t0 - self.origin[0]) * self.inv_cell - i as i64 as f64;
-        let v0 = (o.y + d.y * t0 - self.origin[1]) * self.inv_cell - j as i64 as f64;
+        let u0 = (o.x + d.x * t0 - self.origin[0]) * self.inv_cell - index_to_f64(i);
+        let v0 = (o.y + d.y * t0 - self.origin[1]) * self.inv_cell - index_to_f64(j);
         let (du, dv) = (d.x * self.inv_cell, d.y * self.inv_cell);
         // f(s) = z(t0 + s) − h(u0 + s du, v0 + s dv) = C + B s + A s².
         let cc = za - (a + b * u0 + c * v0 + dd * u0 * v0);

@@ -1,6 +1,7 @@
 //! Uniform 2-D grid of obstacle ids for fast ray casts.
 
 use nalgebra::Vector3;
+use spf_types::float::{f64_to_index, index_to_f64};
 
 use super::heightfield::dda;
 use super::obstacles::Obstacle;
@@ -80,9 +81,8 @@ impl ObstacleGrid {
     pub fn cell_index(&self, x: f64, y: f64) -> Option<usize> {
         let i = (x - self.origin[0]) / self.cell;
         let j = (y - self.origin[1]) / self.cell;
-        // Conversions through i64 (one instruction; f64 ↔ usize take several on x86-64).
-        (i >= 0.0 && j >= 0.0 && i < self.nx as i64 as f64 && j < self.ny as i64 as f64)
-            .then(|| j as i64 as usize * self.nx + i as i64 as usize)
+        (i >= 0.0 && j >= 0.0 && i < index_to_f64(self.nx) && j < index_to_f64(self.ny))
+            .then(|| f64_to_index(j) * self.nx + f64_to_index(i))
     }
 
     /// Cells where some obstacle may shadow a point from the sun (unit `sun_dir`, pointing to the
@@ -152,10 +152,10 @@ impl ObstacleGrid {
     pub fn ids_at(&self, x: f64, y: f64) -> &[u32] {
         let i = (x - self.origin[0]) / self.cell;
         let j = (y - self.origin[1]) / self.cell;
-        if i < 0.0 || j < 0.0 || i >= self.nx as i64 as f64 || j >= self.ny as i64 as f64 {
+        if i < 0.0 || j < 0.0 || i >= index_to_f64(self.nx) || j >= index_to_f64(self.ny) {
             return &[];
         }
-        let c = j as i64 as usize * self.nx + i as i64 as usize;
+        let c = f64_to_index(j) * self.nx + f64_to_index(i);
         &self.ids[self.start[c] as usize..self.start[c + 1] as usize]
     }
 

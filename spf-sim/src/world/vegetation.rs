@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 
 use super::heightfield::HeightField;
 use crate::rng::{hash2, mix64, unit_f64};
-use spf_types::float::{max as fmax, min as fmin};
+use spf_types::float::{f64_to_index, index_to_f64, max as fmax, min as fmin};
 
 mod blades;
 
@@ -166,15 +166,15 @@ impl Vegetation {
         // As `HeightField::locate`: clamped, one conversion each.
         let gx = fmin(
             fmax((x - self.origin[0]) * self.inv_cell, 0.0),
-            (self.nx - 1) as i64 as f64,
+            index_to_f64(self.nx - 1),
         );
         let gy = fmin(
             fmax((y - self.origin[1]) * self.inv_cell, 0.0),
-            (self.ny - 1) as i64 as f64,
+            index_to_f64(self.ny - 1),
         );
-        let i = (gx as i64 as usize).min(self.nx - 2);
-        let j = (gy as i64 as usize).min(self.ny - 2);
-        (j * self.nx + i, gx - i as i64 as f64, gy - j as i64 as f64)
+        let i = f64_to_index(gx).min(self.nx - 2);
+        let j = f64_to_index(gy).min(self.ny - 2);
+        (j * self.nx + i, gx - index_to_f64(i), gy - index_to_f64(j))
     }
 
     /// The four nodes of `fields` (on the vegetation's grid) around (x, y) (`[i, j]`,
@@ -209,10 +209,10 @@ impl Vegetation {
     /// [`Vegetation::sample`], and constant per blade).
     #[inline]
     pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
-        let i = (fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
-            .min(self.nx - 1);
-        let j = (fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0) as i64 as usize)
-            .min(self.ny - 1);
+        let i =
+            f64_to_index(fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0)).min(self.nx - 1);
+        let j =
+            f64_to_index(fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0)).min(self.ny - 1);
         let n = self.nodes[j * self.nx + i];
         VegetationSample {
             height_m: f64::from(n[0]),
