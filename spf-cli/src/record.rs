@@ -12,7 +12,7 @@
 //! | `/camera/camera_info` | `sensor_msgs/CameraInfo` | camera rate | `equidistant` model |
 //! | `/lidar/points` | `sensor_msgs/PointCloud2` | LiDAR rate | organised dome scan, x y z (quantised to 2⁻⁷ m) intensity (integer), NaN = no return |
 //! | `/gt/support` | `grid_map_msgs/GridMap` | once | layers `elevation`, `rigid`, `vegetation_height` around the path |
-//! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻⁸ m |
+//! | `/gt/range` | `sensor_msgs/Image` 32FC1 | camera rate | true range (m) to support surface / rigid obstacle per pixel, NaN = sky; quantised to 2⁻⁷ m |
 //! | `/gt/class` | `sensor_msgs/Image` mono8 | camera rate | 0 rigid obstacle, 1 support surface, 255 none |
 //! | `/gt/contact` | `sensor_msgs/JointState` | joint rate | names `LF RF LH RH`, position 1 = foot in contact, 0 = swing |
 //! | `/gt/odom` | `tf2_msgs/TFMessage` | TF rate | the true (drift-free) `odom → base_gt` |
@@ -151,8 +151,11 @@ fn quantise(v: f32, bits: i32) -> f32 {
     }
 }
 
-/// Ground-truth range: 2⁻⁸ m steps (≤ 2 mm error, an order below the label errors measured).
-const GT_RANGE_BITS: i32 = 8;
+/// Ground-truth range: 2⁻⁷ m steps (≤ 3.9 mm error, 2.3 mm RMS: two orders below the label and
+/// network errors it scores, 0.1–0.3 m). At 2⁻⁸ the range images took 1.31 MB per recorded
+/// second of meadow at zstd 6, at 2⁻⁷ 0.99 MB (2026-12-25): the margin that lets the recording
+/// use the cheaper zstd 5 below and stay within 5 MB per recorded second.
+const GT_RANGE_BITS: i32 = 7;
 /// LiDAR coordinates: 2⁻⁷ m steps (≤ 3.9 mm error, 2.3 mm RMS: it adds 0.1 mm in quadrature to
 /// the sensor's ≈ 2 cm noise; the RS-Bpearl itself reports ranges in 5 mm units). At 2⁻⁹ the
 /// clouds were 25 % larger (2.86 against 2.28 MB per recorded second on meadow, zstd 6).
@@ -179,13 +182,14 @@ pub fn record(
     } else {
         RosVersion::Ros2
     };
-    // zstd level 6: ~10 % smaller than the default 3 on clouds and float images, at a cost
-    // (≈ 0.2 s per recorded second) that is small next to rendering.
+    // zstd level 5 (greedy matching): 7 % smaller than the default 3 on meadow (4.97 against
+    // 5.34 MB per recorded second), at ≈ 0.44× the compression time of level 6 (lazy), which
+    // took ≈ 9.5 % of the recording's CPU time (perf, 2026-12-25) for a file 2 % smaller.
     let mut w = McapWriter::create(
         out,
         &WriterOptions {
             version,
-            zstd_level: Some(6),
+            zstd_level: Some(5),
             ..Default::default()
         },
     )?;

@@ -147,7 +147,7 @@ fn oracle_output_lies_on_the_true_support_surface() {
     let (e_fil, e_raw) = (s_fil / n as f64, s_raw / n as f64);
     eprintln!("mean |z - support| over {n} moved points: filtered {e_fil} m, raw {e_raw} m");
     // The raw LiDAR sits on the grass (spf-sim's meadow: vegetation tens of cm high); the
-    // oracle's points are on the support surface up to the /gt/range quantisation (2⁻⁸ m) and
+    // oracle's points are on the support surface up to the /gt/range quantisation (2⁻⁷ m) and
     // the slope within the 0.05 m cell of /gt/support.
     assert!(e_fil < 0.5 * e_raw, "filtered {e_fil} m vs raw {e_raw} m");
     assert!(e_fil < 0.02, "filtered {e_fil} m vs raw {e_raw} m");
