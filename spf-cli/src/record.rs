@@ -183,8 +183,9 @@ pub fn record(
         RosVersion::Ros2
     };
     // zstd level 5 (greedy matching): 7 % smaller than the default 3 on meadow (4.97 against
-    // 5.34 MB per recorded second), at ≈ 0.44× the compression time of level 6 (lazy), which
-    // took ≈ 9.5 % of the recording's CPU time (perf, 2026-12-25) for a file 2 % smaller.
+    // 5.34 MB per recorded second). Level 6 (lazy) was 2 % smaller again at 2⁻⁸ m ground-truth
+    // steps, but compression took 9.5 % of the recording's CPU time there against 6.5 % here
+    // (perf samples), and a 20 s meadow recording 0.987× the wall time (2026-12-25, 4 pairs).
     let mut w = McapWriter::create(
         out,
         &WriterOptions {
