@@ -172,6 +172,16 @@ impl HeightField {
         ]
     }
 
+    /// Nodes per row (the row-major stride of [`HeightField::node_heights`]).
+    pub(crate) fn nodes_per_row(&self) -> usize {
+        self.nx
+    }
+
+    /// 1 / the node spacing, per metre.
+    pub(crate) fn inv_cell_m(&self) -> f64 {
+        self.inv_cell
+    }
+
     /// Largest node height, metres.
     pub fn max_height(&self) -> f64 {
         self.z_max
@@ -202,6 +212,14 @@ impl HeightField {
         let i = f64_to_index(gx).min(self.nx - 2);
         let j = f64_to_index(gy).min(self.ny - 2);
         (i, j, gx - index_to_f64(i), gy - index_to_f64(j))
+    }
+
+    /// [`HeightField::locate`] as the row-major index of the cell's node `[i, j]` (its other
+    /// nodes: `+ 1`, `+ nx`, `+ nx + 1`): for fields on the same grid.
+    #[inline(always)]
+    pub(crate) fn cell_index(&self, x: f64, y: f64) -> (usize, f64, f64) {
+        let (i, j, u, v) = self.locate(x, y);
+        (j * self.nx + i, u, v)
     }
 
     /// An upper bound of the surface over the square of half-width `half_m` around (x, y):

@@ -16,7 +16,6 @@ use nalgebra::Vector3;
 
 use super::heightfield::HeightField;
 use crate::rng::{hash2, mix64, unit_f64};
-use spf_types::float::{f64_to_index, index_to_f64, max as fmax, min as fmin};
 
 mod blades;
 
@@ -27,12 +26,8 @@ pub use blades::{BladeRay, BladeScratch};
 pub struct Vegetation {
     /// Per terrain node: canopy height (m), relative density (0..1), bushiness (0..1), dryness (0..1).
     nodes: Vec<[f32; 4]>,
-    origin: [f64; 2],
-    /// 1 / the node spacing (m).
-    inv_cell: f64,
-    nx: usize,
-    ny: usize,
-    /// Canopy top (support + canopy height + 1 cm), for entry casts.
+    /// Canopy top (support + canopy height + 1 cm), for entry casts; on the support's grid, whose
+    /// look-ups ([`HeightField::cell_index`], [`HeightField::nearest_node`]) `nodes` shares.
     canopy_top: HeightField,
     /// Blade radius, metres.
     blade_radius_m: f64,
@@ -146,10 +141,6 @@ impl Vegetation {
         };
         Vegetation {
             nodes,
-            origin: [x0, y0],
-            inv_cell: 1.0 / cell,
-            nx,
-            ny,
             canopy_top,
             blade_radius_m: p.blade_radius_m,
             n_max: p.n_max,
@@ -160,21 +151,11 @@ impl Vegetation {
     }
 
     /// The index of node `[i, j]` of the cell around (x, y) (its other nodes: `+ 1`, `+ nx`,
-    /// `+ nx + 1`) and the local coordinates (u, v) in [0, 1], clamped to the grid.
+    /// `+ nx + 1`) and the local coordinates (u, v) in [0, 1], clamped to the grid: the canopy
+    /// top's look-up, as the vegetation lives on its grid.
     #[inline(always)]
     fn cell_index(&self, x: f64, y: f64) -> (usize, f64, f64) {
-        // As `HeightField::locate`: clamped, one conversion each.
-        let gx = fmin(
-            fmax((x - self.origin[0]) * self.inv_cell, 0.0),
-            index_to_f64(self.nx - 1),
-        );
-        let gy = fmin(
-            fmax((y - self.origin[1]) * self.inv_cell, 0.0),
-            index_to_f64(self.ny - 1),
-        );
-        let i = f64_to_index(gx).min(self.nx - 2);
-        let j = f64_to_index(gy).min(self.ny - 2);
-        (j * self.nx + i, gx - index_to_f64(i), gy - index_to_f64(j))
+        self.canopy_top.cell_index(x, y)
     }
 
     /// The four nodes of `fields` (on the vegetation's grid) around (x, y) (`[i, j]`,
@@ -188,7 +169,7 @@ impl Vegetation {
     /// The nodes `[k, k + 1, k + nx, k + nx + 1]` of `fields` (on the vegetation's grid).
     #[inline(always)]
     fn corners<T: Copy>(&self, fields: &[T], k: usize) -> [T; 4] {
-        let nx = self.nx;
+        let nx = self.canopy_top.nodes_per_row();
         [fields[k], fields[k + 1], fields[k + nx], fields[k + nx + 1]]
     }
 
@@ -209,11 +190,7 @@ impl Vegetation {
     /// [`Vegetation::sample`], and constant per blade).
     #[inline]
     pub fn sample_nearest(&self, x: f64, y: f64) -> VegetationSample {
-        let i =
-            f64_to_index(fmax((x - self.origin[0]) * self.inv_cell + 0.5, 0.0)).min(self.nx - 1);
-        let j =
-            f64_to_index(fmax((y - self.origin[1]) * self.inv_cell + 0.5, 0.0)).min(self.ny - 1);
-        let n = self.nodes[j * self.nx + i];
+        let n = self.nodes[self.canopy_top.nearest_node(x, y)];
         VegetationSample {
             height_m: f64::from(n[0]),
             density: f64::from(n[1]),
@@ -235,7 +212,8 @@ impl Vegetation {
         let (b, c) = (z10 - z00, z01 - z00);
         let dd = z00 - z10 - z01 + z11;
         let g = z00 + b * u + c * v + dd * u * v;
-        let grad = [(b + dd * v) * self.inv_cell, (c + dd * u) * self.inv_cell];
+        let inv_cell = self.canopy_top.inv_cell_m();
+        let grad = [(b + dd * v) * inv_cell, (c + dd * u) * inv_cell];
         // Vegetation: the sample's lerp form.
         let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
         (g, grad, f(0), f(1))
