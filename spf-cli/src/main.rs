@@ -30,7 +30,7 @@ enum Command {
     /// The online filter over a recording: filtered cloud, mask and range per camera frame.
     Filter(cmd::filter::Args),
     /// Train the SPF U-Net on datasets from `spf labels`.
-    Train(cmd::train::Args),
+    Train(Box<cmd::train::Args>),
     /// Tables I and II of the paper for a trained model on datasets.
     Eval(cmd::eval::Args),
 }
@@ -50,7 +50,7 @@ fn main() -> anyhow::Result<()> {
         Command::Sim(a) => cmd::sim::run(a),
         Command::Map(a) => cmd::map::run(a),
         Command::Filter(a) => cmd::filter::run(a),
-        Command::Train(a) => cmd::train::run(a),
+        Command::Train(a) => cmd::train::run(*a),
         Command::Eval(a) => cmd::eval::run(a),
     }
 }

@@ -229,6 +229,7 @@ fn resume_continues_a_killed_run_to_the_same_weights() {
         stop_after: Some(3),
         init_from: None,
         zero_rgb_stem: false,
+        teachers: Vec::new(),
     };
     train(&run, &Device::Cpu, &mut |_| {}).unwrap();
     assert_eq!(step_of(&killed.join("checkpoint.safetensors")), 3);
@@ -540,6 +541,7 @@ fn reference_plane_model_fits_its_plane_and_runs_everywhere() {
         stop_after: None,
         init_from: None,
         zero_rgb_stem: false,
+        teachers: Vec::new(),
     };
     train(&run, &Device::Cpu, &mut |_| {}).unwrap();
     let plane = checkpoint::read_config(&dir)

@@ -379,6 +379,13 @@ pub struct TrainConfig {
     /// 0.334 ± 0.005 without (meadow 0.523 vs 0.218): in grass it pulls the range up to the
     /// canopy returns.
     pub lidar_loss_weight: f64,
+    /// Weight λ of the distillation loss, L += λ·L_kd (`loss::distill_loss`; not in the paper;
+    /// 0 = off): the mean square between the range channel and the per-pixel average of the
+    /// teacher models' ranges ([`crate::train::TrainRun::teachers`], e.g. the only-rgb and
+    /// only-lidar ablations) over the batch's LiDAR pixels within `label_range_m`, labelled or
+    /// not. The teachers see the training batch as the student does, so with a weight > 0 the
+    /// modality dropout must be off (a blanked camera would blind a camera teacher).
+    pub distill_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
     /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps. Measured as
@@ -468,6 +475,7 @@ impl Default for TrainConfig {
             range_loss_weight: 0.02,
             free_space_loss_weight: 0.0,
             lidar_loss_weight: 0.0,
+            distill_weight: 0.0,
             weight_average_decay: 0.0,
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
@@ -747,6 +755,7 @@ impl SpfConfig {
         for (field, w) in [
             ("train.free_space_loss_weight", t.free_space_loss_weight),
             ("train.lidar_loss_weight", t.lidar_loss_weight),
+            ("train.distill_weight", t.distill_weight),
         ] {
             if !(w.is_finite() && w >= 0.0) {
                 return bad(field, format!("{w} is not a finite weight ≥ 0"));
@@ -801,6 +810,16 @@ impl SpfConfig {
             return bad(
                 "train.modality_dropout",
                 format!("{:?}: each ≥ 0, their sum ≤ 1", t.modality_dropout),
+            );
+        }
+        if t.distill_weight > 0.0 && t.modality_dropout != [0.0, 0.0] {
+            return bad(
+                "train.distill_weight",
+                format!(
+                    "distillation needs the modality dropout off (it is {:?}): the teachers see \
+                     the student's batch",
+                    t.modality_dropout
+                ),
             );
         }
         if !(0.0..1.0).contains(&t.validation_fraction) {

@@ -97,6 +97,39 @@ pub fn lidar_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
     masked_mean_square(&d, &mask, ctx)
 }
 
+/// The distillation loss (not in the paper): `L_kd = (1/M) Σ (ŷ_de − ȳ)²` over the M pixels of
+/// the batch with a LiDAR return x_d in `(0, max_range_m]` and a finite target, ȳ =
+/// `target_m` (the teachers' mean range, [N, 1, H, W], detached; NaN where undefined).
+///
+/// The labels cover the footholds' surroundings; the LiDAR pixels the filter moves, and Table I
+/// scores, reach beyond them. There the single-modal models' average is a dense pseudo-label
+/// whose errors are less alike between the modalities than between seeds of one model (see
+/// `TrainRun::teachers`). Returns the differentiable scalar.
+pub fn distill_loss(
+    out: &NetForward,
+    batch: &Batch,
+    target_m: &Tensor,
+    max_range_m: f64,
+) -> Result<Tensor> {
+    let ctx = "distillation loss";
+    let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
+    // NaN compares false: undefined targets drop out of the mask, and are zeroed before the
+    // difference so that no NaN reaches the sum.
+    let defined = target_m.abs().and_then(|a| a.lt(1e6)).ctx(ctx)?;
+    let target = defined
+        .where_cond(target_m, &target_m.zeros_like().ctx(ctx)?)
+        .ctx(ctx)?;
+    let near = x_d
+        .le(max_range_m)
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .ctx(ctx)?;
+    let mask = (return_mask(&x_d)? * near)
+        .and_then(|m| m * defined.to_dtype(x_d.dtype())?)
+        .ctx(ctx)?;
+    let d = (&out.range_m - target.detach()).ctx(ctx)?;
+    masked_mean_square(&d, &mask, ctx)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,5 +221,45 @@ mod tests {
             (g[0] + 0.5).abs() < 1e-6 && g[1] == 0.0 && g[2] == 0.0,
             "{g:?}"
         );
+    }
+    /// The distillation loss: the mean square to the target over the LiDAR pixels within the
+    /// range whose target is defined, gradient 2(ŷ − ȳ)/M there and 0 elsewhere.
+    #[test]
+    fn distill_loss_counts_defined_targets_on_near_lidar_pixels() {
+        let dev = Device::Cpu;
+        let t = |v: &[f32], c: usize| Tensor::from_slice(v, (1, c, 1, 5), &dev).unwrap();
+        let range = candle_core::Var::from_tensor(&t(&[2.5, 4.5, 1.0, 7.0, 3.0], 1)).unwrap();
+        let out = NetForward {
+            logits: t(&[0.0; 10], 2),
+            range_m: range.as_tensor().clone(),
+        };
+        // Returns at pixels 0, 1, 3 (beyond 5 m: out) and 4 (its target undefined); none at 2.
+        let mut input = vec![0.5f32; 15];
+        input.extend_from_slice(&[3.0, 4.0, 0.0, 6.0, 2.0]);
+        let batch = Batch {
+            input: t(&input, 4),
+            seg_onehot: t(&[0.0; 10], 2),
+            seg_pixels: 0,
+            seg_weight_sum: 0.0,
+            range_label_m: t(&[0.0; 5], 1),
+            range_weight: t(&[0.0; 5], 1),
+            range_pixels: 0,
+            ray_down_cos: None,
+        };
+        let target = t(&[3.0, 4.0, 9.0, 1.0, f32::NAN], 1);
+        let l = distill_loss(&out, &batch, &target, 5.0).unwrap();
+        // ((2.5 − 3)² + (4.5 − 4)²) / 2.
+        let v = l.to_scalar::<f32>().unwrap();
+        assert!((v - 0.25).abs() < 1e-6, "{v}");
+        let g = l.backward().unwrap();
+        let g = g.get(range.as_tensor()).unwrap().flatten_all().unwrap();
+        let g = g.to_vec1::<f32>().unwrap();
+        // 2(ŷ − ȳ)/M = (−0.5, 0.5) on the two counted pixels.
+        assert_eq!(g.len(), 5);
+        assert!(
+            (g[0] + 0.5).abs() < 1e-6 && (g[1] - 0.5).abs() < 1e-6,
+            "{g:?}"
+        );
+        assert!(g[2..].iter().all(|&x| x == 0.0), "{g:?}");
     }
 }

@@ -18,7 +18,7 @@ use crate::checkpoint::{self, CHECKPOINT_FORMAT};
 use crate::config::{SpfConfig, TrainConfig};
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
-use crate::loss::{free_space_loss, lidar_loss, loss};
+use crate::loss::{distill_loss, free_space_loss, lidar_loss, loss};
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::{AdamW, WeightAverage};
@@ -72,6 +72,13 @@ pub struct TrainRun {
     /// for the same only-lidar models continued alike without the camera: at most a small gain
     /// of uneven size. An option for experiments.
     pub zero_rgb_stem: bool,
+    /// Model folders whose per-pixel mean range the run distils with weight
+    /// [`crate::config::TrainConfig::distill_weight`] (`loss::distill_loss`; ignored at weight 0):
+    /// e.g. the only-rgb and only-lidar models of the same seed, whose average holds what
+    /// either modality sees alone (their errors are less alike than two seeds' of one model,
+    /// see `zero_rgb_stem`). Each is loaded with its best weights and run in inference mode on
+    /// every training batch.
+    pub teachers: Vec<PathBuf>,
 }
 
 /// Validation metrics of one step.
@@ -306,6 +313,25 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
     })
 }
 
+/// The per-pixel mean of the teachers' ranges on `batch` (inference mode, detached) [N, 1, H, W].
+fn teacher_mean_range(teachers: &[checkpoint::LoadedModel], batch: &data::Batch) -> Result<Tensor> {
+    let ctx = "distillation teachers";
+    let mut sum: Option<Tensor> = None;
+    for teacher in teachers {
+        let r = teacher
+            .net
+            .forward_geo(&batch.input, batch.ray_down_cos.as_ref(), false)?
+            .range_m
+            .detach();
+        sum = Some(match sum {
+            Some(s) => (s + r).ctx(ctx)?,
+            None => r,
+        });
+    }
+    let sum = sum.expect("at least one teacher");
+    sum.affine(1.0 / teachers.len() as f64, 0.0).ctx(ctx)
+}
+
 /// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
 /// `stop_after`).
 ///
@@ -386,6 +412,20 @@ fn train_on_this_thread(
             zero_rgb_stem(&params, &net.stem_weight_name())?;
         }
     }
+    let teachers = if t.distill_weight > 0.0 {
+        if run.teachers.is_empty() {
+            return Err(NetError::BadConfig {
+                field: "train.distill_weight".into(),
+                reason: "distillation needs at least one teacher model".into(),
+            });
+        }
+        run.teachers
+            .iter()
+            .map(|dir| checkpoint::load_model(dir, checkpoint::Weights::Best, device))
+            .collect::<Result<Vec<_>>>()?
+    } else {
+        Vec::new()
+    };
     let mut opt = AdamW::new(params.trainable())?;
     let mut average = if t.weight_average_decay > 0.0 {
         Some(WeightAverage::new(params.vars(), t.weight_average_decay)?)
@@ -470,6 +510,11 @@ fn train_on_this_thread(
                 let e = extra(&out, &batch)?;
                 objective = (&objective + e.affine(weight, 0.0).ctx("loss")?).ctx("loss")?;
             }
+        }
+        if !teachers.is_empty() {
+            let target = teacher_mean_range(&teachers, &batch)?;
+            let e = distill_loss(&out, &batch, &target, t.label_range_m[1])?;
+            objective = (&objective + e.affine(t.distill_weight, 0.0).ctx("loss")?).ctx("loss")?;
         }
         let grads = objective.backward().ctx("backward")?;
         let rep = opt.step(&grads, t)?;

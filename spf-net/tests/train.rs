@@ -85,6 +85,7 @@ fn run(
         stop_after,
         init_from: None,
         zero_rgb_stem: false,
+        teachers: Vec::new(),
     };
     train(&r, &Device::Cpu, &mut |_| {}).unwrap()
 }
@@ -124,6 +125,7 @@ fn loss_falls_and_the_model_loads_back() {
         stop_after: None,
         init_from: None,
         zero_rgb_stem: false,
+        teachers: Vec::new(),
     };
     let s = train(&r, &Device::Cpu, &mut |l| {
         losses.push(l.loss);
@@ -259,6 +261,7 @@ fn init_from_starts_from_the_given_weights() {
                 stop_after: None,
                 init_from: from,
                 zero_rgb_stem: zero,
+                teachers: Vec::new(),
             },
             &Device::Cpu,
             &mut |_| {},

@@ -75,6 +75,15 @@ pub struct Args {
     /// an only-lidar model computes; the camera's influence grows from nothing).
     #[arg(long, requires = "init_from")]
     pub zero_rgb_stem: bool,
+    /// Distil the per-pixel mean range of this model folder's network (repeat for several;
+    /// with several seeds, its `seed_N` folder of each seed when it has them), e.g. the only-rgb
+    /// and only-lidar ablations, with `--distill-weight` (not in the paper).
+    #[arg(long = "teacher")]
+    pub teachers: Vec<PathBuf>,
+    /// Override the preset's distillation weight λ (`train.distill_weight`, L += λ·L_kd; needs
+    /// `--teacher` and the modality dropout off).
+    #[arg(long)]
+    pub distill_weight: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -111,6 +120,9 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     }
     if let Some(d) = &args.modality_dropout {
         cfg.train.modality_dropout = parse_dropout(d)?;
+    }
+    if let Some(w) = args.distill_weight {
+        cfg.train.distill_weight = w;
     }
     cfg.validate()?;
     Ok(cfg)
@@ -183,6 +195,10 @@ fn check_resume(args: &Args, dir: &Path) -> anyhow::Result<()> {
             format!("{a},{b}"),
         );
     }
+    if let Some(w) = args.distill_weight {
+        let run = t.distill_weight;
+        check("--distill-weight", w.to_string(), w == run, run.to_string());
+    }
     if !differ.is_empty() {
         bail!(
             "--resume continues the run in {} as its config.json says; {} disagree(s) with it",
@@ -207,12 +223,7 @@ fn parse_crop(s: &str) -> anyhow::Result<[usize; 2]> {
 /// The weights file of `--init-from DIR` for `seed`: `DIR/seed_N/` when DIR holds one per
 /// seed, else DIR itself; `best.safetensors` there, else `model.safetensors`.
 fn init_weights(dir: &std::path::Path, seed: u64) -> anyhow::Result<PathBuf> {
-    let per_seed = dir.join(format!("seed_{seed}"));
-    let dir = if per_seed.is_dir() {
-        per_seed
-    } else {
-        dir.to_owned()
-    };
+    let dir = seed_folder(dir, seed);
     ["best.safetensors", "model.safetensors"]
         .iter()
         .map(|f| dir.join(f))
@@ -223,6 +234,16 @@ fn init_weights(dir: &std::path::Path, seed: u64) -> anyhow::Result<PathBuf> {
                 dir.display()
             )
         })
+}
+
+/// `DIR/seed_N/` when DIR holds one per seed, else DIR itself.
+fn seed_folder(dir: &std::path::Path, seed: u64) -> PathBuf {
+    let per_seed = dir.join(format!("seed_{seed}"));
+    if per_seed.is_dir() {
+        per_seed
+    } else {
+        dir.to_owned()
+    }
 }
 
 /// Run `spf train`.
@@ -266,6 +287,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|dir| init_weights(dir, seed))
                 .transpose()?,
             zero_rgb_stem: args.zero_rgb_stem,
+            teachers: args.teachers.iter().map(|d| seed_folder(d, seed)).collect(),
         };
         let summary = train(&run, &device, &mut |l| {
             bar.set_position(l.step as u64);
