@@ -313,3 +313,54 @@ fn init_from_starts_from_the_given_weights() {
     let err = fine_tune(&tmp.path().join("c"), &wider, from, false).unwrap_err();
     assert!(err.to_string().contains("model.safetensors"), "{err}");
 }
+
+/// Distillation (`train.distill_weight`, `TrainRun::teachers`): the step's loss gains λ·L_kd
+/// beside L_seg + w·L_de (0 without it); a weight without a teacher, or with the modality
+/// dropout on, is a configuration error.
+#[test]
+fn distillation_adds_its_term_and_needs_teachers_without_dropout() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data: PathBuf = tmp.path().join("data");
+    write_dataset(&data, 6);
+    let teacher = tmp.path().join("teacher");
+    run(&teacher, &data, &quick(8), false, None);
+    let first_step = |dir: &str, cfg: &SpfConfig, teachers: Vec<PathBuf>| {
+        let mut logs = Vec::new();
+        let r = train(
+            &TrainRun {
+                config: cfg.clone(),
+                datasets: vec![data.clone()],
+                out_dir: tmp.path().join(dir),
+                resume: false,
+                weights: None,
+                stop_after: None,
+                init_from: None,
+                zero_rgb_stem: false,
+                teachers,
+            },
+            &Device::Cpu,
+            &mut |l| logs.push(l.clone()),
+        );
+        r.map(|_| logs.remove(0))
+    };
+    let mut cfg = quick(1);
+    cfg.train.modality_dropout = [0.0, 0.0];
+    // The loss beyond L_seg + w·L_de.
+    let extra = |l: &spf_net::train::StepLog, w: f64| l.loss - (l.loss_seg + w * l.loss_range);
+    let w = cfg.train.range_loss_weight;
+    let plain = first_step("plain", &cfg, vec![teacher.clone()]).unwrap();
+    assert!(extra(&plain, w).abs() < 1e-4, "{plain:?}");
+    let mut kd = cfg.clone();
+    kd.train.distill_weight = 100.0;
+    let distilled = first_step("kd", &kd, vec![teacher.clone(), teacher.clone()]).unwrap();
+    assert!(extra(&distilled, w) > 1e-3, "{distilled:?}");
+    // The same batch and initial weights: only the distillation term differs.
+    assert!((distilled.loss_seg - plain.loss_seg).abs() < 1e-6);
+    assert!((distilled.loss_range - plain.loss_range).abs() < 1e-6);
+    let err = first_step("none", &kd, Vec::new()).unwrap_err().to_string();
+    assert!(err.contains("distill_weight"), "{err}");
+    let mut with_dropout = kd.clone();
+    with_dropout.train.modality_dropout = [0.5, 0.0];
+    let err = with_dropout.validate().unwrap_err().to_string();
+    assert!(err.contains("distill_weight"), "{err}");
+}
