@@ -384,7 +384,13 @@ pub struct TrainConfig {
     /// teacher models' ranges ([`crate::train::TrainRun::teachers`], e.g. the only-rgb and
     /// only-lidar ablations) over the batch's LiDAR pixels within `label_range_m`, labelled or
     /// not. The teachers see the training batch as the student does, so with a weight > 0 the
-    /// modality dropout must be off (a blanked camera would blind a camera teacher).
+    /// modality dropout must be off (a blanked camera would blind a camera teacher). Measured
+    /// on the standard preset's data with its own only-rgb and only-lidar models as teachers
+    /// (cpu preset, 1500 steps at batch 2, seeds 0–1, the fused output against the truth, All,
+    /// first test world / the three test worlds per environment pooled; 2026-12-25): λ = 10
+    /// gives 0.300 ± 0.003 / 0.303 ± 0.011 m against 0.325 ± 0.003 / 0.330 ± 0.004 without
+    /// teachers (dropout off alike), λ = 30 0.300 ± 0.027 / 0.299 ± 0.020; the urban
+    /// domain-shift recording gets worse (0.331 and 0.313 against 0.243).
     pub distill_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and

@@ -45,6 +45,10 @@ struct Preset {
     /// at seed 200), evaluated pooled with it: one test world decides a target's verdict by
     /// how much it happens to resemble the training world.
     more_test_worlds: &'static [u64],
+    /// SPF distils the mean range of the single-modal ablations of its seed with this weight
+    /// (`spf train --teacher --distill-weight`, the modality dropout off; not in the paper), so
+    /// they train first; `None`: SPF trains as the paper's, on its own.
+    distill_weight: Option<f64>,
 }
 
 const PRESETS: [Preset; 3] = [
@@ -63,6 +67,8 @@ const PRESETS: [Preset; 3] = [
         crop: None,
         seeds: 1,
         more_test_worlds: &[],
+        // As the standard preset (its measurement there).
+        distill_weight: Some(STANDARD_DISTILL_WEIGHT),
     },
     Preset {
         name: "standard",
@@ -96,6 +102,7 @@ const PRESETS: [Preset; 3] = [
         // run's models on worlds 201 and 202: forest SPF / raw 0.64, 0.59, 0.39): two more
         // worlds per environment, ≈ 20 s each to simulate and label.
         more_test_worlds: &[201, 202],
+        distill_weight: Some(STANDARD_DISTILL_WEIGHT),
     },
     Preset {
         name: "paper",
@@ -110,6 +117,8 @@ const PRESETS: [Preset; 3] = [
         // As the paper.
         seeds: 10,
         more_test_worlds: &[201, 202],
+        // The paper's SPF: no distillation.
+        distill_weight: None,
     },
 ];
 
@@ -125,11 +134,38 @@ const PRESETS: [Preset; 3] = [
 /// (2026-12-23, same seeds).
 const STANDARD_STEPS: usize = 1500;
 
+/// Weight λ of the standard preset's distillation of the single-modal ablations into SPF
+/// (`Preset::distill_weight`, `train.distill_weight` of spf-net). Measured on the standard
+/// preset's data and its own only-rgb and only-lidar models as teachers (/work/pipe-s31, seeds
+/// 0–1, 1500 steps at batch 2, the fused output against the truth, first test world / the three
+/// test worlds per environment pooled, All; 2026-12-25): λ = 10 gives SPF 0.300 ± 0.003 /
+/// 0.303 ± 0.011 m, against 0.325 ± 0.003 / 0.330 ± 0.004 for the same SPF without teachers
+/// (the modality dropout off alike) and 0.316 / 0.327 for the preset's SPF with its RGB dropout;
+/// the teachers themselves score 0.305 / 0.311 (only-rgb) and 0.288 / 0.310 (only-lidar). λ = 30:
+/// 0.300 ± 0.027 / 0.299 ± 0.020, the same mean with a wider spread.
+const STANDARD_DISTILL_WEIGHT: f64 = 10.0;
+
 /// Frames `spf filter` processes at once.
 const FILTER_JOBS: usize = 2;
 
 /// The trainings of the paper's Table I: SPF and its ablations.
 const ABLATIONS: [&str; 4] = ["none", "only-rgb", "only-lidar", "no-hand-label"];
+
+/// The models SPF distils with `Preset::distill_weight`: one per modality.
+const DISTILL_TEACHERS: [&str; 2] = ["only-rgb", "only-lidar"];
+
+/// The order the models train in: [`ABLATIONS`], with distillation SPF (`none`) after its
+/// teachers ([`DISTILL_TEACHERS`]).
+fn training_order(distill: bool) -> Vec<&'static str> {
+    if !distill {
+        return ABLATIONS.to_vec();
+    }
+    let (spf, others): (Vec<&str>, Vec<&str>) = ABLATIONS.iter().partition(|a| **a == "none");
+    let (teachers, rest): (Vec<&str>, Vec<&str>) = others
+        .into_iter()
+        .partition(|a| DISTILL_TEACHERS.contains(a));
+    [teachers, spf, rest].concat()
+}
 
 const TRAIN_ENVS: [&str; 3] = ["meadow", "hillside", "forest"];
 
@@ -371,7 +407,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut evals_worlds = serde_json::Map::new();
     let mut eval_camera_failure = Value::Null;
     let mut t_train = serde_json::Map::new();
-    for abl in ABLATIONS {
+    for abl in training_order(p.distill_weight.is_some()) {
         let dir = out.join("models").join(abl);
         let mut targs = vec!["train".to_string()];
         targs.extend(
@@ -399,7 +435,21 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
         if let Some(s) = p.steps {
             targs.extend(strings(&["--steps", &s.to_string()]));
         }
-        let train_keys: Vec<PathBuf> = train_sets.iter().map(|(_, d, _)| key(d)).collect();
+        let mut train_keys: Vec<PathBuf> = train_sets.iter().map(|(_, d, _)| key(d)).collect();
+        if let (Some(w), "none") = (p.distill_weight, abl) {
+            targs.extend(strings(&[
+                "--distill-weight",
+                &w.to_string(),
+                "--modality-dropout",
+                "0,0",
+            ]));
+            for teacher in DISTILL_TEACHERS {
+                let t = out.join("models").join(teacher);
+                targs.extend(strings(&["--teacher", &t.to_string_lossy()]));
+                // The teachers' own stage keys: SPF retrains when they do.
+                train_keys.push(t.join("stage.key"));
+            }
+        }
         let inputs: Vec<&Path> = train_keys.iter().map(|p| p.as_path()).collect();
         // A fresh folder: a one-seed model's files must not shadow the `seed_*` folders of a
         // several-seed run (or the reverse) when `--seeds` changes between runs.
@@ -531,7 +581,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop, "distill_weight": p.distill_weight, "distill_teachers": p.distill_weight.map(|_| DISTILL_TEACHERS) },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
@@ -873,8 +923,14 @@ fn camera_failure(report: &Value) -> String {
     let Some(envs) = failed["environments"].as_object() else {
         return String::new();
     };
-    let mut md = String::from(
-        "\n## SPF with a failed camera (first test world, against ground truth)\n\nSPF's models scored with a black camera image and the LiDAR kept (`spf eval --camera-failure`; the training blanks the image of a share of its samples the same way, the model preset's RGB modality dropout): what SPF keeps when the camera dies, and how much of its accuracy comes from the camera, beside the only-lidar ablation, which is trained without one. Every support pixel; RMSE (m) / REL, mean ± std over seeds; eq. 3 and the free-space clamp (`+ fs`); the mask's mIoU against the truth (%).\n\n| environment | raw | SPF | SPF + fs | SPF, camera failed | SPF, camera failed + fs | only-lidar | only-lidar + fs | mIoU: SPF | SPF, camera failed |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    // With distillation SPF trains without modality dropout: it never saw a black image.
+    let training = if report["preset"]["distill_weight"].is_f64() {
+        "SPF's training here never blanks the image (its modality dropout is off for the distillation)"
+    } else {
+        "the training blanks the image of a share of its samples the same way, the model preset's RGB modality dropout"
+    };
+    let mut md = format!(
+        "\n## SPF with a failed camera (first test world, against ground truth)\n\nSPF's models scored with a black camera image and the LiDAR kept (`spf eval --camera-failure`; {training}): what SPF keeps when the camera dies, and how much of its accuracy comes from the camera, beside the only-lidar ablation, which is trained without one. Every support pixel; RMSE (m) / REL, mean ± std over seeds; eq. 3 and the free-space clamp (`+ fs`); the mask's mIoU against the truth (%).\n\n| environment | raw | SPF | SPF + fs | SPF, camera failed | SPF, camera failed + fs | only-lidar | only-lidar + fs | mIoU: SPF | SPF, camera failed |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for env in envs.keys() {
         let (spf, lidar, dead) = (
@@ -1009,6 +1065,11 @@ fn markdown(report: &Value) -> String {
         m["threads"],
         m["rustc"].as_str().unwrap_or("?"),
     );
+    if let Some(w) = p["distill_weight"].as_f64() {
+        md.push_str(&format!(
+            "\nSPF distils the per-pixel mean range of the only-rgb and only-lidar models of its seed (weight λ = {w} on the LiDAR pixels within the label range; its modality dropout off; not in the paper): the ablations train first, and SPF's row is a single fused network that has learned from them.\n"
+        ));
+    }
     // Table I.
     let envs: Vec<String> = report["eval"]["none"]["environments"]
         .as_object()
@@ -1335,6 +1396,18 @@ mod tests {
         assert!(md.contains("| meadow_test_200 | 0.250 / 0.200 / 0.300 | 0.200 / 0.180 / 0.260 | 0.010 / 0.020 / 0.090 | 0.120 / 0.100 / 0.140 | yes |\n"), "{md}");
         // No SPF map: dashes; Foothold worse under than ahead: not the paper's pattern.
         assert!(md.contains("| hillside_test_200 | 0.300 / 0.300 / 0.300 | 0.300 / 0.300 / 0.300 | 0.100 / 0.200 / 0.150 | – / – / – | no |\n"), "{md}");
+    }
+
+    #[test]
+    fn distillation_trains_the_teachers_before_spf() {
+        assert_eq!(training_order(false), ABLATIONS.to_vec());
+        let order = training_order(true);
+        let at = |m: &str| order.iter().position(|a| *a == m).unwrap();
+        assert_eq!(order.len(), ABLATIONS.len());
+        for t in DISTILL_TEACHERS {
+            assert!(at(t) < at("none"), "{order:?}");
+        }
+        assert!(ABLATIONS.iter().all(|a| order.contains(a)), "{order:?}");
     }
 
     #[test]
