@@ -309,6 +309,26 @@ fn bad_arguments_are_clear_errors() {
     let err = quick(&["--seeds", "0"]);
     assert!(err.contains("--seeds"), "{err}");
 
+    // A teacher without a distillation weight, and distillation beside the modality dropout.
+    let err = quick(&["--teacher", s(&out)]);
+    assert!(
+        err.contains("--teacher") && err.contains("--distill-weight"),
+        "{err}"
+    );
+    let err = quick(&[
+        "--teacher",
+        s(&out),
+        "--distill-weight",
+        "1",
+        "--modality-dropout",
+        "0.5,0",
+    ]);
+    assert!(
+        err.contains("distill_weight") && err.contains("dropout"),
+        "{err}"
+    );
+    assert!(!out.exists());
+
     let missing = scratch("no_such_dataset");
     let err = fails(&["train", s(&missing), "--out", s(&out), "--preset", "quick"]);
     assert!(err.contains(s(&missing)), "{err}");

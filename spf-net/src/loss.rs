@@ -222,6 +222,7 @@ mod tests {
             "{g:?}"
         );
     }
+
     /// The distillation loss: the mean square to the target over the LiDAR pixels within the
     /// range whose target is defined, gradient 2(ŷ − ȳ)/M there and 0 elsewhere.
     #[test]

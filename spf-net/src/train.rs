@@ -328,7 +328,10 @@ fn teacher_mean_range(teachers: &[checkpoint::LoadedModel], batch: &data::Batch)
             None => r,
         });
     }
-    let sum = sum.expect("at least one teacher");
+    let sum = sum.ok_or_else(|| NetError::BadConfig {
+        field: "train.distill_weight".into(),
+        reason: "distillation needs at least one teacher model".into(),
+    })?;
     sum.affine(1.0 / teachers.len() as f64, 0.0).ctx(ctx)
 }
 

@@ -124,6 +124,9 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     if let Some(w) = args.distill_weight {
         cfg.train.distill_weight = w;
     }
+    if !args.teachers.is_empty() && cfg.train.distill_weight <= 0.0 {
+        bail!("--teacher is used only with a distillation weight > 0 (--distill-weight W)");
+    }
     cfg.validate()?;
     Ok(cfg)
 }
