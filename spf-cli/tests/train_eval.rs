@@ -309,24 +309,16 @@ fn bad_arguments_are_clear_errors() {
     let err = quick(&["--seeds", "0"]);
     assert!(err.contains("--seeds"), "{err}");
 
-    // A teacher without a distillation weight, and distillation beside the modality dropout.
+    // A teacher without a distillation weight; a teacher folder without a model, named.
     let err = quick(&["--teacher", s(&out)]);
     assert!(
         err.contains("--teacher") && err.contains("--distill-weight"),
         "{err}"
     );
-    let err = quick(&[
-        "--teacher",
-        s(&out),
-        "--distill-weight",
-        "1",
-        "--modality-dropout",
-        "0.5,0",
-    ]);
-    assert!(
-        err.contains("distill_weight") && err.contains("dropout"),
-        "{err}"
-    );
+    assert!(!out.exists());
+    let no_model = scratch("no_teacher_model");
+    let err = quick(&["--teacher", s(&no_model), "--distill-weight", "1"]);
+    assert!(err.contains(s(&no_model)), "{err}");
     assert!(!out.exists());
 
     let missing = scratch("no_such_dataset");

@@ -383,14 +383,17 @@ pub struct TrainConfig {
     /// 0 = off): the mean square between the range channel and the per-pixel average of the
     /// teacher models' ranges ([`crate::train::TrainRun::teachers`], e.g. the only-rgb and
     /// only-lidar ablations) over the batch's LiDAR pixels within `label_range_m`, labelled or
-    /// not. The teachers see the training batch as the student does, so with a weight > 0 the
-    /// modality dropout must be off (a blanked camera would blind a camera teacher). Measured
+    /// not. The teachers see the training batch as the student does, modality dropout included;
+    /// a single-modal teacher sits out the samples that lost its modality. Measured
     /// on the standard preset's data with its own only-rgb and only-lidar models as teachers
     /// (cpu preset, 1500 steps at batch 2, seeds 0–1, the fused output against the truth, All,
     /// first test world / the three test worlds per environment pooled; 2026-12-25): λ = 10
     /// gives 0.300 ± 0.003 / 0.303 ± 0.011 m against 0.325 ± 0.003 / 0.330 ± 0.004 without
     /// teachers (dropout off alike), λ = 30 0.300 ± 0.027 / 0.299 ± 0.020; the urban
-    /// domain-shift recording gets worse (0.331 and 0.313 against 0.243).
+    /// domain-shift recording gets worse (0.331 and 0.313 against 0.243). λ = 10 with the cpu
+    /// preset's RGB dropout 0.5 (the only-rgb teacher sitting out the blanked samples): 0.327 ±
+    /// 0.038 / 0.328 ± 0.035, and 0.304 ± 0.095 on the first world with a failed camera
+    /// (0.811 ± 0.163 with the dropout off).
     pub distill_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
@@ -816,16 +819,6 @@ impl SpfConfig {
             return bad(
                 "train.modality_dropout",
                 format!("{:?}: each ≥ 0, their sum ≤ 1", t.modality_dropout),
-            );
-        }
-        if t.distill_weight > 0.0 && t.modality_dropout != [0.0, 0.0] {
-            return bad(
-                "train.distill_weight",
-                format!(
-                    "distillation needs the modality dropout off (it is {:?}): the teachers see \
-                     the student's batch",
-                    t.modality_dropout
-                ),
             );
         }
         if !(0.0..1.0).contains(&t.validation_fraction) {

@@ -10,12 +10,12 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
 use serde::Serialize;
 use spf_types::rng::{Rng, mix64};
 
 use crate::checkpoint::{self, CHECKPOINT_FORMAT};
-use crate::config::{SpfConfig, TrainConfig};
+use crate::config::{Ablation, SpfConfig, TrainConfig};
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
 use crate::loss::{distill_loss, free_space_loss, lidar_loss, loss};
@@ -314,25 +314,64 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
 }
 
 /// The per-pixel mean of the teachers' ranges on `batch` (inference mode, detached) [N, 1, H, W].
-fn teacher_mean_range(teachers: &[checkpoint::LoadedModel], batch: &data::Batch) -> Result<Tensor> {
+///
+/// The teachers see the student's batch, modality dropout included (`views[b].blank`); a
+/// single-modal teacher whose modality sample b has lost sits that sample out (an only-rgb
+/// teacher behind a blanked camera, an only-lidar one behind a blanked LiDAR), so that a student
+/// without its camera learns from what can be known without it. A sample no teacher can see has
+/// a NaN target (no distillation there).
+fn teacher_mean_range(
+    teachers: &[checkpoint::LoadedModel],
+    batch: &data::Batch,
+    views: &[View],
+) -> Result<Tensor> {
     let ctx = "distillation teachers";
-    let mut sum: Option<Tensor> = None;
+    if teachers.is_empty() {
+        return Err(NetError::BadConfig {
+            field: "train.distill_weight".into(),
+            reason: "distillation needs at least one teacher model".into(),
+        });
+    }
+    let (n, _, h, w) = batch.input.dims4().ctx(ctx)?;
+    let np = h * w;
+    let mut sum = vec![0f32; n * np];
+    let mut count = vec![0u32; n];
     for teacher in teachers {
-        let r = teacher
+        let sees: Vec<bool> = views
+            .iter()
+            .map(|v| match teacher.config.train.ablation {
+                Ablation::OnlyRgb => !v.blank[0],
+                Ablation::OnlyLidar => !v.blank[1],
+                Ablation::None | Ablation::NoHandLabel => true,
+            })
+            .collect();
+        if !sees.iter().any(|&s| s) {
+            continue;
+        }
+        let r: Vec<f32> = teacher
             .net
             .forward_geo(&batch.input, batch.ray_down_cos.as_ref(), false)?
             .range_m
-            .detach();
-        sum = Some(match sum {
-            Some(s) => (s + r).ctx(ctx)?,
-            None => r,
-        });
+            .flatten_all()
+            .and_then(|t| t.to_dtype(DType::F32))
+            .and_then(|t| t.to_vec1())
+            .ctx(ctx)?;
+        for (b, _) in sees.iter().enumerate().filter(|&(_, &s)| s) {
+            count[b] += 1;
+            for (acc, x) in sum[b * np..(b + 1) * np].iter_mut().zip(&r[b * np..]) {
+                *acc += x;
+            }
+        }
     }
-    let sum = sum.ok_or_else(|| NetError::BadConfig {
-        field: "train.distill_weight".into(),
-        reason: "distillation needs at least one teacher model".into(),
-    })?;
-    sum.affine(1.0 / teachers.len() as f64, 0.0).ctx(ctx)
+    for (b, &k) in count.iter().enumerate() {
+        let scale = if k == 0 { f32::NAN } else { 1.0 / k as f32 };
+        for x in &mut sum[b * np..(b + 1) * np] {
+            *x *= scale;
+        }
+    }
+    Tensor::from_vec(sum, (n, 1, h, w), batch.input.device())
+        .and_then(|t| t.to_dtype(batch.input.dtype()))
+        .ctx(ctx)
 }
 
 /// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
@@ -368,17 +407,32 @@ fn train_on_this_thread(
     on_step: &mut (dyn FnMut(&StepLog) + Send),
 ) -> Result<TrainSummary> {
     let dir = &run.out_dir;
-    std::fs::create_dir_all(dir).map_err(|source| NetError::File {
-        path: dir.clone(),
-        source,
-    })?;
-    let ckpt_path = dir.join("checkpoint.safetensors");
     let mut cfg = if run.resume {
         checkpoint::read_config(dir)?
     } else {
         run.config.validate()?;
         run.config.clone()
     };
+    // Before anything is written: a missing teacher leaves no half-made model folder.
+    let teachers = if cfg.train.distill_weight > 0.0 {
+        if run.teachers.is_empty() {
+            return Err(NetError::BadConfig {
+                field: "train.distill_weight".into(),
+                reason: "distillation needs at least one teacher model".into(),
+            });
+        }
+        run.teachers
+            .iter()
+            .map(|dir| checkpoint::load_model(dir, checkpoint::Weights::Best, device))
+            .collect::<Result<Vec<_>>>()?
+    } else {
+        Vec::new()
+    };
+    std::fs::create_dir_all(dir).map_err(|source| NetError::File {
+        path: dir.clone(),
+        source,
+    })?;
+    let ckpt_path = dir.join("checkpoint.safetensors");
     let frames = data::load_frames(&run.datasets, cfg.model.image_size)?;
     let (train_idx, val_idx) = data::split(frames.len(), cfg.train.validation_fraction);
     if train_idx.is_empty() {
@@ -415,20 +469,6 @@ fn train_on_this_thread(
             zero_rgb_stem(&params, &net.stem_weight_name())?;
         }
     }
-    let teachers = if t.distill_weight > 0.0 {
-        if run.teachers.is_empty() {
-            return Err(NetError::BadConfig {
-                field: "train.distill_weight".into(),
-                reason: "distillation needs at least one teacher model".into(),
-            });
-        }
-        run.teachers
-            .iter()
-            .map(|dir| checkpoint::load_model(dir, checkpoint::Weights::Best, device))
-            .collect::<Result<Vec<_>>>()?
-    } else {
-        Vec::new()
-    };
     let mut opt = AdamW::new(params.trainable())?;
     let mut average = if t.weight_average_decay > 0.0 {
         Some(WeightAverage::new(params.vars(), t.weight_average_decay)?)
@@ -515,7 +555,7 @@ fn train_on_this_thread(
             }
         }
         if !teachers.is_empty() {
-            let target = teacher_mean_range(&teachers, &batch)?;
+            let target = teacher_mean_range(&teachers, &batch, &views)?;
             let e = distill_loss(&out, &batch, &target, t.label_range_m[1])?;
             objective = (&objective + e.affine(t.distill_weight, 0.0).ctx("loss")?).ctx("loss")?;
         }

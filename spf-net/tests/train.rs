@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use candle_core::Device;
 use spf_dataset::{MANIFEST_FORMAT, Manifest, Sample, SampleEntry, write_sample};
 use spf_net::checkpoint::{self, Weights};
-use spf_net::config::{Preset, SpfConfig};
+use spf_net::config::{Ablation, Preset, SpfConfig};
 use spf_net::train::{TrainRun, train};
 
 /// A 88×64 "meadow": the support surface lies at range 1.5 + row/20 m; grass (green pixels)
@@ -315,10 +315,10 @@ fn init_from_starts_from_the_given_weights() {
 }
 
 /// Distillation (`train.distill_weight`, `TrainRun::teachers`): the step's loss gains λ·L_kd
-/// beside L_seg + w·L_de (0 without it); a weight without a teacher, or with the modality
-/// dropout on, is a configuration error.
+/// beside L_seg + w·L_de (0 without it); a weight without a teacher is a configuration error;
+/// under modality dropout an only-rgb teacher sits out the samples whose camera is blanked.
 #[test]
-fn distillation_adds_its_term_and_needs_teachers_without_dropout() {
+fn distillation_adds_its_term_needs_teachers_and_skips_blinded_ones() {
     let tmp = tempfile::tempdir().unwrap();
     let data: PathBuf = tmp.path().join("data");
     write_dataset(&data, 6);
@@ -359,8 +359,32 @@ fn distillation_adds_its_term_and_needs_teachers_without_dropout() {
     assert!((distilled.loss_range - plain.loss_range).abs() < 1e-6);
     let err = first_step("none", &kd, Vec::new()).unwrap_err().to_string();
     assert!(err.contains("distill_weight"), "{err}");
-    let mut with_dropout = kd.clone();
-    with_dropout.train.modality_dropout = [0.5, 0.0];
-    let err = with_dropout.validate().unwrap_err().to_string();
-    assert!(err.contains("distill_weight"), "{err}");
+    // Every camera blanked: an only-rgb teacher sees nothing (no term), the fused teacher and
+    // an only-lidar one still teach.
+    let mut blind = kd.clone();
+    blind.train.modality_dropout = [1.0, 0.0];
+    blind.validate().unwrap();
+    let teacher_of = |ablation: Ablation| {
+        let dir = tmp.path().join(format!("teacher_{ablation:?}"));
+        let mut c = quick(8);
+        c.train.ablation = ablation;
+        run(&dir, &data, &c, false, None);
+        dir
+    };
+    let (rgb, lidar) = (
+        teacher_of(Ablation::OnlyRgb),
+        teacher_of(Ablation::OnlyLidar),
+    );
+    let only_rgb = first_step("blind_rgb", &blind, vec![rgb.clone()]).unwrap();
+    assert!(extra(&only_rgb, w).abs() < 1e-4, "{only_rgb:?}");
+    let both = first_step("blind_both", &blind, vec![rgb, lidar.clone()]).unwrap();
+    let only_lidar = first_step("blind_lidar", &blind, vec![lidar]).unwrap();
+    assert!(extra(&only_lidar, w) > 1e-3, "{only_lidar:?}");
+    // The blinded teacher is left out, not averaged in as a zero.
+    assert!(
+        (extra(&both, w) - extra(&only_lidar, w)).abs() < 1e-4,
+        "{both:?}"
+    );
+    let fused = first_step("blind_fused", &blind, vec![teacher.clone()]).unwrap();
+    assert!(extra(&fused, w) > 1e-3, "{fused:?}");
 }

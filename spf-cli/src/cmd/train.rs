@@ -81,7 +81,8 @@ pub struct Args {
     #[arg(long = "teacher")]
     pub teachers: Vec<PathBuf>,
     /// Override the preset's distillation weight λ (`train.distill_weight`, L += λ·L_kd; needs
-    /// `--teacher` and the modality dropout off).
+    /// `--teacher`; under modality dropout a single-modal teacher sits out the samples that
+    /// lost its modality).
     #[arg(long)]
     pub distill_weight: Option<f64>,
     /// No progress bar.
