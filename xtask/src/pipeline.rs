@@ -49,6 +49,10 @@ struct Preset {
     /// (`spf train --teacher --distill-weight`, the modality dropout off; not in the paper), so
     /// they train first; `None`: SPF trains as the paper's, on its own.
     distill_weight: Option<f64>,
+    /// SPF starts from this ablation's model of its seed with the RGB stem filters zeroed
+    /// (`spf train --init-from --zero-rgb-stem`; not in the paper): it begins as that model
+    /// computes and learns what the camera adds; `None`: from the model preset's initialisation.
+    spf_init_from: Option<&'static str>,
 }
 
 const PRESETS: [Preset; 3] = [
@@ -69,6 +73,7 @@ const PRESETS: [Preset; 3] = [
         more_test_worlds: &[],
         // As the standard preset (its measurement there).
         distill_weight: Some(STANDARD_DISTILL_WEIGHT),
+        spf_init_from: Some(STANDARD_SPF_INIT_FROM),
     },
     Preset {
         name: "standard",
@@ -103,6 +108,7 @@ const PRESETS: [Preset; 3] = [
         // worlds per environment, ≈ 20 s each to simulate and label.
         more_test_worlds: &[201, 202],
         distill_weight: Some(STANDARD_DISTILL_WEIGHT),
+        spf_init_from: Some(STANDARD_SPF_INIT_FROM),
     },
     Preset {
         name: "paper",
@@ -117,8 +123,9 @@ const PRESETS: [Preset; 3] = [
         // As the paper.
         seeds: 10,
         more_test_worlds: &[201, 202],
-        // The paper's SPF: no distillation.
+        // The paper's SPF: no distillation, its own initialisation.
         distill_weight: None,
+        spf_init_from: None,
     },
 ];
 
@@ -145,6 +152,15 @@ const STANDARD_STEPS: usize = 1500;
 /// 0.300 ± 0.027 / 0.299 ± 0.020, the same mean with a wider spread.
 const STANDARD_DISTILL_WEIGHT: f64 = 10.0;
 
+/// The model the standard preset's SPF starts from (`Preset::spf_init_from`). Measured as for
+/// [`STANDARD_DISTILL_WEIGHT`] (/work/pipe-s32's data and models, λ = 10; 2026-12-25): SPF from
+/// the only-lidar model of its seed, RGB stem zeroed, gives 0.282 ± 0.004 / 0.295 ± 0.017 m on
+/// All against 0.300 ± 0.003 / 0.303 ± 0.011 from the preset's initialisation; on the label
+/// pixels 0.161 / 0.158 against 0.183 / 0.180 (only-rgb 0.178 / 0.181, only-lidar 0.174 /
+/// 0.172); with a failed camera 0.283 ± 0.027 against 0.811 ± 0.163; mIoU against the truth
+/// 94.0 against 96.5.
+const STANDARD_SPF_INIT_FROM: &str = "only-lidar";
+
 /// Frames `spf filter` processes at once.
 const FILTER_JOBS: usize = 2;
 
@@ -154,17 +170,26 @@ const ABLATIONS: [&str; 4] = ["none", "only-rgb", "only-lidar", "no-hand-label"]
 /// The models SPF distils with `Preset::distill_weight`: one per modality.
 const DISTILL_TEACHERS: [&str; 2] = ["only-rgb", "only-lidar"];
 
-/// The order the models train in: [`ABLATIONS`], with distillation SPF (`none`) after its
-/// teachers ([`DISTILL_TEACHERS`]).
-fn training_order(distill: bool) -> Vec<&'static str> {
-    if !distill {
-        return ABLATIONS.to_vec();
+/// The models SPF's training reads under preset `p`: its teachers ([`DISTILL_TEACHERS`]) and the
+/// model it starts from (`Preset::spf_init_from`), each once.
+fn spf_inputs(p: &Preset) -> Vec<&'static str> {
+    let mut models: Vec<&'static str> = Vec::new();
+    if p.distill_weight.is_some() {
+        models.extend(DISTILL_TEACHERS);
     }
+    models.extend(p.spf_init_from);
+    models.sort_unstable();
+    models.dedup();
+    models
+}
+
+/// The order the models train in: [`ABLATIONS`], with SPF (`none`) after the models its training
+/// reads (`spf_inputs`).
+fn training_order(spf_inputs: &[&str]) -> Vec<&'static str> {
     let (spf, others): (Vec<&str>, Vec<&str>) = ABLATIONS.iter().partition(|a| **a == "none");
-    let (teachers, rest): (Vec<&str>, Vec<&str>) = others
-        .into_iter()
-        .partition(|a| DISTILL_TEACHERS.contains(a));
-    [teachers, spf, rest].concat()
+    let (first, rest): (Vec<&str>, Vec<&str>) =
+        others.into_iter().partition(|a| spf_inputs.contains(a));
+    [first, spf, rest].concat()
 }
 
 const TRAIN_ENVS: [&str; 3] = ["meadow", "hillside", "forest"];
@@ -407,7 +432,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut evals_worlds = serde_json::Map::new();
     let mut eval_camera_failure = Value::Null;
     let mut t_train = serde_json::Map::new();
-    for abl in training_order(p.distill_weight.is_some()) {
+    for abl in training_order(&spf_inputs(p)) {
         let dir = out.join("models").join(abl);
         let mut targs = vec!["train".to_string()];
         targs.extend(
@@ -446,8 +471,20 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
             for teacher in DISTILL_TEACHERS {
                 let t = out.join("models").join(teacher);
                 targs.extend(strings(&["--teacher", &t.to_string_lossy()]));
-                // The teachers' own stage keys: SPF retrains when they do.
-                train_keys.push(t.join("stage.key"));
+            }
+        }
+        if let (Some(from), "none") = (p.spf_init_from, abl) {
+            let m = out.join("models").join(from);
+            targs.extend(strings(&[
+                "--init-from",
+                &m.to_string_lossy(),
+                "--zero-rgb-stem",
+            ]));
+        }
+        if abl == "none" {
+            // The stage keys of the models SPF reads: it retrains when they do.
+            for m in spf_inputs(p) {
+                train_keys.push(out.join("models").join(m).join("stage.key"));
             }
         }
         let inputs: Vec<&Path> = train_keys.iter().map(|p| p.as_path()).collect();
@@ -581,7 +618,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop, "distill_weight": p.distill_weight, "distill_teachers": p.distill_weight.map(|_| DISTILL_TEACHERS) },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop, "distill_weight": p.distill_weight, "distill_teachers": p.distill_weight.map(|_| DISTILL_TEACHERS), "spf_init_from": p.spf_init_from },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
@@ -1066,8 +1103,14 @@ fn markdown(report: &Value) -> String {
         m["rustc"].as_str().unwrap_or("?"),
     );
     if let Some(w) = p["distill_weight"].as_f64() {
+        let start = match p["spf_init_from"].as_str() {
+            Some(m) => format!(
+                " It starts from the {m} model of its seed with the camera's stem filters zeroed (it begins as that model computes and learns what the camera adds)."
+            ),
+            None => String::new(),
+        };
         md.push_str(&format!(
-            "\nSPF distils the per-pixel mean range of the only-rgb and only-lidar models of its seed (weight λ = {w} on the LiDAR pixels within the label range; its modality dropout off; not in the paper): the ablations train first, and SPF's row is a single fused network that has learned from them.\n"
+            "\nSPF distils the per-pixel mean range of the only-rgb and only-lidar models of its seed (weight λ = {w} on the LiDAR pixels within the label range; its modality dropout off; not in the paper).{start} The ablations train first, and SPF's row is a single fused network that has learned from them.\n"
         ));
     }
     // Table I.
@@ -1400,14 +1443,28 @@ mod tests {
 
     #[test]
     fn distillation_trains_the_teachers_before_spf() {
-        assert_eq!(training_order(false), ABLATIONS.to_vec());
-        let order = training_order(true);
-        let at = |m: &str| order.iter().position(|a| *a == m).unwrap();
-        assert_eq!(order.len(), ABLATIONS.len());
-        for t in DISTILL_TEACHERS {
-            assert!(at(t) < at("none"), "{order:?}");
+        assert_eq!(training_order(&[]), ABLATIONS.to_vec());
+        for p in &PRESETS {
+            let inputs = spf_inputs(p);
+            let order = training_order(&inputs);
+            let at = |m: &str| order.iter().position(|a| *a == m).unwrap();
+            assert_eq!(order.len(), ABLATIONS.len());
+            assert!(ABLATIONS.iter().all(|a| order.contains(a)), "{order:?}");
+            for m in &inputs {
+                assert!(at(m) < at("none"), "{}: {order:?}", p.name);
+            }
+            // Every teacher and the starting model are read, each once.
+            let mut wanted: Vec<&str> = p.spf_init_from.into_iter().collect();
+            if p.distill_weight.is_some() {
+                wanted.extend(DISTILL_TEACHERS);
+            }
+            assert!(wanted.iter().all(|m| inputs.contains(m)), "{inputs:?}");
+            let mut once = inputs.clone();
+            once.dedup();
+            assert_eq!(once, inputs);
         }
-        assert!(ABLATIONS.iter().all(|a| order.contains(a)), "{order:?}");
+        let paper = PRESETS.iter().find(|p| p.name == "paper").unwrap();
+        assert!(spf_inputs(paper).is_empty());
     }
 
     #[test]
