@@ -158,7 +158,9 @@ const STANDARD_DISTILL_WEIGHT: f64 = 10.0;
 /// All against 0.300 ± 0.003 / 0.303 ± 0.011 from the preset's initialisation; on the label
 /// pixels 0.161 / 0.158 against 0.183 / 0.180 (only-rgb 0.178 / 0.181, only-lidar 0.174 /
 /// 0.172); with a failed camera 0.283 ± 0.027 against 0.811 ± 0.163; mIoU against the truth
-/// 94.0 against 96.5.
+/// 94.0 against 96.5. SPF so trains on where only-lidar stopped: only-lidar itself trained on
+/// for the same 1500 steps (a control at the same compute, no camera, no teachers) gives
+/// 0.283 ± 0.013 / 0.301 ± 0.023, label pixels 0.169 / 0.165, urban 0.234 against SPF's 0.178.
 const STANDARD_SPF_INIT_FROM: &str = "only-lidar";
 
 /// Frames `spf filter` processes at once.
