@@ -963,10 +963,13 @@ fn camera_failure(report: &Value) -> String {
         return String::new();
     };
     // With distillation SPF trains without modality dropout: it never saw a black image.
-    let training = if report["preset"]["distill_weight"].is_f64() {
-        "SPF's training here never blanks the image (its modality dropout is off for the distillation)"
-    } else {
-        "the training blanks the image of a share of its samples the same way, the model preset's RGB modality dropout"
+    let preset = &report["preset"];
+    let training = match (preset["distill_weight"].is_f64(), preset["spf_init_from"].as_str()) {
+        (true, Some(m)) => format!(
+            "SPF's training here never blanks the image (its modality dropout is off for the distillation), but it starts from the {m} model, which has no camera"
+        ),
+        (true, None) => "SPF's training here never blanks the image (its modality dropout is off for the distillation)".to_string(),
+        (false, _) => "the training blanks the image of a share of its samples the same way, the model preset's RGB modality dropout".to_string(),
     };
     let mut md = format!(
         "\n## SPF with a failed camera (first test world, against ground truth)\n\nSPF's models scored with a black camera image and the LiDAR kept (`spf eval --camera-failure`; {training}): what SPF keeps when the camera dies, and how much of its accuracy comes from the camera, beside the only-lidar ablation, which is trained without one. Every support pixel; RMSE (m) / REL, mean ± std over seeds; eq. 3 and the free-space clamp (`+ fs`); the mask's mIoU against the truth (%).\n\n| environment | raw | SPF | SPF + fs | SPF, camera failed | SPF, camera failed + fs | only-lidar | only-lidar + fs | mIoU: SPF | SPF, camera failed |\n|---|---|---|---|---|---|---|---|---|---|\n",
@@ -1489,6 +1492,25 @@ mod tests {
                 "| All | 0.800 / – | 0.310 ± 0.010 / – | 0.290 / – | 0.390 ± 0.010 / – | 0.370 / – \
                  | 0.280 ± 0.010 / – | 0.260 / – | 95.2 ± 0.5 | 89.4 ± 0.5 |\n"
             ),
+            "{md}"
+        );
+        // What the training did about a dead camera, as the preset says.
+        assert!(
+            md.contains("the model preset's RGB modality dropout"),
+            "{md}"
+        );
+        let mut distilled = report.clone();
+        distilled["preset"] = json!({ "distill_weight": 10.0, "spf_init_from": "only-lidar" });
+        let md = camera_failure(&distilled);
+        assert!(
+            md.contains("never blanks the image")
+                && md.contains("starts from the only-lidar model"),
+            "{md}"
+        );
+        distilled["preset"]["spf_init_from"] = Value::Null;
+        let md = camera_failure(&distilled);
+        assert!(
+            md.contains("never blanks the image") && !md.contains("starts from"),
             "{md}"
         );
     }
