@@ -395,6 +395,11 @@ pub struct TrainConfig {
     /// 0.038 / 0.328 ± 0.035, and 0.304 ± 0.095 on the first world with a failed camera
     /// (0.811 ± 0.163 with the dropout off).
     pub distill_weight: f64,
+    /// Weight μ of the mask distillation loss, L += μ·L_kd,seg (`loss::distill_seg_loss`; not in
+    /// the paper; 0 = off): the cross-entropy of the mask logits against the teachers' mean class
+    /// probabilities on the same pixels as `distill_weight`'s (the LiDAR pixels the fusion
+    /// decides on), with the same teachers.
+    pub distill_seg_weight: f64,
     /// Decay d of the exponential moving average of the weights ([`crate::optim::WeightAverage`];
     /// not in the paper; 0 = off). When on, validation, `best.safetensors` and
     /// `model.safetensors` use the average, which spans the last ≈ 1/(1 − d) steps. Measured as
@@ -485,6 +490,7 @@ impl Default for TrainConfig {
             free_space_loss_weight: 0.0,
             lidar_loss_weight: 0.0,
             distill_weight: 0.0,
+            distill_seg_weight: 0.0,
             weight_average_decay: 0.0,
             variance_floor_m2: 1e-3,
             max_label_variance_m2: 1.0,
@@ -765,6 +771,7 @@ impl SpfConfig {
             ("train.free_space_loss_weight", t.free_space_loss_weight),
             ("train.lidar_loss_weight", t.lidar_loss_weight),
             ("train.distill_weight", t.distill_weight),
+            ("train.distill_seg_weight", t.distill_seg_weight),
         ] {
             if !(w.is_finite() && w >= 0.0) {
                 return bad(field, format!("{w} is not a finite weight ≥ 0"));

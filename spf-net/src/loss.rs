@@ -130,6 +130,54 @@ pub fn distill_loss(
     masked_mean_square(&d, &mask, ctx)
 }
 
+/// The mask distillation loss (not in the paper): `L_kd,seg = −(1/M) Σ Σ_c p̄_c log q_c` over
+/// the M pixels of [`distill_loss`] (a LiDAR return x_d in `(0, max_range_m]` and a defined
+/// target), q the softmax of the mask logits and p̄ = `target_p` the teachers' mean class
+/// probabilities ([N, 2, H, W], detached; NaN where undefined). Returns the differentiable scalar.
+pub fn distill_seg_loss(
+    out: &NetForward,
+    batch: &Batch,
+    target_p: &Tensor,
+    max_range_m: f64,
+) -> Result<Tensor> {
+    let ctx = "mask distillation loss";
+    let x_d = batch.input.narrow(1, 3, 1).ctx(ctx)?;
+    // NaN compares false: a pixel counts where both classes' targets are defined.
+    let defined = target_p
+        .abs()
+        .and_then(|a| a.le(1.0))
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .and_then(|m| m.min_keepdim(1))
+        .ctx(ctx)?;
+    let keep = defined
+        .ge(0.5)
+        .and_then(|d| d.broadcast_as(target_p.shape()))
+        .and_then(|d| d.contiguous())
+        .ctx(ctx)?;
+    let target = keep
+        .where_cond(target_p, &target_p.zeros_like().ctx(ctx)?)
+        .ctx(ctx)?;
+    let near = x_d
+        .le(max_range_m)
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .ctx(ctx)?;
+    let mask = (return_mask(&x_d)? * near)
+        .and_then(|m| m * defined)
+        .ctx(ctx)?;
+    let m = mask
+        .sum_all()
+        .and_then(|s| s.to_dtype(DType::F64))
+        .and_then(|s| s.to_scalar::<f64>())
+        .ctx(ctx)?;
+    let lsm = candle_nn::ops::log_softmax(&out.logits, 1).ctx(ctx)?;
+    (lsm * target.detach())
+        .and_then(|x| x.sum_keepdim(1))
+        .and_then(|x| x * mask)
+        .and_then(|x| x.sum_all())
+        .and_then(|x| x.affine(-1.0 / m.max(1.0), 0.0))
+        .ctx(ctx)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,5 +310,50 @@ mod tests {
             "{g:?}"
         );
         assert!(g[2..].iter().all(|&x| x == 0.0), "{g:?}");
+    }
+
+    #[test]
+    fn mask_distillation_is_the_soft_cross_entropy_on_near_lidar_pixels() {
+        let dev = Device::Cpu;
+        let t = |v: &[f32], c: usize| Tensor::from_slice(v, (1, c, 1, 5), &dev).unwrap();
+        // Logits (rigid, support): pixel 0 (0, ln 3) → q = (1/4, 3/4); the others (0, 0) → ½.
+        let l3 = 3f32.ln();
+        let logits = candle_core::Var::from_tensor(&t(
+            &[0.0, 0.0, 0.0, 0.0, 0.0, l3, 0.0, 0.0, 0.0, 0.0],
+            2,
+        ))
+        .unwrap();
+        let out = NetForward {
+            logits: logits.as_tensor().clone(),
+            range_m: t(&[0.0; 5], 1),
+        };
+        // Returns at pixels 0, 1, 3 (beyond 5 m: out) and 4 (its target undefined); none at 2.
+        let mut input = vec![0.5f32; 15];
+        input.extend_from_slice(&[3.0, 4.0, 0.0, 6.0, 2.0]);
+        let batch = Batch {
+            input: t(&input, 4),
+            seg_onehot: t(&[0.0; 10], 2),
+            seg_pixels: 0,
+            seg_weight_sum: 0.0,
+            range_label_m: t(&[0.0; 5], 1),
+            range_weight: t(&[0.0; 5], 1),
+            range_pixels: 0,
+            ray_down_cos: None,
+        };
+        let nan = f32::NAN;
+        let target = t(&[0.5, 0.2, 1.0, 1.0, nan, 0.5, 0.8, 0.0, 0.0, nan], 2);
+        let l = distill_seg_loss(&out, &batch, &target, 5.0).unwrap();
+        // −[½ ln ¼ + ½ ln ¾ + 0.2 ln ½ + 0.8 ln ½] / 2.
+        let want = -(0.5 * 0.25f32.ln() + 0.5 * 0.75f32.ln() + 0.5f32.ln()) / 2.0;
+        let v = l.to_scalar::<f32>().unwrap();
+        assert!((v - want).abs() < 1e-6, "{v} vs {want}");
+        // ∂/∂logit_c = (q_c − p̄_c)/M on the two counted pixels, 0 elsewhere.
+        let g = l.backward().unwrap();
+        let g = g.get(logits.as_tensor()).unwrap().flatten_all().unwrap();
+        let g = g.to_vec1::<f32>().unwrap();
+        let want = [-0.125, 0.15, 0.0, 0.0, 0.0, 0.125, -0.15, 0.0, 0.0, 0.0];
+        for (k, (a, b)) in g.iter().zip(want).enumerate() {
+            assert!((a - b).abs() < 1e-6, "{k}: {g:?}");
+        }
     }
 }

@@ -18,7 +18,7 @@ use crate::checkpoint::{self, CHECKPOINT_FORMAT};
 use crate::config::{Ablation, SpfConfig, TrainConfig};
 use crate::data::{self, Frame, View};
 use crate::error::{CandleContext, NetError, Result};
-use crate::loss::{distill_loss, free_space_loss, lidar_loss, loss};
+use crate::loss::{distill_loss, distill_seg_loss, free_space_loss, lidar_loss, loss};
 use crate::metrics::{MeanIou, RangeErrors, RangeFilter};
 use crate::model::{SpfNet, pretrained_initial};
 use crate::optim::{AdamW, WeightAverage};
@@ -313,18 +313,25 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
     })
 }
 
-/// The per-pixel mean of the teachers' ranges on `batch` (inference mode, detached) [N, 1, H, W].
+/// The teachers' per-pixel means on a batch (inference mode, detached): range [N, 1, H, W] and
+/// mask class probabilities [N, 2, H, W]; NaN on the samples no teacher sees.
+struct TeacherMeans {
+    range_m: Tensor,
+    class_p: Tensor,
+}
+
+/// The teachers' per-pixel mean range and class probabilities on `batch`.
 ///
 /// The teachers see the student's batch, modality dropout included (`views[b].blank`); a
 /// single-modal teacher whose modality sample b has lost sits that sample out (an only-rgb
 /// teacher behind a blanked camera, an only-lidar one behind a blanked LiDAR), so that a student
 /// without its camera learns from what can be known without it. A sample no teacher can see has
-/// a NaN target (no distillation there).
-fn teacher_mean_range(
+/// NaN targets (no distillation there).
+fn teacher_means(
     teachers: &[checkpoint::LoadedModel],
     batch: &data::Batch,
     views: &[View],
-) -> Result<Tensor> {
+) -> Result<TeacherMeans> {
     let ctx = "distillation teachers";
     if teachers.is_empty() {
         return Err(NetError::BadConfig {
@@ -334,8 +341,15 @@ fn teacher_mean_range(
     }
     let (n, _, h, w) = batch.input.dims4().ctx(ctx)?;
     let np = h * w;
-    let mut sum = vec![0f32; n * np];
+    let mut range = vec![0f32; n * np];
+    let mut class_p = vec![0f32; n * 2 * np];
     let mut count = vec![0u32; n];
+    let host = |t: &Tensor| -> Result<Vec<f32>> {
+        t.flatten_all()
+            .and_then(|t| t.to_dtype(DType::F32))
+            .and_then(|t| t.to_vec1())
+            .ctx(ctx)
+    };
     for teacher in teachers {
         let sees: Vec<bool> = views
             .iter()
@@ -348,30 +362,41 @@ fn teacher_mean_range(
         if !sees.iter().any(|&s| s) {
             continue;
         }
-        let r: Vec<f32> = teacher
+        let out = teacher
             .net
-            .forward_geo(&batch.input, batch.ray_down_cos.as_ref(), false)?
-            .range_m
-            .flatten_all()
-            .and_then(|t| t.to_dtype(DType::F32))
-            .and_then(|t| t.to_vec1())
-            .ctx(ctx)?;
+            .forward_geo(&batch.input, batch.ray_down_cos.as_ref(), false)?;
+        let r = host(&out.range_m)?;
+        let p = host(&candle_nn::ops::softmax(&out.logits, 1).ctx(ctx)?)?;
         for (b, _) in sees.iter().enumerate().filter(|&(_, &s)| s) {
             count[b] += 1;
-            for (acc, x) in sum[b * np..(b + 1) * np].iter_mut().zip(&r[b * np..]) {
+            for (acc, x) in range[b * np..(b + 1) * np].iter_mut().zip(&r[b * np..]) {
+                *acc += x;
+            }
+            let cls = b * 2 * np..(b + 1) * 2 * np;
+            for (acc, x) in class_p[cls.clone()].iter_mut().zip(&p[cls]) {
                 *acc += x;
             }
         }
     }
     for (b, &k) in count.iter().enumerate() {
         let scale = if k == 0 { f32::NAN } else { 1.0 / k as f32 };
-        for x in &mut sum[b * np..(b + 1) * np] {
-            *x *= scale;
-        }
+        range[b * np..(b + 1) * np]
+            .iter_mut()
+            .for_each(|x| *x *= scale);
+        class_p[b * 2 * np..(b + 1) * 2 * np]
+            .iter_mut()
+            .for_each(|x| *x *= scale);
     }
-    Tensor::from_vec(sum, (n, 1, h, w), batch.input.device())
-        .and_then(|t| t.to_dtype(batch.input.dtype()))
-        .ctx(ctx)
+    let device = batch.input.device();
+    let dtype = batch.input.dtype();
+    Ok(TeacherMeans {
+        range_m: Tensor::from_vec(range, (n, 1, h, w), device)
+            .and_then(|t| t.to_dtype(dtype))
+            .ctx(ctx)?,
+        class_p: Tensor::from_vec(class_p, (n, 2, h, w), device)
+            .and_then(|t| t.to_dtype(dtype))
+            .ctx(ctx)?,
+    })
 }
 
 /// Train; `on_step` sees every step's log (progress bars, early stopping by the caller's
@@ -414,7 +439,7 @@ fn train_on_this_thread(
         run.config.clone()
     };
     // Before anything is written: a missing teacher leaves no half-made model folder.
-    let teachers = if cfg.train.distill_weight > 0.0 {
+    let teachers = if cfg.train.distill_weight > 0.0 || cfg.train.distill_seg_weight > 0.0 {
         if run.teachers.is_empty() {
             return Err(NetError::BadConfig {
                 field: "train.distill_weight".into(),
@@ -555,9 +580,18 @@ fn train_on_this_thread(
             }
         }
         if !teachers.is_empty() {
-            let target = teacher_mean_range(&teachers, &batch, &views)?;
-            let e = distill_loss(&out, &batch, &target, t.label_range_m[1])?;
-            objective = (&objective + e.affine(t.distill_weight, 0.0).ctx("loss")?).ctx("loss")?;
+            let target = teacher_means(&teachers, &batch, &views)?;
+            let near_m = t.label_range_m[1];
+            if t.distill_weight > 0.0 {
+                let e = distill_loss(&out, &batch, &target.range_m, near_m)?;
+                objective =
+                    (&objective + e.affine(t.distill_weight, 0.0).ctx("loss")?).ctx("loss")?;
+            }
+            if t.distill_seg_weight > 0.0 {
+                let e = distill_seg_loss(&out, &batch, &target.class_p, near_m)?;
+                objective =
+                    (&objective + e.affine(t.distill_seg_weight, 0.0).ctx("loss")?).ctx("loss")?;
+            }
         }
         let grads = objective.backward().ctx("backward")?;
         let rep = opt.step(&grads, t)?;

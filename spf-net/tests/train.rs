@@ -315,7 +315,8 @@ fn init_from_starts_from_the_given_weights() {
 }
 
 /// Distillation (`train.distill_weight`, `TrainRun::teachers`): the step's loss gains λ·L_kd
-/// beside L_seg + w·L_de (0 without it); a weight without a teacher is a configuration error;
+/// beside L_seg + w·L_de (0 without it), the mask's μ·L_kd,seg likewise; a weight without a
+/// teacher is a configuration error;
 /// under modality dropout an only-rgb teacher sits out the samples whose camera is blanked.
 #[test]
 fn distillation_adds_its_term_needs_teachers_and_skips_blinded_ones() {
@@ -359,6 +360,19 @@ fn distillation_adds_its_term_needs_teachers_and_skips_blinded_ones() {
     assert!((distilled.loss_range - plain.loss_range).abs() < 1e-6);
     let err = first_step("none", &kd, Vec::new()).unwrap_err().to_string();
     assert!(err.contains("distill_weight"), "{err}");
+    // The mask's distillation alone: its own term (a cross-entropy, > 0), the same L_seg, L_de.
+    let mut seg = cfg.clone();
+    seg.train.distill_seg_weight = 1.0;
+    let mask_kd = first_step("seg", &seg, vec![teacher.clone()]).unwrap();
+    assert!(extra(&mask_kd, w) > 1e-3, "{mask_kd:?}");
+    assert!((mask_kd.loss_seg - plain.loss_seg).abs() < 1e-6);
+    let err = first_step("seg_none", &seg, Vec::new())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("distill_weight"), "{err}");
+    seg.train.distill_seg_weight = -1.0;
+    let err = seg.validate().unwrap_err().to_string();
+    assert!(err.contains("distill_seg_weight"), "{err}");
     // Every camera blanked: an only-rgb teacher sees nothing (no term), the fused teacher and
     // an only-lidar one still teach.
     let mut blind = kd.clone();

@@ -85,6 +85,11 @@ pub struct Args {
     /// lost its modality).
     #[arg(long)]
     pub distill_weight: Option<f64>,
+    /// Override the preset's mask distillation weight μ (`train.distill_seg_weight`,
+    /// L += μ·L_kd,seg: the mask's cross-entropy against the teachers' mean class probabilities;
+    /// needs `--teacher`).
+    #[arg(long)]
+    pub distill_seg_weight: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -125,8 +130,17 @@ pub fn config(args: &Args, seed: u64) -> anyhow::Result<SpfConfig> {
     if let Some(w) = args.distill_weight {
         cfg.train.distill_weight = w;
     }
-    if !args.teachers.is_empty() && cfg.train.distill_weight <= 0.0 {
-        bail!("--teacher is used only with a distillation weight > 0 (--distill-weight W)");
+    if let Some(w) = args.distill_seg_weight {
+        cfg.train.distill_seg_weight = w;
+    }
+    if !args.teachers.is_empty()
+        && cfg.train.distill_weight <= 0.0
+        && cfg.train.distill_seg_weight <= 0.0
+    {
+        bail!(
+            "--teacher is used only with a distillation weight > 0 (--distill-weight W or \
+             --distill-seg-weight W)"
+        );
     }
     cfg.validate()?;
     Ok(cfg)
@@ -202,6 +216,15 @@ fn check_resume(args: &Args, dir: &Path) -> anyhow::Result<()> {
     if let Some(w) = args.distill_weight {
         let run = t.distill_weight;
         check("--distill-weight", w.to_string(), w == run, run.to_string());
+    }
+    if let Some(w) = args.distill_seg_weight {
+        let run = t.distill_seg_weight;
+        check(
+            "--distill-seg-weight",
+            w.to_string(),
+            w == run,
+            run.to_string(),
+        );
     }
     if !differ.is_empty() {
         bail!(
