@@ -49,6 +49,9 @@ struct Preset {
     /// (`spf train --teacher --distill-weight`, the modality dropout off; not in the paper), so
     /// they train first; `None`: SPF trains as the paper's, on its own.
     distill_weight: Option<f64>,
+    /// With `distill_weight`: the weight of the mask's distillation towards the same teachers'
+    /// mean class probabilities (`spf train --distill-seg-weight`; not in the paper).
+    distill_seg_weight: Option<f64>,
     /// SPF starts from this ablation's model of its seed with the RGB stem filters zeroed
     /// (`spf train --init-from --zero-rgb-stem`; not in the paper): it begins as that model
     /// computes and learns what the camera adds; `None`: from the model preset's initialisation.
@@ -73,6 +76,7 @@ const PRESETS: [Preset; 3] = [
         more_test_worlds: &[],
         // As the standard preset (its measurement there).
         distill_weight: Some(STANDARD_DISTILL_WEIGHT),
+        distill_seg_weight: Some(STANDARD_DISTILL_SEG_WEIGHT),
         spf_init_from: Some(STANDARD_SPF_INIT_FROM),
     },
     Preset {
@@ -108,6 +112,7 @@ const PRESETS: [Preset; 3] = [
         // worlds per environment, ≈ 20 s each to simulate and label.
         more_test_worlds: &[201, 202],
         distill_weight: Some(STANDARD_DISTILL_WEIGHT),
+        distill_seg_weight: Some(STANDARD_DISTILL_SEG_WEIGHT),
         spf_init_from: Some(STANDARD_SPF_INIT_FROM),
     },
     Preset {
@@ -125,6 +130,7 @@ const PRESETS: [Preset; 3] = [
         more_test_worlds: &[201, 202],
         // The paper's SPF: no distillation, its own initialisation.
         distill_weight: None,
+        distill_seg_weight: None,
         spf_init_from: None,
     },
 ];
@@ -162,6 +168,13 @@ const STANDARD_DISTILL_WEIGHT: f64 = 10.0;
 /// for the same 1500 steps (a control at the same compute, no camera, no teachers) gives
 /// 0.283 ± 0.013 / 0.301 ± 0.023, label pixels 0.169 / 0.165, urban 0.234 against SPF's 0.178.
 const STANDARD_SPF_INIT_FROM: &str = "only-lidar";
+
+/// The standard preset's mask distillation weight (`Preset::distill_seg_weight`). Measured as
+/// for [`STANDARD_SPF_INIT_FROM`] (from only-lidar, λ = 10; /work/pipe-s33's data and models;
+/// 2026-12-25): μ = 1 gives 0.267 ± 0.012 / 0.290 ± 0.015 m on All against 0.282 ± 0.004 /
+/// 0.295 ± 0.017 without (forest, first world: 0.304 against 0.323; label pixels 0.154 / 0.155
+/// against 0.161 / 0.158), the mask's mIoU against the truth 94.2 against 94.0.
+const STANDARD_DISTILL_SEG_WEIGHT: f64 = 1.0;
 
 /// Frames `spf filter` processes at once.
 const FILTER_JOBS: usize = 2;
@@ -470,6 +483,9 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
                 "--modality-dropout",
                 "0,0",
             ]));
+            if let Some(mu) = p.distill_seg_weight {
+                targs.extend(strings(&["--distill-seg-weight", &mu.to_string()]));
+            }
             for teacher in DISTILL_TEACHERS {
                 let t = out.join("models").join(teacher);
                 targs.extend(strings(&["--teacher", &t.to_string_lossy()]));
@@ -620,7 +636,7 @@ pub fn run(root: &Path, spf: &Path, args: &[String]) -> anyhow::Result<()> {
     }
 
     let report = json!({
-        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop, "distill_weight": p.distill_weight, "distill_teachers": p.distill_weight.map(|_| DISTILL_TEACHERS), "spf_init_from": p.spf_init_from },
+        "preset": { "name": p.name, "more_test_worlds": p.more_test_worlds, "seconds": p.seconds, "train_recording_seconds": p.train_recording_seconds, "image_size": p.image_size, "lidar_columns": p.lidar_columns, "model": p.model, "steps": p.steps, "batch_size": p.batch_size, "crop": p.crop, "distill_weight": p.distill_weight, "distill_seg_weight": p.distill_seg_weight, "distill_teachers": p.distill_weight.map(|_| DISTILL_TEACHERS), "spf_init_from": p.spf_init_from },
         "seeds": a.seeds,
         "machine": machine(),
         "runs": rows,
@@ -1114,8 +1130,14 @@ fn markdown(report: &Value) -> String {
             ),
             None => String::new(),
         };
+        let mask = match p["distill_seg_weight"].as_f64() {
+            Some(mu) => {
+                format!(" and their mean mask class probabilities (cross-entropy, weight μ = {mu})")
+            }
+            None => String::new(),
+        };
         md.push_str(&format!(
-            "\nSPF distils the per-pixel mean range of the only-rgb and only-lidar models of its seed (weight λ = {w} on the LiDAR pixels within the label range; its modality dropout off; not in the paper).{start} The ablations train first, and SPF's row is a single fused network that has learned from them.\n"
+            "\nSPF distils the per-pixel mean range of the only-rgb and only-lidar models of its seed (weight λ = {w}){mask} on the LiDAR pixels within the label range (its modality dropout off; not in the paper).{start} The ablations train first, and SPF's row is a single fused network that has learned from them.\n"
         ));
     }
     // Table I.
