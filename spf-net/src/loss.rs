@@ -271,6 +271,26 @@ mod tests {
         );
     }
 
+    /// A 1×5 batch without labels whose LiDAR returns are at pixels 0 (3 m), 1 (4 m), 3 (6 m:
+    /// beyond a 5 m range) and 4 (2 m); none at 2. The distillation tests' targets leave pixel 4
+    /// undefined.
+    fn five_pixel_lidar_batch() -> Batch {
+        let dev = Device::Cpu;
+        let t = |v: &[f32], c: usize| Tensor::from_slice(v, (1, c, 1, 5), &dev).unwrap();
+        let mut input = vec![0.5f32; 15];
+        input.extend_from_slice(&[3.0, 4.0, 0.0, 6.0, 2.0]);
+        Batch {
+            input: t(&input, 4),
+            seg_onehot: t(&[0.0; 10], 2),
+            seg_pixels: 0,
+            seg_weight_sum: 0.0,
+            range_label_m: t(&[0.0; 5], 1),
+            range_weight: t(&[0.0; 5], 1),
+            range_pixels: 0,
+            ray_down_cos: None,
+        }
+    }
+
     /// The distillation loss: the mean square to the target over the LiDAR pixels within the
     /// range whose target is defined, gradient 2(ŷ − ȳ)/M there and 0 elsewhere.
     #[test]
@@ -282,19 +302,7 @@ mod tests {
             logits: t(&[0.0; 10], 2),
             range_m: range.as_tensor().clone(),
         };
-        // Returns at pixels 0, 1, 3 (beyond 5 m: out) and 4 (its target undefined); none at 2.
-        let mut input = vec![0.5f32; 15];
-        input.extend_from_slice(&[3.0, 4.0, 0.0, 6.0, 2.0]);
-        let batch = Batch {
-            input: t(&input, 4),
-            seg_onehot: t(&[0.0; 10], 2),
-            seg_pixels: 0,
-            seg_weight_sum: 0.0,
-            range_label_m: t(&[0.0; 5], 1),
-            range_weight: t(&[0.0; 5], 1),
-            range_pixels: 0,
-            ray_down_cos: None,
-        };
+        let batch = five_pixel_lidar_batch();
         let target = t(&[3.0, 4.0, 9.0, 1.0, f32::NAN], 1);
         let l = distill_loss(&out, &batch, &target, 5.0).unwrap();
         // ((2.5 − 3)² + (4.5 − 4)²) / 2.
@@ -327,19 +335,7 @@ mod tests {
             logits: logits.as_tensor().clone(),
             range_m: t(&[0.0; 5], 1),
         };
-        // Returns at pixels 0, 1, 3 (beyond 5 m: out) and 4 (its target undefined); none at 2.
-        let mut input = vec![0.5f32; 15];
-        input.extend_from_slice(&[3.0, 4.0, 0.0, 6.0, 2.0]);
-        let batch = Batch {
-            input: t(&input, 4),
-            seg_onehot: t(&[0.0; 10], 2),
-            seg_pixels: 0,
-            seg_weight_sum: 0.0,
-            range_label_m: t(&[0.0; 5], 1),
-            range_weight: t(&[0.0; 5], 1),
-            range_pixels: 0,
-            ray_down_cos: None,
-        };
+        let batch = five_pixel_lidar_batch();
         let nan = f32::NAN;
         let target = t(&[0.5, 0.2, 1.0, 1.0, nan, 0.5, 0.8, 0.0, 0.0, nan], 2);
         let l = distill_seg_loss(&out, &batch, &target, 5.0).unwrap();
