@@ -97,6 +97,16 @@ pub fn lidar_loss(out: &NetForward, batch: &Batch) -> Result<Tensor> {
     masked_mean_square(&d, &mask, ctx)
 }
 
+/// 1 on the pixels of `x_d` (the input's range channel) with a LiDAR return within
+/// `max_range_m`, 0 elsewhere: where the distillation losses count.
+fn near_lidar_mask(x_d: &Tensor, max_range_m: f64, ctx: &'static str) -> Result<Tensor> {
+    let near = x_d
+        .le(max_range_m)
+        .and_then(|m| m.to_dtype(x_d.dtype()))
+        .ctx(ctx)?;
+    (return_mask(x_d)? * near).ctx(ctx)
+}
+
 /// The distillation loss (not in the paper): `L_kd = (1/M) Σ (ŷ_de − ȳ)²` over the M pixels of
 /// the batch with a LiDAR return x_d in `(0, max_range_m]` and a finite target, ȳ =
 /// `target_m` (the teachers' mean range, [N, 1, H, W], detached; NaN where undefined).
@@ -119,13 +129,8 @@ pub fn distill_loss(
     let target = defined
         .where_cond(target_m, &target_m.zeros_like().ctx(ctx)?)
         .ctx(ctx)?;
-    let near = x_d
-        .le(max_range_m)
-        .and_then(|m| m.to_dtype(x_d.dtype()))
-        .ctx(ctx)?;
-    let mask = (return_mask(&x_d)? * near)
-        .and_then(|m| m * defined.to_dtype(x_d.dtype())?)
-        .ctx(ctx)?;
+    let mask =
+        (near_lidar_mask(&x_d, max_range_m, ctx)? * defined.to_dtype(x_d.dtype())).ctx(ctx)?;
     let d = (&out.range_m - target.detach()).ctx(ctx)?;
     masked_mean_square(&d, &mask, ctx)
 }
@@ -157,13 +162,7 @@ pub fn distill_seg_loss(
     let target = keep
         .where_cond(target_p, &target_p.zeros_like().ctx(ctx)?)
         .ctx(ctx)?;
-    let near = x_d
-        .le(max_range_m)
-        .and_then(|m| m.to_dtype(x_d.dtype()))
-        .ctx(ctx)?;
-    let mask = (return_mask(&x_d)? * near)
-        .and_then(|m| m * defined)
-        .ctx(ctx)?;
+    let mask = (near_lidar_mask(&x_d, max_range_m, ctx)? * defined).ctx(ctx)?;
     let m = mask
         .sum_all()
         .and_then(|s| s.to_dtype(DType::F64))

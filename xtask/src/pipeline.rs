@@ -978,7 +978,8 @@ fn camera_failure(report: &Value) -> String {
     let Some(envs) = failed["environments"].as_object() else {
         return String::new();
     };
-    // With distillation SPF trains without modality dropout: it never saw a black image.
+    // With distillation SPF trains without modality dropout (it never saw a black image); it
+    // may start from a model that has no camera.
     let preset = &report["preset"];
     let training = match (preset["distill_weight"].is_f64(), preset["spf_init_from"].as_str()) {
         (true, Some(m)) => format!(
