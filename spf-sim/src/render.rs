@@ -174,7 +174,10 @@ impl NegExp {
 }
 
 /// Image tiles whose rays search their grass blades together ([`Vegetation::blade_hits`]).
-const TILE: usize = 8;
+/// 16: 1.1 % fewer instructions per meadow frame than 8 (callgrind, 12 frames over a 60 s
+/// walk; 12 px was no better), the same bytes (each ray gets its first blade whatever the
+/// bundle).
+const TILE: usize = 16;
 
 /// Scratch of the tile-wise blade search, reused over a band's tiles.
 #[derive(Default)]
