@@ -410,8 +410,8 @@ impl HeightField {
                         if c1 < lo {
                             return false;
                         }
-                        if let Some(t) = lower.cell_hit(i, j, origin, dir, from, c1) {
-                            found = Some(lower.hit_at(origin, dir, t));
+                        if let Some(hit) = lower.cell_surface_hit(i, j, origin, dir, from, c1) {
+                            found = Some(hit);
                             true
                         } else {
                             false
@@ -510,6 +510,43 @@ impl HeightField {
         t0: f64,
         t1: f64,
     ) -> Option<f64> {
+        self.cell_root(i, j, o, d, t0, t1).map(|r| r.t)
+    }
+
+    /// [`HeightField::cell_hit`] with the surface gradient there, from the cell's own
+    /// bilinear patch (the one the ray met; at a cell edge, where neighbouring patches'
+    /// gradients differ, the patch it entered through).
+    #[inline(always)]
+    fn cell_surface_hit(
+        &self,
+        i: usize,
+        j: usize,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t0: f64,
+        t1: f64,
+    ) -> Option<SurfaceHit> {
+        let r = self.cell_root(i, j, o, d, t0, t1)?;
+        let [_, b, c, dd] = r.coeffs;
+        let (u, v) = (r.uv[0] + r.s * r.duv[0], r.uv[1] + r.s * r.duv[1]);
+        Some(SurfaceHit {
+            t: r.t,
+            gradient: [(b + dd * v) * self.inv_cell, (c + dd * u) * self.inv_cell],
+        })
+    }
+
+    /// The first root of [`HeightField::cell_hit`], with the cell's coefficients and the
+    /// ray's local coordinates at `t0` and their rates, from which the hit's gradient follows.
+    #[inline(always)]
+    fn cell_root(
+        &self,
+        i: usize,
+        j: usize,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        t0: f64,
+        t1: f64,
+    ) -> Option<CellRoot> {
         let hmax = f64::from(self.cell_max[j * (self.nx - 1) + i]);
         let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
         if fmin(za, zb) > hmax {
@@ -526,12 +563,31 @@ impl HeightField {
         let aa = -dd * du * dv;
         let len = t1 - t0;
         let eps = 1e-12 * (1.0 + len);
-        if cc <= 0.0 {
-            return Some(t0);
-        }
-        let root = smallest_root_in(aa, bb, cc, len + eps)?;
-        Some(t0 + root.min(len))
+        let s = if cc <= 0.0 {
+            0.0
+        } else {
+            smallest_root_in(aa, bb, cc, len + eps)?.min(len)
+        };
+        Some(CellRoot {
+            t: t0 + s,
+            s,
+            coeffs: [a, b, c, dd],
+            uv: [u0, v0],
+            duv: [du, dv],
+        })
     }
+}
+
+/// A ray's first root in one cell ([`HeightField::cell_root`]).
+struct CellRoot {
+    /// Ray parameter of the root, and its offset from the search's start.
+    t: f64,
+    s: f64,
+    /// The cell's bilinear coefficients `a + b u + c v + d u v`.
+    coeffs: [f64; 4],
+    /// Local coordinates at the search's start, and their rates per unit of ray parameter.
+    uv: [f64; 2],
+    duv: [f64; 2],
 }
 
 /// The upper bounding plane of block (bi, bj) (see `HeightField::block_plane`).
@@ -909,6 +965,18 @@ mod tests {
                     p.z,
                     hf.height(p.x, p.y)
                 );
+                // The gradient is the analytic one at the hit (from the hit cell's patch; away
+                // from cell edges, where neighbouring patches differ, that of any look-up).
+                let cell_uv = [p.x, p.y].map(|c| (c * 10.0).rem_euclid(1.0));
+                if cell_uv.iter().all(|f| (1e-6..1.0 - 1e-6).contains(f)) {
+                    let (_, g) = hf.height_gradient(p.x, p.y);
+                    assert!(
+                        (g[0] - hit.gradient[0]).abs() < 1e-9
+                            && (g[1] - hit.gradient[1]).abs() < 1e-9,
+                        "{g:?} vs {:?}",
+                        hit.gradient
+                    );
+                }
                 // No earlier crossing: sample the ray densely before the hit.
                 for s in 1..200 {
                     let q = o + d * (hit.t * s as f64 / 200.0);
