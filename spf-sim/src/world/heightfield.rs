@@ -281,8 +281,14 @@ impl HeightField {
         let [a, b, c, d] = self.coeffs(i, j);
         (
             a + b * u + c * v + d * u * v,
-            [(b + d * v) * self.inv_cell, (c + d * u) * self.inv_cell],
+            self.patch_gradient([a, b, c, d], u, v),
         )
+    }
+
+    /// The gradient (dz/dx, dz/dy) of the bilinear patch `a + b u + c v + d u v` at (u, v).
+    #[inline]
+    fn patch_gradient(&self, [_, b, c, d]: [f64; 4], u: f64, v: f64) -> [f64; 2] {
+        [(b + d * v) * self.inv_cell, (c + d * u) * self.inv_cell]
     }
 
     /// A smooth shading normal: node normals by central differences, bilinearly interpolated.
@@ -390,7 +396,7 @@ impl HeightField {
                             Some(_) => c0,
                             // Past the upper plane's span of the block, unentered: no entry here.
                             None if c0 > te => return true,
-                            None => match self.cell_hit(i, j, origin, dir, c0, c1) {
+                            None => match self.cell_root(i, j, origin, dir, c0, c1).map(|r| r.t) {
                                 Some(t_in) => {
                                     entry = Some(t_in);
                                     match lower.below_block(bi, bj, origin, dir, t_in, t1) {
@@ -499,21 +505,7 @@ impl HeightField {
         (ta <= tb).then_some((ta, tb))
     }
 
-    /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`.
-    #[inline(always)]
-    fn cell_hit(
-        &self,
-        i: usize,
-        j: usize,
-        o: &Vector3<f64>,
-        d: &Vector3<f64>,
-        t0: f64,
-        t1: f64,
-    ) -> Option<f64> {
-        self.cell_root(i, j, o, d, t0, t1).map(|r| r.t)
-    }
-
-    /// [`HeightField::cell_hit`] with the surface gradient there, from the cell's own
+    /// [`HeightField::cell_root`] with the surface gradient there, from the cell's own
     /// bilinear patch (the one the ray met; at a cell edge, where neighbouring patches'
     /// gradients differ, the patch it entered through).
     #[inline(always)]
@@ -527,16 +519,16 @@ impl HeightField {
         t1: f64,
     ) -> Option<SurfaceHit> {
         let r = self.cell_root(i, j, o, d, t0, t1)?;
-        let [_, b, c, dd] = r.coeffs;
         let (u, v) = (r.uv[0] + r.s * r.duv[0], r.uv[1] + r.s * r.duv[1]);
         Some(SurfaceHit {
             t: r.t,
-            gradient: [(b + dd * v) * self.inv_cell, (c + dd * u) * self.inv_cell],
+            gradient: self.patch_gradient(r.coeffs, u, v),
         })
     }
 
-    /// The first root of [`HeightField::cell_hit`], with the cell's coefficients and the
-    /// ray's local coordinates at `t0` and their rates, from which the hit's gradient follows.
+    /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`, with the cell's
+    /// coefficients and the ray's local coordinates at `t0` and their rates, from which the
+    /// hit's gradient follows.
     #[inline(always)]
     fn cell_root(
         &self,
