@@ -416,8 +416,8 @@ impl HeightField {
                         if c1 < lo {
                             return false;
                         }
-                        if let Some(hit) = lower.cell_surface_hit(i, j, origin, dir, from, c1) {
-                            found = Some(hit);
+                        if let Some(root) = lower.cell_root(i, j, origin, dir, from, c1) {
+                            found = Some(root.surface_hit(lower));
                             true
                         } else {
                             false
@@ -505,27 +505,6 @@ impl HeightField {
         (ta <= tb).then_some((ta, tb))
     }
 
-    /// [`HeightField::cell_root`] with the surface gradient there, from the cell's own
-    /// bilinear patch (the one the ray met; at a cell edge, where neighbouring patches'
-    /// gradients differ, the patch it entered through).
-    #[inline(always)]
-    fn cell_surface_hit(
-        &self,
-        i: usize,
-        j: usize,
-        o: &Vector3<f64>,
-        d: &Vector3<f64>,
-        t0: f64,
-        t1: f64,
-    ) -> Option<SurfaceHit> {
-        let r = self.cell_root(i, j, o, d, t0, t1)?;
-        let (u, v) = (r.uv[0] + r.s * r.duv[0], r.uv[1] + r.s * r.duv[1]);
-        Some(SurfaceHit {
-            t: r.t,
-            gradient: self.patch_gradient(r.coeffs, u, v),
-        })
-    }
-
     /// Exact first root of `z_ray − h` in cell (i, j) for `t ∈ [t0, t1]`, with the cell's
     /// coefficients and the ray's local coordinates at `t0` and their rates, from which the
     /// hit's gradient follows.
@@ -580,6 +559,23 @@ struct CellRoot {
     /// Local coordinates at the search's start, and their rates per unit of ray parameter.
     uv: [f64; 2],
     duv: [f64; 2],
+}
+
+impl CellRoot {
+    /// The hit with the surface gradient there, from the cell's own bilinear patch (the one
+    /// the ray met; at a cell edge, where neighbouring patches' gradients differ, the patch it
+    /// entered through). `field`: the field whose cell this is.
+    #[inline(always)]
+    fn surface_hit(&self, field: &HeightField) -> SurfaceHit {
+        let (u, v) = (
+            self.uv[0] + self.s * self.duv[0],
+            self.uv[1] + self.s * self.duv[1],
+        );
+        SurfaceHit {
+            t: self.t,
+            gradient: field.patch_gradient(self.coeffs, u, v),
+        }
+    }
 }
 
 /// The upper bounding plane of block (bi, bj) (see `HeightField::block_plane`).
