@@ -9,7 +9,7 @@ use spf_types::{ImageF32, ImageU8, Isometry, Stamp};
 use crate::camera::{CameraConfig, FisheyeCamera};
 use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
-use crate::rng::{Rng, hash2, mix64};
+use crate::rng::{Rng, hash2, mix64, normal_from_u64};
 use crate::texture::{Flowering, grass_albedo, surface_albedo};
 use crate::world::{BladeRay, BladeScratch, CastOrigin, NEAR_OBSTACLES_M, VegetationHit, World};
 
@@ -196,6 +196,8 @@ struct TileScratch {
 #[derive(Default)]
 struct BandScratch {
     radiance: Vec<Rgb>,
+    /// One row's channel levels (DN) before noise.
+    levels: Vec<f64>,
     casts: Vec<PixelCast>,
     tile: Vec<usize>,
     tile_scratch: TileScratch,
@@ -439,6 +441,7 @@ impl RenderJob<'_> {
                     let rows = range_band.len() / wd;
                     let BandScratch {
                         radiance,
+                        levels,
                         casts,
                         tile,
                         tile_scratch: scratch,
@@ -467,15 +470,16 @@ impl RenderJob<'_> {
                         .enumerate()
                     {
                         let row = band * TILE + in_band;
-                        let mut rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
-                        for (rgb_px, rad) in rgb_row.chunks_mut(3).zip(rad_row) {
-                            for ch in 0..3 {
-                                // Soft shoulder tone curve, then sRGB encoding, then sensor noise.
-                                let dn = tone.dn(exposure * rad[ch]);
-                                let sd = (read_var + shot_var_per_dn * dn).sqrt();
-                                rgb_px[ch] =
-                                    (dn + sd * rng.normal_fast() + 0.5).clamp(0.0, 255.0) as u8;
-                            }
+                        // Soft shoulder tone curve, then sRGB encoding (a table look-up per
+                        // channel), then sensor noise: the row's n-th channel value takes the
+                        // stream's n-th draw, computed in place (vector lanes) rather than in turn.
+                        levels.clear();
+                        levels.extend(rad_row.iter().flatten().map(|&r| tone.dn(exposure * r)));
+                        let rng = Rng::new(hash2(self.seed, row as i64, 0x7043));
+                        for (k, (out, &dn)) in rgb_row.iter_mut().zip(levels.iter()).enumerate() {
+                            let sd = (read_var + shot_var_per_dn * dn).sqrt();
+                            let z = normal_from_u64(rng.peek_u64(k as u64));
+                            *out = (dn + sd * z + 0.5).clamp(0.0, 255.0) as u8;
                         }
                     }
                 },

@@ -38,6 +38,18 @@ pub fn unit_f64(h: u64) -> f64 {
     (h >> 11) as i64 as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
+/// The SplitMix64 stream's increment (2⁶⁴ / φ, odd).
+const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// Approximately standard normal from one 64-bit hash: the Irwin–Hall sum of its four 16-bit
+/// quarters (uniforms), centred and scaled to unit variance (support ±3.46; for sensor noise).
+#[inline]
+pub fn normal_from_u64(h: u64) -> f64 {
+    let s: u64 = (h & 0xffff) + ((h >> 16) & 0xffff) + ((h >> 32) & 0xffff) + (h >> 48);
+    // Sum of 4 U(0,1): mean 2, variance 4/12.
+    (s as i64 as f64 / 65536.0 - 2.0) * 3f64.sqrt()
+}
+
 /// A SplitMix64 random stream: seeded, `Copy`-free, reproducible.
 #[derive(Debug, Clone)]
 pub struct Rng {
@@ -71,8 +83,25 @@ impl Rng {
     /// Next raw 64-bit value.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        self.state = self.state.wrapping_add(GAMMA);
         mix64(self.state)
+    }
+
+    /// The raw value `k` draws ahead (`0`: what [`Rng::next_u64`] returns next), without
+    /// advancing: SplitMix64's draws are independent hashes of an arithmetic sequence, so a
+    /// block of them can be computed out of order (and in vector lanes).
+    #[inline]
+    pub fn peek_u64(&self, k: u64) -> u64 {
+        mix64(
+            self.state
+                .wrapping_add(k.wrapping_add(1).wrapping_mul(GAMMA)),
+        )
+    }
+
+    /// Skip `n` draws (as `n` calls of [`Rng::next_u64`]).
+    #[inline]
+    pub fn skip(&mut self, n: u64) {
+        self.state = self.state.wrapping_add(n.wrapping_mul(GAMMA));
     }
 
     /// Uniform in [0, 1).
@@ -91,10 +120,7 @@ impl Rng {
     /// centred and scaled to unit variance (support ±3.46; for sensor noise).
     #[inline]
     pub fn normal_fast(&mut self) -> f64 {
-        let h = self.next_u64();
-        let s: u64 = (h & 0xffff) + ((h >> 16) & 0xffff) + ((h >> 32) & 0xffff) + (h >> 48);
-        // Sum of 4 U(0,1): mean 2, variance 4/12.
-        (s as i64 as f64 / 65536.0 - 2.0) * 3f64.sqrt()
+        normal_from_u64(self.next_u64())
     }
 
     /// Standard normal sample (Box–Muller, one of the pair).
@@ -117,6 +143,24 @@ mod tests {
         let mut r = Rng::from_state(0);
         assert_eq!(r.next_u64(), 0xe220_a839_7b1d_cdaf);
         assert_eq!(r.next_u64(), 0x6e78_9e6a_a1b9_65f4);
+    }
+
+    #[test]
+    fn peeked_and_skipped_draws_are_the_streams_own() {
+        // The stream itself is the reference: peek(k) is the (k+1)-th next_u64, skip(n) lands
+        // where n calls of next_u64 do (the reference values above pin the stream).
+        let r = Rng::new(11);
+        let mut s = r.clone();
+        for k in 0..100 {
+            assert_eq!(r.peek_u64(k), s.next_u64(), "draw {k}");
+        }
+        let mut t = r.clone();
+        t.skip(100);
+        assert_eq!(t.next_u64(), s.next_u64());
+        assert_eq!(Rng::from_state(0).peek_u64(1), 0x6e78_9e6a_a1b9_65f4);
+        let mut n = Rng::new(5);
+        let h = n.clone().next_u64();
+        assert_eq!(n.normal_fast().to_bits(), normal_from_u64(h).to_bits());
     }
 
     #[test]
