@@ -286,7 +286,7 @@ impl Vegetation {
             };
             let mut best: Option<(f64, usize)> = None;
             let mut t_end = ray.t_max;
-            for (k, &[alpha, beta, ax, ay]) in keys.iter().enumerate().skip(first) {
+            for (k, &[alpha, beta, ax, ay]) in (first..).zip(&keys[first.min(keys.len())..]) {
                 if wedge && alpha - reach > t_end * p.alpha_rate {
                     break;
                 }
