@@ -7,7 +7,6 @@
 
 use nalgebra::Vector3;
 
-use crate::noise::ffloor;
 use spf_types::float::{f64_to_index, index_to_f64, max as fmax, min as fmin};
 
 /// Cells per acceleration block along each axis (16: fewest instructions per meadow frame of 4, 8, 16
@@ -259,10 +258,16 @@ impl HeightField {
     /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
     #[inline]
     fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
-        let h00 = self.node(i, j);
-        let h10 = self.node(i + 1, j);
-        let h01 = self.node(i, j + 1);
-        let h11 = self.node(i + 1, j + 1);
+        // The cell's two node pairs, each one slice (one bounds check where four loads had
+        // four).
+        let k = j * self.nx + i;
+        let (lo, hi) = (&self.z[k..k + 2], &self.z[k + self.nx..k + self.nx + 2]);
+        let (h00, h10, h01, h11) = (
+            f64::from(lo[0]),
+            f64::from(lo[1]),
+            f64::from(hi[0]),
+            f64::from(hi[1]),
+        );
         [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
     }
 
@@ -319,14 +324,6 @@ impl HeightField {
         self.cast_layered(self, origin, dir, t_min, t_max).1
     }
 
-    /// The hit at ray parameter `t`, with the surface gradient there.
-    #[inline]
-    fn hit_at(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64) -> SurfaceHit {
-        let p = origin + dir * t;
-        let (_, gradient) = self.height_gradient(p.x, p.y);
-        SurfaceHit { t, gradient }
-    }
-
     /// Two casts in one walk: the first crossing of `self` (an upper layer, e.g. a canopy top)
     /// and the first crossing of `lower` after it, for `t` in `[t_min, t_max]`. `lower` must
     /// share this field's grid and lie nowhere above it, so that it cannot be met first; the
@@ -351,9 +348,16 @@ impl HeightField {
             return (None, None);
         };
         let p = origin + dir * ta;
-        let mut entry = (p.z <= self.height(p.x, p.y)).then_some(ta);
-        if entry.is_some() && p.z <= lower.height(p.x, p.y) {
-            return (entry, Some(lower.hit_at(origin, dir, ta)));
+        // One look-up of the start's cell for both layers (they share the grid).
+        let (i, j, u, v) = self.locate(p.x, p.y);
+        let at = |c: [f64; 4]| c[0] + c[1] * u + c[2] * v + c[3] * u * v;
+        let mut entry = (p.z <= at(self.coeffs(i, j))).then_some(ta);
+        if entry.is_some() {
+            let c = lower.coeffs(i, j);
+            if p.z <= at(c) {
+                let gradient = lower.patch_gradient(c, u, v);
+                return (entry, Some(SurfaceHit { t: ta, gradient }));
+            }
         }
         let bsize = self.cell * BLOCK as f64;
         let mut found = None;
@@ -488,8 +492,8 @@ impl HeightField {
                 }
             } else {
                 let (t0, t1) = ((lo - o) * inv, (hi - o) * inv);
-                ta = ta.max(t0.min(t1));
-                tb = tb.min(t0.max(t1));
+                ta = fmax(ta, fmin(t0, t1));
+                tb = fmin(tb, fmax(t0, t1));
             }
         }
         if dir.z.abs() > 1e-300 {
@@ -689,8 +693,11 @@ pub(crate) fn dda(
     let p = [o.x + d.x * ta, o.y + d.y * ta];
     let gx = (p[0] - origin[0]) * inv_cell;
     let gy = (p[1] - origin[1]) * inv_cell;
-    let mut i = (ffloor(gx) as i64).clamp(0, nx as i64 - 1);
-    let mut j = (ffloor(gy) as i64).clamp(0, ny as i64 - 1);
+    // Clamped to the grid in floating point, then truncated: the same index as the floor
+    // clamped to `0..n` (a NaN lands on 0), with one conversion and no rounding step.
+    let first = |g: f64, n: usize| f64_to_index(fmin(fmax(g, 0.0), index_to_f64(n - 1))) as i64;
+    let mut i = first(gx, nx);
+    let mut j = first(gy, ny);
     let axis = |g: i64, dcomp: f64, inv: f64, o_comp: f64, org: f64| -> (i64, f64, f64) {
         if dcomp > 0.0 {
             (1, (org + (g + 1) as f64 * cell - o_comp) * inv, cell * inv)
