@@ -9,7 +9,8 @@
 //! `R`-neighbourhood is contained in the quadrilateral
 //! `α ∈ [α_min − R, α_max + R]`, `k_min α − R (1 + |k_min|) ≤ β ≤ k_max α + R (1 + |k_max|)`.
 //! The cells with centres in it are listed once per bundle, their blades drawn once, sorted by
-//! α, and every ray tests the blades along its own stretch of α, nearest first. Each ray gets
+//! α, and every ray tests the blades along its own stretch of α, nearest first, among those of
+//! its angular strip (the blades some ray of the strip can pass within reach of). Each ray gets
 //! exactly the first blade it meets: the same as a test against every blade of the world.
 
 use nalgebra::Vector3;
@@ -58,10 +59,21 @@ struct Blade {
 #[derive(Debug, Default)]
 pub struct BladeScratch {
     blades: Vec<Blade>,
-    /// Per blade (in `blades`' order): α, β and the axis, what the rays' first tests read.
+    /// The blades of each angular strip of the bundle ([`KEY_STRIPS`]; one strip when it is no
+    /// wedge), strip after strip, each in `blades`' order: α, β and the axis, what the rays'
+    /// first tests read, and the blade's index in `blades`.
     keys: Vec<[f64; 4]>,
+    key_blade: Vec<usize>,
+    /// Strip `m`'s entries are `strip_start[m]..strip_start[m + 1]` of `keys`.
+    strip_start: Vec<usize>,
     rays: Vec<Prepared>,
 }
+
+/// Angular strips of a wedge bundle (by the rays' slope `β / α` across the mean direction): a
+/// ray tests only the blades of its own strip, those that some ray of the strip can pass
+/// within reach of. 16: the blade search took 487 → 378 M instructions over two meadow frames
+/// (callgrind; 4 strips: 411, 8: 387, 32: 377), the same hits.
+const KEY_STRIPS: usize = 16;
 
 /// A ray in the sheared frame, with its stretch of α.
 #[derive(Debug, Clone, Copy)]
@@ -266,16 +278,78 @@ impl Vegetation {
         if wedge {
             blades.sort_unstable_by(|a, b| a.alpha.total_cmp(&b.alpha));
         }
-        let keys = &mut scratch.keys;
+        // Angular strips: a ray of slope k = β_rate / α_rate passes blade (α, β) within its
+        // reach only if |β − k α| ≤ w, w = √reach2_a / α_rate ≤ `w_max`; so a blade with
+        // α > 0 concerns the slopes (β ± w_max) / α only, and the strips those overlap.
+        let strips = if wedge && k_hi > k_lo { KEY_STRIPS } else { 1 };
+        let strip_of = |k: f64| -> usize {
+            let m = ((k - k_lo) * (strips as f64 / (k_hi - k_lo))).max(0.0);
+            // (Through i64: one conversion; NaN lands in strip 0.)
+            (m as i64 as usize).min(strips - 1)
+        };
+        let w_max = prep
+            .iter()
+            .filter(|p| p.alpha_rate > 0.0)
+            .map(|p| p.reach2_a.sqrt() / p.alpha_rate)
+            .fold(0.0, f64::max)
+            // A margin far above the rounding of the tests (the exact test decides).
+            * (1.0 + 1e-6)
+            + 1e-12;
+        let span = |b: &Blade, beta: f64| -> (usize, usize) {
+            if strips == 1 || b.alpha <= 1e-9 || !w_max.is_finite() {
+                (0, strips - 1)
+            } else {
+                (
+                    strip_of((beta - w_max) / b.alpha),
+                    strip_of((beta + w_max) / b.alpha),
+                )
+            }
+        };
+        let betas = blades
+            .iter()
+            .map(|b| -(b.axis[0] - os[0]) * uy + (b.axis[1] - os[1]) * ux);
+        let starts = &mut scratch.strip_start;
+        starts.clear();
+        starts.resize(strips + 1, 0);
+        for (b, beta) in blades.iter().zip(betas.clone()) {
+            let (m0, m1) = span(b, beta);
+            for m in m0..=m1 {
+                starts[m + 1] += 1;
+            }
+        }
+        for m in 0..strips {
+            starts[m + 1] += starts[m];
+        }
+        let (keys, key_blade) = (&mut scratch.keys, &mut scratch.key_blade);
         keys.clear();
-        keys.extend(blades.iter().map(|b| {
-            let beta = -(b.axis[0] - os[0]) * uy + (b.axis[1] - os[1]) * ux;
-            [b.alpha, beta, b.axis[0], b.axis[1]]
-        }));
+        keys.resize(starts[strips], [0.0; 4]);
+        key_blade.clear();
+        key_blade.resize(starts[strips], 0);
+        {
+            let mut fill: [usize; KEY_STRIPS] = [0; KEY_STRIPS];
+            fill[..strips].copy_from_slice(&starts[..strips]);
+            for (k, (b, beta)) in blades.iter().zip(betas).enumerate() {
+                let (m0, m1) = span(b, beta);
+                for f in &mut fill[m0..=m1] {
+                    keys[*f] = [b.alpha, beta, b.axis[0], b.axis[1]];
+                    key_blade[*f] = k;
+                    *f += 1;
+                }
+            }
+        }
         for ((p, ray), slot) in prep.iter().zip(rays).zip(out.iter_mut()) {
             if p.alpha_rate == 0.0 {
                 continue;
             }
+            let m = if strips > 1 {
+                strip_of(p.beta_rate / p.alpha_rate)
+            } else {
+                0
+            };
+            let (keys, key_blade) = (
+                &keys[starts[m]..starts[m + 1]],
+                &key_blade[starts[m]..starts[m + 1]],
+            );
             // Along u the ray advances at `alpha_rate` > 0 (wedge): a blade farther along than
             // the best hit so far (by more than its reach) cannot be met earlier.
             let first = if wedge {
@@ -286,7 +360,7 @@ impl Vegetation {
             };
             let mut best: Option<(f64, usize)> = None;
             let mut t_end = ray.t_max;
-            for (k, &[alpha, beta, ax, ay]) in (first..).zip(&keys[first.min(keys.len())..]) {
+            for (&k, &[alpha, beta, ax, ay]) in key_blade[first..].iter().zip(&keys[first..]) {
                 if wedge && alpha - reach > t_end * p.alpha_rate {
                     break;
                 }
