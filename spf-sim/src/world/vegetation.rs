@@ -26,6 +26,9 @@ pub use blades::{BladeRay, BladeScratch};
 pub struct Vegetation {
     /// Per terrain node: canopy height (m), relative density (0..1), bushiness (0..1), dryness (0..1).
     nodes: Vec<[f32; 4]>,
+    /// Per terrain node, what a free-path step reads: support height (m, the support field's
+    /// own node value), canopy height (m), relative density, and 0: one look-up per corner.
+    step_nodes: Vec<[f32; 4]>,
     /// Canopy top (support + canopy height + 1 cm), for entry casts; on the support's grid, whose
     /// look-ups ([`HeightField::cell_index`], [`HeightField::nearest_node`]) `nodes` shares.
     canopy_top: HeightField,
@@ -133,6 +136,12 @@ impl Vegetation {
             nx * ny,
             "vegetation grid ≠ support grid"
         );
+        let step_nodes = ground
+            .node_heights()
+            .iter()
+            .zip(&nodes)
+            .map(|(&z, n)| [z, n[0], n[1], 0.0])
+            .collect();
         let canopy_top = HeightField::from_nodes([x0, y0], cell, nx, ny, bound);
         let blade_cell_m = if p.n_max > 0.0 {
             1.0 / p.n_max.sqrt()
@@ -141,6 +150,7 @@ impl Vegetation {
         };
         Vegetation {
             nodes,
+            step_nodes,
             canopy_top,
             blade_radius_m: p.blade_radius_m,
             n_max: p.n_max,
@@ -200,14 +210,21 @@ impl Vegetation {
     }
 
     /// Support height, its gradient (dz/dx, dz/dy), canopy height and relative density at
-    /// (x, y) (`ground`: the support surface this vegetation was built on, on the same grid),
-    /// with one cell look-up: the same values as [`HeightField::height_gradient`] of the
-    /// support and [`Vegetation::sample`].
+    /// (x, y) (`ground`: the support surface this vegetation was built on, whose node heights
+    /// `step_nodes` holds), with one cell look-up: the same values as
+    /// [`HeightField::height_gradient`] of the support and [`Vegetation::sample`].
     #[inline]
     fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
+        debug_assert_eq!(ground.node_heights().len(), self.step_nodes.len());
         let (k, u, v) = self.cell_index(x, y);
-        let [z00, z10, z01, z11] = self.corners(ground.node_heights(), k).map(f64::from);
-        let [n00, n10, n01, n11] = self.corners(&self.nodes, k);
+        // The cell's two node pairs, each one slice.
+        let nx = self.canopy_top.nodes_per_row();
+        let (lo, hi) = (
+            &self.step_nodes[k..k + 2],
+            &self.step_nodes[k + nx..k + nx + 2],
+        );
+        let [n00, n10, n01, n11] = [lo[0], lo[1], hi[0], hi[1]];
+        let [z00, z10, z01, z11] = [n00[0], n10[0], n01[0], n11[0]].map(f64::from);
         // Support: the height field's coefficient form.
         let (b, c) = (z10 - z00, z01 - z00);
         let dd = z00 - z10 - z01 + z11;
@@ -216,7 +233,7 @@ impl Vegetation {
         let grad = [(b + dd * v) * inv_cell, (c + dd * u) * inv_cell];
         // Vegetation: the sample's lerp form.
         let f = |k: usize| lerp2([n00[k], n10[k], n01[k], n11[k]], u, v);
-        (g, grad, f(0), f(1))
+        (g, grad, f(1), f(2))
     }
 
     /// The first crossing of the canopy top (support + canopy height + 1 cm) in
@@ -350,8 +367,10 @@ impl Vegetation {
                 // The fields were frozen at the step midpoint; where they change fast (gap and
                 // patch edges) the end point can fall outside the true local canopy. Then the
                 // blade met is not there: continue with a fresh (memoryless) free path.
-                let (gh, sh) = (ground.height(ph.x, ph.y), self.sample(ph.x, ph.y));
-                if ph.z > gh + sh.height_m || ph.z < gh {
+                // (The support height and canopy height there, as `HeightField::height` and
+                // `Vegetation::sample` give them.)
+                let (gh, _, sh, _) = self.step_fields(ground, ph.x, ph.y);
+                if ph.z > gh + sh || ph.z < gh {
                     tau_star = -(1.0 - unit_f64(mix64(tau_star.to_bits()))).ln();
                     tau = 0.0;
                     t = th + 1e-6;
