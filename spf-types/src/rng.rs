@@ -98,12 +98,6 @@ impl Rng {
         )
     }
 
-    /// Skip `n` draws (as `n` calls of [`Rng::next_u64`]).
-    #[inline]
-    pub fn skip(&mut self, n: u64) {
-        self.state = self.state.wrapping_add(n.wrapping_mul(GAMMA));
-    }
-
     /// Uniform in [0, 1).
     #[inline]
     pub fn uniform(&mut self) -> f64 {
@@ -146,17 +140,14 @@ mod tests {
     }
 
     #[test]
-    fn peeked_and_skipped_draws_are_the_streams_own() {
-        // The stream itself is the reference: peek(k) is the (k+1)-th next_u64, skip(n) lands
-        // where n calls of next_u64 do (the reference values above pin the stream).
+    fn peeked_draws_are_the_streams_own() {
+        // The stream itself is the reference: peek(k) is the (k+1)-th next_u64 (the reference
+        // values above pin the stream).
         let r = Rng::new(11);
         let mut s = r.clone();
         for k in 0..100 {
             assert_eq!(r.peek_u64(k), s.next_u64(), "draw {k}");
         }
-        let mut t = r.clone();
-        t.skip(100);
-        assert_eq!(t.next_u64(), s.next_u64());
         assert_eq!(Rng::from_state(0).peek_u64(1), 0x6e78_9e6a_a1b9_65f4);
         let mut n = Rng::new(5);
         let h = n.clone().next_u64();

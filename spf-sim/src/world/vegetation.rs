@@ -213,7 +213,7 @@ impl Vegetation {
     /// (x, y) (`ground`: the support surface this vegetation was built on, whose node heights
     /// `step_nodes` holds), with one cell look-up: the same values as
     /// [`HeightField::height_gradient`] of the support and [`Vegetation::sample`].
-    #[inline]
+    #[inline(always)]
     fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
         debug_assert_eq!(ground.node_heights().len(), self.step_nodes.len());
         let (k, u, v) = self.cell_index(x, y);
