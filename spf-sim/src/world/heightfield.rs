@@ -258,8 +258,7 @@ impl HeightField {
     /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
     #[inline]
     fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
-        // The cell's two node pairs, each one slice (one bounds check where four loads had
-        // four).
+        // The cell's two node pairs, one slice each (the four nodes in two look-ups).
         let k = j * self.nx + i;
         let (lo, hi) = (&self.z[k..k + 2], &self.z[k + self.nx..k + self.nx + 2]);
         let (h00, h10, h01, h11) = (

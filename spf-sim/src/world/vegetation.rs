@@ -217,7 +217,7 @@ impl Vegetation {
     fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
         debug_assert_eq!(ground.node_heights().len(), self.step_nodes.len());
         let (k, u, v) = self.cell_index(x, y);
-        // The cell's two node pairs, each one slice.
+        // The cell's two node pairs, one slice each (as `HeightField::coeffs`).
         let nx = self.canopy_top.nodes_per_row();
         let (lo, hi) = (
             &self.step_nodes[k..k + 2],
