@@ -258,15 +258,7 @@ impl HeightField {
     /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
     #[inline]
     fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
-        // The cell's two node pairs, one slice each (the four nodes in two look-ups).
-        let k = j * self.nx + i;
-        let (lo, hi) = (&self.z[k..k + 2], &self.z[k + self.nx..k + self.nx + 2]);
-        let (h00, h10, h01, h11) = (
-            f64::from(lo[0]),
-            f64::from(lo[1]),
-            f64::from(hi[0]),
-            f64::from(hi[1]),
-        );
+        let [h00, h10, h01, h11] = cell_corners(&self.z, j * self.nx + i, self.nx).map(f64::from);
         [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
     }
 
@@ -550,6 +542,15 @@ impl HeightField {
             duv: [du, dv],
         })
     }
+}
+
+/// The four nodes `[k, k + 1, k + nx, k + nx + 1]` of a row-major node array with `nx` nodes a
+/// row (a cell's corners `[00, 10, 01, 11]`), as its two node pairs, one slice each: two
+/// look-ups where four indexings had four bounds checks.
+#[inline(always)]
+pub(crate) fn cell_corners<T: Copy>(fields: &[T], k: usize, nx: usize) -> [T; 4] {
+    let (lo, hi) = (&fields[k..k + 2], &fields[k + nx..k + nx + 2]);
+    [lo[0], lo[1], hi[0], hi[1]]
 }
 
 /// A ray's first root in one cell ([`HeightField::cell_root`]).

@@ -14,7 +14,7 @@
 
 use nalgebra::Vector3;
 
-use super::heightfield::HeightField;
+use super::heightfield::{HeightField, cell_corners};
 use crate::rng::{hash2, mix64, unit_f64};
 
 mod blades;
@@ -179,8 +179,7 @@ impl Vegetation {
     /// The nodes `[k, k + 1, k + nx, k + nx + 1]` of `fields` (on the vegetation's grid).
     #[inline(always)]
     fn corners<T: Copy>(&self, fields: &[T], k: usize) -> [T; 4] {
-        let nx = self.canopy_top.nodes_per_row();
-        [fields[k], fields[k + 1], fields[k + nx], fields[k + nx + 1]]
+        cell_corners(fields, k, self.canopy_top.nodes_per_row())
     }
 
     /// The vegetation state at (x, y).
@@ -217,13 +216,7 @@ impl Vegetation {
     fn step_fields(&self, ground: &HeightField, x: f64, y: f64) -> (f64, [f64; 2], f64, f64) {
         debug_assert_eq!(ground.node_heights().len(), self.step_nodes.len());
         let (k, u, v) = self.cell_index(x, y);
-        // The cell's two node pairs, one slice each (as `HeightField::coeffs`).
-        let nx = self.canopy_top.nodes_per_row();
-        let (lo, hi) = (
-            &self.step_nodes[k..k + 2],
-            &self.step_nodes[k + nx..k + nx + 2],
-        );
-        let [n00, n10, n01, n11] = [lo[0], lo[1], hi[0], hi[1]];
+        let [n00, n10, n01, n11] = self.corners(&self.step_nodes, k);
         let [z00, z10, z01, z11] = [n00[0], n10[0], n01[0], n11[0]].map(f64::from);
         // Support: the height field's coefficient form.
         let (b, c) = (z10 - z00, z01 - z00);
