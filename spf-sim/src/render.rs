@@ -4,6 +4,7 @@
 
 use nalgebra::Vector3;
 use rayon::prelude::*;
+use spf_types::float::max as fmax;
 use spf_types::{ImageF32, ImageU8, Isometry, Stamp};
 
 use crate::camera::{CameraConfig, FisheyeCamera};
@@ -79,8 +80,6 @@ fn sky(world: &World, d: &Vector3<f64>) -> Rgb {
 struct LinearTable {
     values: Vec<f32>,
     per_unit: f64,
-    /// `values.len() − 1` as f64 (a usize → f64 conversion is a dozen instructions on x86-64).
-    steps: f64,
 }
 
 impl LinearTable {
@@ -90,21 +89,20 @@ impl LinearTable {
                 .map(|k| f(k as f64 * x_max / steps as f64) as f32)
                 .collect(),
             per_unit: steps as f64 / x_max,
-            steps: steps as f64,
         }
     }
 
     #[inline]
     fn at(&self, x: f64) -> Option<f64> {
-        let g = x.max(0.0) * self.per_unit;
-        if g >= self.steps {
-            return None;
-        }
+        // (NaN-free max with 0 first: a NaN lands on 0.)
+        let g = fmax(0.0, x) * self.per_unit;
         // Through i64: one conversion instruction each way, where f64 ↔ usize take several.
+        // The cell's two values in one checked look-up, which also ends the table: `g` at or
+        // beyond the last value (the conversion saturates) leaves no pair.
         let ki = g as i64;
-        let (k, f) = (ki as usize, g - ki as f64);
-        let (a, b) = (f64::from(self.values[k]), f64::from(self.values[k + 1]));
-        Some(a + f * (b - a))
+        let pair = self.values.get(ki as usize..ki as usize + 2)?;
+        let (a, b) = (f64::from(pair[0]), f64::from(pair[1]));
+        Some(a + (g - ki as f64) * (b - a))
     }
 }
 
