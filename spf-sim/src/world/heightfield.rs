@@ -648,17 +648,14 @@ fn smallest_root_in(a: f64, b: f64, c: f64, s_max: f64) -> Option<f64> {
         return None;
     }
     let sq = disc.sqrt();
-    // Numerically stable pair.
+    // Numerically stable pair: `q / a` and `c / q`, with `q = −(b + sign(b) √disc) / 2` (never
+    // 0: b = 0 and disc = 0 would need ac = 0). Only one can be the answer, so one division.
+    // For q > 0, `c / q > 0` is the smaller positive root when a > 0 (q² ≥ b²/4 ≥ ac), the only
+    // one when a < 0 (the roots' product c/a < 0). For q < 0, `c / q < 0`, and `q / a` is the
+    // other root (positive only when a < 0).
     let q = -0.5 * (b + b.signum() * sq);
-    let (r1, r2) = (q / a, c / q);
-    let (lo, hi) = if r1 < r2 { (r1, r2) } else { (r2, r1) };
-    if lo >= 0.0 && lo <= s_max {
-        Some(lo)
-    } else if hi >= 0.0 && hi <= s_max {
-        Some(hi)
-    } else {
-        None
-    }
+    let s = if q > 0.0 { c / q } else { q / a };
+    (s >= 0.0 && s <= s_max).then_some(s)
 }
 
 /// `[1 / d.x, 1 / d.y]` for [`dda`] (±∞ for a zero component, which the walk never uses).
