@@ -855,6 +855,11 @@ impl Horizon {
         h
     }
 
+    /// The lowest of the sectors' slope bounds: a ray with a lower slope clears no sector.
+    pub(crate) fn lowest_slope(&self) -> f64 {
+        self.slope.iter().copied().fold(f64::INFINITY, fmin)
+    }
+
     /// Whether the ray from the origin along `ray` stays above everything the horizon holds
     /// (`false`: it may meet it).
     #[inline]

@@ -55,6 +55,10 @@ pub struct CastOrigin {
     horizon: Option<heightfield::Horizon>,
     /// The same for the rigid obstacles' bounding boxes.
     rigid_horizon: Option<heightfield::Horizon>,
+    /// The square of the canopy horizon's lowest slope where that is negative, else +∞: a ray
+    /// descending at least that steeply (`d_z² ≥ it · |d_xy|²`, `d_z < 0`) clears no sector,
+    /// and skips the horizon test.
+    steep_slope2: f64,
     /// Where the canopy and support walk of every ray starts, metres along the ray: the
     /// sensor's near clip when the support surface cannot be met before it, else 0.
     walk_start_m: f64,
@@ -200,6 +204,7 @@ impl World {
             near: Vec::new(),
             horizon: None,
             rigid_horizon: None,
+            steep_slope2: f64::INFINITY,
             walk_start_m: 0.0,
         };
         self.cast_with_canopy_from(&single, dir, max_range_m)
@@ -224,7 +229,14 @@ impl World {
         // horizontally and no lower than `origin.z - near_clip_m`.
         let clear = near_clip_m > 0.0
             && origin.z - near_clip_m > self.terrain.max_around(origin.x, origin.y, near_clip_m);
+        let horizon = heightfield::Horizon::new(self.vegetation.canopy_top(), &origin);
+        let lowest = horizon.lowest_slope();
         CastOrigin {
+            steep_slope2: if lowest < 0.0 {
+                lowest * lowest
+            } else {
+                f64::INFINITY
+            },
             walk_start_m: if clear { near_clip_m } else { 0.0 },
             origin,
             radius_m,
@@ -233,10 +245,7 @@ impl World {
             } else {
                 Vec::new()
             },
-            horizon: Some(heightfield::Horizon::new(
-                self.vegetation.canopy_top(),
-                &origin,
-            )),
+            horizon: Some(horizon),
             rigid_horizon: Some({
                 let mut h = heightfield::Horizon::empty(&origin);
                 for ob in &self.obstacles {
@@ -257,9 +266,18 @@ impl World {
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
         let origin = &from.origin;
-        let ray = heightfield::HorizonRay::new(dir);
+        // The ray's sector and slope, needed by a horizon test (computed at most once).
+        let mut ray = None;
+        let mut horizon_ray = || *ray.get_or_insert_with(|| heightfield::HorizonRay::new(dir));
+        let steep =
+            dir.z < 0.0 && dir.z * dir.z >= from.steep_slope2 * (dir.x * dir.x + dir.y * dir.y);
         // The support surface lies under the canopy top: no entry, no support hit.
-        let (entry, ground) = if from.horizon.as_ref().is_some_and(|h| h.clears(&ray)) {
+        let (entry, ground) = if !steep
+            && from
+                .horizon
+                .as_ref()
+                .is_some_and(|h| h.clears(&horizon_ray()))
+        {
             (None, None)
         } else {
             self.vegetation.canopy_entry_and_support(
@@ -270,23 +288,33 @@ impl World {
                 max_range_m,
             )
         };
-        (self.cast_from(from, dir, &ray, ground, max_range_m), entry)
+        (
+            self.cast_from(from, dir, horizon_ray, ground, max_range_m),
+            entry,
+        )
     }
 
     fn cast_from(
         &self,
         from: &CastOrigin,
         dir: &Vector3<f64>,
-        ray: &heightfield::HorizonRay,
+        mut horizon_ray: impl FnMut() -> heightfield::HorizonRay,
         ground: Option<heightfield::SurfaceHit>,
         max_range_m: f64,
     ) -> Option<Hit> {
         let origin = &from.origin;
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         // A hit before `t_lim < radius` lies within the radius, on an obstacle of the list.
-        let rigid = if from.rigid_horizon.as_ref().is_some_and(|h| h.clears(ray)) {
+        let near = t_lim < from.radius_m;
+        let rigid = if near && from.near.is_empty() {
             None
-        } else if t_lim < from.radius_m {
+        } else if from
+            .rigid_horizon
+            .as_ref()
+            .is_some_and(|h| h.clears(&horizon_ray()))
+        {
+            None
+        } else if near {
             from.near
                 .iter()
                 .filter_map(|&id| {
