@@ -26,9 +26,9 @@ pub struct HeightField {
     z: Vec<f32>,
     /// Per block: maximum node height (f32 rounded up).
     block_max: Vec<f32>,
-    /// Per block: an upper bounding plane `z ≤ a + b (x − x_c) + c (y − y_c)` around the block
-    /// centre (x_c, y_c), `[a, b, c]`: the least-squares plane of the block's nodes raised by
-    /// their largest residual. Over a cell, plane minus bilinear patch is bilinear, so its minimum
+    /// Per block: an upper bounding plane `z ≤ a + b (x − x_0) + c (y − y_0)`, `[a, b, c]`, with
+    /// (x_0, y_0) the grid's corner (`origin`): the least-squares plane of the block's nodes
+    /// raised by their largest residual. Over a cell, plane minus bilinear patch is bilinear, so its minimum
     /// is at a node: the plane bounds the whole surface of the block, and is far tighter than
     /// `block_max` on slopes (rays skimming a slope or a canopy skip most of its cells).
     block_plane: Vec<[f64; 3]>,
@@ -107,7 +107,16 @@ impl HeightField {
             }
         }
         let block_plane = (0..bnx * bny)
-            .map(|k| block_plane(&z, nx, ny, k % bnx, k / bnx, cell_m))
+            .map(|k| {
+                let (bi, bj) = (k % bnx, k / bnx);
+                let [a, b, c] = block_plane(&z, nx, ny, bi, bj, cell_m);
+                // From the block centre to the grid's corner (offsets ≤ the grid's extent, so
+                // the rounding stays far below the plane's margin).
+                let half = BLOCK as f64 / 2.0;
+                let xc = (bi as f64 * BLOCK as f64 + half) * cell_m;
+                let yc = (bj as f64 * BLOCK as f64 + half) * cell_m;
+                [a - b * xc - c * yc, b, c]
+            })
             .collect();
         let cell_max: Vec<f32> = (0..(ny - 1) * (nx - 1))
             .map(|k| {
@@ -443,11 +452,9 @@ impl HeightField {
             return None;
         }
         let [a, b, c] = self.block_plane[k];
-        let half = BLOCK as f64 / 2.0;
-        let xc = self.origin[0] + (index_to_f64(bi) * BLOCK as f64 + half) * self.cell;
-        let yc = self.origin[1] + (index_to_f64(bj) * BLOCK as f64 + half) * self.cell;
-        // Height of the ray over the plane, linear in t.
-        let f0 = o.z - a - b * (o.x - xc) - c * (o.y - yc);
+        // Height of the ray over the plane, linear in t (the origin's offset from the grid's
+        // corner is the same for every block of a walk: computed once).
+        let f0 = o.z - a - b * (o.x - self.origin[0]) - c * (o.y - self.origin[1]);
         let f1 = d.z - b * d.x - c * d.y;
         let (fa, fb) = (f0 + f1 * t0, f0 + f1 * t1);
         if fa > 0.0 && fb > 0.0 {
@@ -1072,9 +1079,8 @@ mod tests {
                 for bj in j.saturating_sub(1) / BLOCK..=(j / BLOCK).min(hf.bny - 1) {
                     for bi in i.saturating_sub(1) / BLOCK..=(i / BLOCK).min(hf.bnx - 1) {
                         let [a, b, c] = hf.block_plane[bj * hf.bnx + bi];
-                        let xc = -5.0 + (bi * BLOCK) as f64 * 0.1 + BLOCK as f64 / 2.0 * 0.1;
-                        let yc = -5.0 + (bj * BLOCK) as f64 * 0.1 + BLOCK as f64 / 2.0 * 0.1;
-                        let plane = a + b * (x - xc) + c * (y - yc);
+                        // Relative to the grid's corner (−5, −5).
+                        let plane = a + b * (x + 5.0) + c * (y + 5.0);
                         assert!(
                             plane >= hf.node(i, j),
                             "node ({i}, {j}), block ({bi}, {bj})"
