@@ -29,7 +29,9 @@ pub struct LidarConfig {
     pub columns: u32,
     /// Scan rate, Hz.
     pub rate_hz: f64,
-    /// Range noise, standard deviation, metres.
+    /// Range noise, standard deviation, metres (approximately normal: the Irwin–Hall sum of
+    /// four uniforms, which ends at ±3.46 σ; a Box–Muller draw's logarithm and cosine were 6 %
+    /// of a scan's instructions).
     pub range_noise_m: f64,
     /// Shortest range reported, metres.
     pub min_range_m: f64,
@@ -243,12 +245,12 @@ pub(crate) fn scan(
                 let (ca, sa) = cols[c];
                 let dl = Vector3::new(ce * ca, ce * sa, se);
                 let d = rot * dl;
-                let (u_path, u_noise, u_int) = (rng.uniform(), rng.normal(), rng.uniform());
+                let (u_path, u_noise, u_int) = (rng.uniform(), rng.normal_fast(), rng.uniform());
                 let (hit, entry) = world.cast_with_canopy_from(&from, &d, cfg.max_range_m);
                 let t_opaque = hit.map_or(cfg.max_range_m, |h| h.range_m);
-                let tau = -(1.0 - u_path).ln();
                 let veg = entry.and_then(|e| {
                     let start = e.max(cfg.vegetation_near_clip_m);
+                    let tau = -(1.0 - u_path).ln();
                     world.vegetation().free_path_hit(
                         world.terrain(),
                         &o,
