@@ -216,7 +216,8 @@ pub(crate) fn scan(
 ) -> LidarScan {
     let (nb, nc) = (cfg.beams as usize, cfg.columns as usize);
     let o = odom_from_lidar.translation.vector;
-    let rot = odom_from_lidar.rotation;
+    // As a matrix: a matrix–vector product is half a quaternion rotation's instructions.
+    let rot = odom_from_lidar.rotation.to_rotation_matrix().into_inner();
     // The columns' azimuth cosines and sines, once per scan (the same values as
     // `LidarConfig::direction`, without a sin/cos pair per ray).
     let cols: Vec<(f64, f64)> = (0..cfg.columns)

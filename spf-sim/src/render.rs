@@ -2,7 +2,7 @@
 //! and sky lighting with shadows, haze, exposure, vignetting, noise and sRGB encoding; plus the
 //! per-pixel ground truth.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use spf_types::float::max as fmax;
 use spf_types::{ImageF32, ImageU8, Isometry, Stamp};
@@ -215,11 +215,18 @@ struct PixelCast {
 }
 
 impl RenderJob<'_> {
-    fn cast_pixel(&self, from: &CastOrigin, idx: usize) -> PixelCast {
+    /// `odom_from_camera_rot`: the pose's rotation as a matrix (a matrix–vector product is
+    /// half a quaternion rotation's instructions).
+    fn cast_pixel(
+        &self,
+        from: &CastOrigin,
+        odom_from_camera_rot: &Matrix3<f64>,
+        idx: usize,
+    ) -> PixelCast {
         let w = self.world;
         let r = self.rays[idx];
         let ray_camera = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
-        let d = self.odom_from_camera.rotation * ray_camera;
+        let d = odom_from_camera_rot * ray_camera;
         let (hit, entry) = w.cast_with_canopy_from(from, &d, self.cfg.max_range_m);
         let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
         let rng_seed = hash2(self.seed, idx as i64, 0x9e1);
@@ -426,6 +433,11 @@ impl RenderJob<'_> {
             NEAR_OBSTACLES_M,
             self.cfg.vegetation_near_clip_m,
         );
+        let rot = self
+            .odom_from_camera
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
         // Bands of TILE rows, each tile by tile (its pixels' casts, then their blades together,
         // then their shading: a tile's casts stay in cache), then the sensor row by row.
         rgb.par_chunks_mut(wd * 3 * TILE)
@@ -453,7 +465,10 @@ impl RenderJob<'_> {
                             (0..rows).flat_map(|row| cols.clone().map(move |c| row * wd + c)),
                         );
                         casts.clear();
-                        casts.extend(tile.iter().map(|&k| self.cast_pixel(&from, first + k)));
+                        casts.extend(
+                            tile.iter()
+                                .map(|&k| self.cast_pixel(&from, &rot, first + k)),
+                        );
                         let found = self.tile_blades(casts, scratch);
                         for ((&k, px), &blade) in tile.iter().zip(casts.iter()).zip(found) {
                             let (rad, r, c) = self.shade_pixel(px, blade);
