@@ -181,13 +181,11 @@ const TILE: usize = 16;
 #[derive(Default)]
 struct TileScratch {
     blades: BladeScratch,
-    /// The tile's rays in the canopy, and their pixels in the tile.
+    /// The tile's rays in the canopy, and their pixels in the tile (increasing).
     bundle: Vec<BladeRay>,
     index: Vec<usize>,
     /// The first blade of each ray of `bundle`.
     hits: Vec<Option<VegetationHit>>,
-    /// The first blade of each pixel of the tile.
-    found: Vec<Option<VegetationHit>>,
 }
 
 /// Buffers of one band of rows, reused over the bands a rayon job renders.
@@ -201,16 +199,16 @@ struct BandScratch {
     tile_scratch: TileScratch,
 }
 
-/// A pixel's casts against the opaque scene and the canopy (before its blades are known).
+/// A pixel's casts against the opaque scene and the canopy (before its blades are known);
+/// kept small, for a tile's casts stay in the first-level cache until they are shaded.
 struct PixelCast {
-    /// The pixel's ray, camera frame (vignetting) and world frame.
-    ray_camera: Vector3<f64>,
+    /// The cosine of the pixel ray's angle from the optical axis (vignetting), and the ray in
+    /// the world frame.
+    cos_axis: f64,
     d: Vector3<f64>,
     hit: Option<crate::hit::Hit>,
     /// Where the ray enters the canopy.
     entry: Option<f64>,
-    /// The stretch of the ray searched for blades (`t_min ≥ t_max`: none), when in the canopy.
-    blades: Option<BladeRay>,
     rng_seed: u64,
 }
 
@@ -228,22 +226,25 @@ impl RenderJob<'_> {
         let ray_camera = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
         let d = odom_from_camera_rot * ray_camera;
         let (hit, entry) = w.cast_with_canopy_from(from, &d, self.cfg.max_range_m);
-        let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
-        let rng_seed = hash2(self.seed, idx as i64, 0x9e1);
-        let blades = entry.map(|entry| BladeRay {
-            d,
-            t_min: entry.max(self.cfg.vegetation_near_clip_m),
-            t_max: t_opaque.min(self.blade_far()),
-            pixel_seed: rng_seed,
-        });
         PixelCast {
-            ray_camera,
+            cos_axis: ray_camera.z,
             d,
             hit,
             entry,
-            blades,
-            rng_seed,
+            rng_seed: hash2(self.seed, idx as i64, 0x9e1),
         }
+    }
+
+    /// The stretch of the pixel's ray searched for blades (`t_min ≥ t_max`: none), when it
+    /// enters the canopy.
+    fn blade_ray(&self, c: &PixelCast) -> Option<BladeRay> {
+        let t_opaque = c.hit.map_or(self.cfg.max_range_m, |h| h.range_m);
+        c.entry.map(|entry| BladeRay {
+            d: c.d,
+            t_min: entry.max(self.cfg.vegetation_near_clip_m),
+            t_max: t_opaque.min(self.blade_far()),
+            pixel_seed: c.rng_seed,
+        })
     }
 
     /// End of the exact blade range (beyond it, the blades' free path), metres.
@@ -252,27 +253,21 @@ impl RenderJob<'_> {
     }
 
     /// The first blades of the pixels of one tile (`casts`, in the tile's row-major order),
-    /// searched together: entry `k` answers `casts[k]`.
-    fn tile_blades<'s>(
-        &self,
-        casts: &[PixelCast],
-        s: &'s mut TileScratch,
-    ) -> &'s [Option<VegetationHit>] {
+    /// searched together: `s.hits[m]` answers `casts[s.index[m]]`, the pixels in the canopy.
+    fn tile_blades(&self, casts: &[PixelCast], s: &mut TileScratch) {
         let w = self.world;
         let o = self.odom_from_camera.translation.vector;
         let footprint = 1.0 / self.camera.fx;
-        s.found.clear();
-        s.found.resize(casts.len(), None);
         s.bundle.clear();
         s.index.clear();
+        s.hits.clear();
         for (k, c) in casts.iter().enumerate() {
-            if let Some(b) = c.blades {
+            if let Some(b) = self.blade_ray(c) {
                 s.bundle.push(b);
                 s.index.push(k);
             }
         }
         if !s.bundle.is_empty() {
-            s.hits.clear();
             s.hits.resize(s.bundle.len(), None);
             w.vegetation().blade_hits(
                 w.terrain(),
@@ -282,11 +277,7 @@ impl RenderJob<'_> {
                 &mut s.hits,
                 &mut s.blades,
             );
-            for (&k, h) in s.index.iter().zip(&s.hits) {
-                s.found[k] = *h;
-            }
         }
-        &s.found
     }
 
     fn shade_pixel(&self, px: &PixelCast, blade: Option<VegetationHit>) -> (Rgb, f32, u8) {
@@ -401,7 +392,7 @@ impl RenderJob<'_> {
             radiance
         };
         // Vignetting by the angle from the optical axis.
-        let cos_t = px.ray_camera.z.clamp(0.0, 1.0);
+        let cos_t = px.cos_axis.clamp(0.0, 1.0);
         let vig = 1.0 - self.cfg.vignetting * (1.0 - cos_t * cos_t);
         (
             [radiance[0] * vig, radiance[1] * vig, radiance[2] * vig],
@@ -469,8 +460,11 @@ impl RenderJob<'_> {
                             tile.iter()
                                 .map(|&k| self.cast_pixel(&from, &rot, first + k)),
                         );
-                        let found = self.tile_blades(casts, scratch);
-                        for ((&k, px), &blade) in tile.iter().zip(casts.iter()).zip(found) {
+                        self.tile_blades(casts, scratch);
+                        // The canopy pixels' blades, in the tile's order.
+                        let mut blades = scratch.index.iter().zip(&scratch.hits).peekable();
+                        for (m, (&k, px)) in tile.iter().zip(casts.iter()).enumerate() {
+                            let blade = blades.next_if(|&(&at, _)| at == m).and_then(|(_, h)| *h);
                             let (rad, r, c) = self.shade_pixel(px, blade);
                             radiance[k] = rad;
                             range_band[k] = r;
