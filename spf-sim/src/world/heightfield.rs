@@ -32,8 +32,9 @@ pub struct HeightField {
     /// is at a node: the plane bounds the whole surface of the block, and is far tighter than
     /// `block_max` on slopes (rays skimming a slope or a canopy skip most of its cells).
     block_plane: Vec<[f64; 3]>,
-    /// Per cell (`j * (nx − 1) + i`): maximum of its four nodes (the bilinear patch's maximum).
-    cell_max: Vec<f32>,
+    /// Per cell (`j * (nx − 1) + i`): its four node heights `[00, 10, 01, 11]`, one look-up
+    /// for a cell's test and patch (their maximum is the bilinear patch's).
+    cells: Vec<[f32; 4]>,
     /// Per node: the surface gradient (dz/dx, dz/dy) by central differences (one-sided at the
     /// edges), what [`HeightField::smooth_normal`] interpolates.
     node_slope: Vec<[f32; 2]>,
@@ -118,13 +119,10 @@ impl HeightField {
                 [a - b * xc - c * yc, b, c]
             })
             .collect();
-        let cell_max: Vec<f32> = (0..(ny - 1) * (nx - 1))
+        let cells: Vec<[f32; 4]> = (0..(ny - 1) * (nx - 1))
             .map(|k| {
                 let (i, j) = (k % (nx - 1), k / (nx - 1));
-                z[j * nx + i]
-                    .max(z[j * nx + i + 1])
-                    .max(z[(j + 1) * nx + i])
-                    .max(z[(j + 1) * nx + i + 1])
+                cell_corners(&z, j * nx + i, nx)
             })
             .collect();
         let z_max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
@@ -150,7 +148,7 @@ impl HeightField {
             z,
             block_max,
             block_plane,
-            cell_max,
+            cells,
             node_slope,
             bnx,
             bny,
@@ -267,8 +265,13 @@ impl HeightField {
     /// Bilinear coefficients `a + b u + c v + d u v` of cell (i, j).
     #[inline]
     fn coeffs(&self, i: usize, j: usize) -> [f64; 4] {
-        let [h00, h10, h01, h11] = cell_corners(&self.z, j * self.nx + i, self.nx).map(f64::from);
-        [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
+        patch_coeffs(self.cells[j * (self.nx - 1) + i])
+    }
+
+    /// The highest node of cell `k` (`j * (nx − 1) + i`).
+    fn cell_top(&self, k: usize) -> f64 {
+        let [a, b, c, d] = self.cells[k];
+        f64::from(fmax32(fmax32(a, b), fmax32(c, d)))
     }
 
     /// Height at (x, y), metres (clamped to the border outside the grid).
@@ -520,12 +523,14 @@ impl HeightField {
         t0: f64,
         t1: f64,
     ) -> Option<CellRoot> {
-        let hmax = f64::from(self.cell_max[j * (self.nx - 1) + i]);
+        let corners = self.cells[j * (self.nx - 1) + i];
+        let [h00, h10, h01, h11] = corners;
+        let hmax = f64::from(fmax32(fmax32(h00, h10), fmax32(h01, h11)));
         let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
         if fmin(za, zb) > hmax {
             return None;
         }
-        let [a, b, c, dd] = self.coeffs(i, j);
+        let [a, b, c, dd] = patch_coeffs(corners);
         // Local coordinates at t0, and their rates per unit t.
         let u0 = (o.x + d.x * t0 - self.origin[0]) * self.inv_cell - index_to_f64(i);
         let v0 = (o.y + d.y * t0 - self.origin[1]) * self.inv_cell - index_to_f64(j);
@@ -558,6 +563,19 @@ impl HeightField {
 pub(crate) fn cell_corners<T: Copy>(fields: &[T], k: usize, nx: usize) -> [T; 4] {
     let (lo, hi) = (&fields[k..k + 2], &fields[k + nx..k + nx + 2]);
     [lo[0], lo[1], hi[0], hi[1]]
+}
+
+/// A cell's bilinear patch `a + b u + c v + d u v` from its corners `[00, 10, 01, 11]`.
+#[inline(always)]
+fn patch_coeffs(corners: [f32; 4]) -> [f64; 4] {
+    let [h00, h10, h01, h11] = corners.map(f64::from);
+    [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
+}
+
+/// `a.max(b)` for heights known not to be NaN: one instruction.
+#[inline(always)]
+fn fmax32(a: f32, b: f32) -> f32 {
+    if b > a { b } else { a }
 }
 
 /// A ray's first root in one cell ([`HeightField::cell_root`]).
@@ -854,7 +872,7 @@ impl Horizon {
                             field.origin[1] + j as f64 * field.cell,
                         ];
                         let hi = [lo[0] + field.cell, lo[1] + field.cell];
-                        h.cover(lo, hi, f64::from(field.cell_max[j * (field.nx - 1) + i]));
+                        h.cover(lo, hi, field.cell_top(j * (field.nx - 1) + i));
                     }
                 }
             }
