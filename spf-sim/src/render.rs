@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
-use spf_types::float::max as fmax;
+use spf_types::float::{f64_to_index, index_to_f64, max as fmax};
 use spf_types::{ImageF32, ImageU8, Isometry, Stamp};
 
 use crate::camera::{CameraConfig, FisheyeCamera};
@@ -96,13 +96,13 @@ impl LinearTable {
     fn at(&self, x: f64) -> Option<f64> {
         // (NaN-free max with 0 first: a NaN lands on 0.)
         let g = fmax(0.0, x) * self.per_unit;
-        // Through i64: one conversion instruction each way, where f64 ↔ usize take several.
-        // The cell's two values in one checked look-up, which also ends the table: `g` at or
-        // beyond the last value (the conversion saturates) leaves no pair.
-        let ki = g as i64;
-        let pair = self.values.get(ki as usize..ki as usize + 2)?;
+        // Through u32 (a clamp and one conversion instruction; tables are far shorter). The
+        // cell's two values in one checked look-up, which also ends the table: `g` at or beyond
+        // the last value (the conversion saturates) leaves no pair.
+        let k = f64_to_index(g);
+        let pair = self.values.get(k..k + 2)?;
         let (a, b) = (f64::from(pair[0]), f64::from(pair[1]));
-        Some(a + (g - ki as f64) * (b - a))
+        Some(a + (g - index_to_f64(k)) * (b - a))
     }
 }
 

@@ -21,11 +21,13 @@ pub fn index_to_f64(n: usize) -> f64 {
     n as i64 as f64
 }
 
-/// `x as usize` for `x` in [0, 2⁶³) (truncation toward zero), through i64: one conversion
-/// instruction, where `f64 → usize` takes several on x86-64 without AVX-512.
+/// `x as usize` for grid indices, `x` in [0, 2³²) (truncation toward zero; beyond, 2³² − 1,
+/// and 0 for NaN or below 0), through u32: a clamp and one conversion instruction, where
+/// `f64 → usize` takes several on x86-64 without AVX-512 and `f64 → i64` a conversion and four
+/// instructions of saturation.
 #[inline(always)]
 pub fn f64_to_index(x: f64) -> usize {
-    x as i64 as usize
+    x as u32 as usize
 }
 
 #[cfg(test)]
@@ -37,9 +39,13 @@ mod tests {
         for n in [0usize, 1, 7, 1 << 20, (1 << 53) + 2] {
             assert_eq!(index_to_f64(n), n as f64);
         }
-        for x in [0.0, 0.3, 1.0, 2.999, 1e6 + 0.5, 9.0e15] {
+        for x in [0.0, 0.3, 1.0, 2.999, 1e6 + 0.5, 4_294_967_295.0] {
             assert_eq!(f64_to_index(x), x as usize);
         }
+        // Saturating beyond the range, 0 for NaN and negatives.
+        assert_eq!(f64_to_index(9.0e15), u32::MAX as usize);
+        assert_eq!(f64_to_index(f64::NAN), 0);
+        assert_eq!(f64_to_index(-3.0), 0);
     }
 
     #[test]
