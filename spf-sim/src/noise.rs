@@ -3,12 +3,19 @@
 
 use crate::rng::{hash2, hash3, unit_f64};
 
-/// `x.floor()` without a libm call (these hot loops run on the baseline x86-64 target, which
-/// has no rounding instruction); exact for |x| < 2⁵².
+/// `x.floor()` for |x| < 2⁵²: one rounding instruction where the target has one (SSE4.1, in
+/// the workspace's native builds and x86-64-v2 up), else by conversions without a libm call.
 #[inline(always)]
 pub fn ffloor(x: f64) -> f64 {
-    let t = x as i64 as f64;
-    if t > x { t - 1.0 } else { t }
+    #[cfg(any(target_feature = "sse4.1", not(target_arch = "x86_64")))]
+    {
+        x.floor()
+    }
+    #[cfg(not(any(target_feature = "sse4.1", not(target_arch = "x86_64"))))]
+    {
+        let t = x as i64 as f64;
+        if t > x { t - 1.0 } else { t }
+    }
 }
 
 /// 16 unit gradient directions (every 22.5°).
