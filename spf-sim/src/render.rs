@@ -12,7 +12,9 @@ use crate::hit::{HitClass, MASK_NONE};
 use crate::noise::value_fbm2;
 use crate::rng::{Rng, hash2, mix64, normal_from_u64};
 use crate::texture::{Flowering, grass_albedo, surface_albedo};
-use crate::world::{BladeRay, BladeScratch, CastOrigin, NEAR_OBSTACLES_M, VegetationHit, World};
+use crate::world::{
+    BladeRay, BladeScratch, CastOrigin, NEAR_OBSTACLES_M, RawHit, VegetationHit, World,
+};
 
 /// One rendered camera frame with its ground truth.
 ///
@@ -206,7 +208,8 @@ struct PixelCast {
     /// the world frame.
     cos_axis: f64,
     d: Vector3<f64>,
-    hit: Option<crate::hit::Hit>,
+    /// The opaque hit, its material and normal not yet looked up (most pixels show grass).
+    hit: Option<RawHit>,
     /// Where the ray enters the canopy.
     entry: Option<f64>,
     rng_seed: u64,
@@ -225,7 +228,7 @@ impl RenderJob<'_> {
         let r = self.rays[idx];
         let ray_camera = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
         let d = odom_from_camera_rot * ray_camera;
-        let (hit, entry) = w.cast_with_canopy_from(from, &d, self.cfg.max_range_m);
+        let (hit, entry) = w.cast_with_canopy_from_raw(from, &d, self.cfg.max_range_m);
         PixelCast {
             cos_axis: ray_camera.z,
             d,
@@ -238,7 +241,7 @@ impl RenderJob<'_> {
     /// The stretch of the pixel's ray searched for blades (`t_min ≥ t_max`: none), when it
     /// enters the canopy.
     fn blade_ray(&self, c: &PixelCast) -> Option<BladeRay> {
-        let t_opaque = c.hit.map_or(self.cfg.max_range_m, |h| h.range_m);
+        let t_opaque = c.hit.map_or(self.cfg.max_range_m, |h| h.range_m());
         c.entry.map(|entry| BladeRay {
             d: c.d,
             t_min: entry.max(self.cfg.vegetation_near_clip_m),
@@ -285,9 +288,9 @@ impl RenderJob<'_> {
         let o = self.odom_from_camera.translation.vector;
         let (d, hit) = (px.d, px.hit);
         let (gt_r, gt_c) = hit.map_or((f32::NAN, MASK_NONE), |h| {
-            (h.range_m as f32, h.class.mask_code())
+            (h.range_m() as f32, h.class().mask_code())
         });
-        let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m);
+        let t_opaque = hit.map_or(self.cfg.max_range_m, |h| h.range_m());
         let blade_far = self.blade_far();
         let veg = px.entry.and_then(|entry| {
             let start = entry.max(self.cfg.vegetation_near_clip_m);
@@ -348,7 +351,8 @@ impl RenderJob<'_> {
                 ],
                 vh.t,
             )
-        } else if let Some(h) = hit {
+        } else if let Some(raw) = hit {
+            let h = w.resolve(&o, &d, raw);
             let p = h.point;
             let n = if h.class == HitClass::Support {
                 w.terrain().smooth_normal(p.x, p.y)

@@ -43,6 +43,36 @@ use obstacle_grid::ObstacleGrid;
 /// metres.
 pub(crate) const NEAR_OBSTACLES_M: f64 = 4.0;
 
+/// An opaque hit as a cast finds it ([`World::resolve`] adds its material and normal).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum RawHit {
+    /// The support surface at ray parameter `t` (metres), with its gradient (dz/dx, dz/dy).
+    Support { t: f64, gradient: [f64; 2] },
+    /// Obstacle `obstacle` (an index of [`World::obstacles`]) at `t`, with its unit normal.
+    Rigid {
+        t: f64,
+        obstacle: usize,
+        normal: Vector3<f64>,
+    },
+}
+
+impl RawHit {
+    /// Range along the ray, metres.
+    pub(crate) fn range_m(&self) -> f64 {
+        match *self {
+            RawHit::Support { t, .. } | RawHit::Rigid { t, .. } => t,
+        }
+    }
+
+    /// Class of the surface hit.
+    pub(crate) fn class(&self) -> HitClass {
+        match self {
+            RawHit::Support { .. } => HitClass::Support,
+            RawHit::Rigid { .. } => HitClass::Rigid,
+        }
+    }
+}
+
 /// An origin prepared for many casts ([`World::cast_origin`]).
 #[derive(Debug, Clone)]
 pub struct CastOrigin {
@@ -259,12 +289,54 @@ impl World {
 
     /// [`World::cast_with_canopy`] from a prepared origin: the same opaque hits (to rounding),
     /// and the canopy entry from the origin's walk start on ([`World::cast_origin`]).
+    #[inline]
     pub fn cast_with_canopy_from(
         &self,
         from: &CastOrigin,
         dir: &Vector3<f64>,
         max_range_m: f64,
     ) -> (Option<Hit>, Option<f64>) {
+        let (raw, entry) = self.cast_with_canopy_from_raw(from, dir, max_range_m);
+        (raw.map(|r| self.resolve(&from.origin, dir, r)), entry)
+    }
+
+    /// The opaque hit of a ray from `origin` along `dir` with its material and normal.
+    #[inline]
+    pub(crate) fn resolve(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, raw: RawHit) -> Hit {
+        match raw {
+            RawHit::Rigid {
+                t,
+                obstacle,
+                normal,
+            } => Hit {
+                range_m: t,
+                point: origin + dir * t,
+                class: HitClass::Rigid,
+                material: self.obstacles[obstacle].material,
+                normal,
+            },
+            RawHit::Support { t, gradient } => {
+                let point = origin + dir * t;
+                Hit {
+                    range_m: t,
+                    point,
+                    class: HitClass::Support,
+                    material: self.ground_material(point.x, point.y),
+                    normal: Vector3::new(-gradient[0], -gradient[1], 1.0).normalize(),
+                }
+            }
+        }
+    }
+
+    /// [`World::cast_with_canopy_from`] with the opaque hit as found, before its material and
+    /// normal are looked up ([`World::resolve`]): a camera pixel seen through grass needs
+    /// neither.
+    pub(crate) fn cast_with_canopy_from_raw(
+        &self,
+        from: &CastOrigin,
+        dir: &Vector3<f64>,
+        max_range_m: f64,
+    ) -> (Option<RawHit>, Option<f64>) {
         let origin = &from.origin;
         // The ray's sector and slope, needed by a horizon test (computed at most once).
         let mut ray = None;
@@ -301,17 +373,17 @@ impl World {
         mut horizon_ray: impl FnMut() -> heightfield::HorizonRay,
         ground: Option<heightfield::SurfaceHit>,
         max_range_m: f64,
-    ) -> Option<Hit> {
+    ) -> Option<RawHit> {
         let origin = &from.origin;
         let t_lim = ground.map_or(max_range_m, |g| g.t);
         // A hit before `t_lim < radius` lies within the radius, on an obstacle of the list.
         let near = t_lim < from.radius_m;
-        let rigid = if near && from.near.is_empty() {
-            None
-        } else if from
-            .rigid_horizon
-            .as_ref()
-            .is_some_and(|h| h.clears(&horizon_ray()))
+        // (Short-circuit: the horizon test only where the list does not settle it.)
+        let rigid = if (near && from.near.is_empty())
+            || from
+                .rigid_horizon
+                .as_ref()
+                .is_some_and(|h| h.clears(&horizon_ray()))
         {
             None
         } else if near {
@@ -327,23 +399,16 @@ impl World {
         } else {
             self.grid.cast(&self.obstacles, origin, dir, 0.0, t_lim)
         };
-        if let Some((id, t, normal)) = rigid {
-            return Some(Hit {
-                range_m: t,
-                point: origin + dir * t,
-                class: HitClass::Rigid,
-                material: self.obstacles[id].material,
+        if let Some((obstacle, t, normal)) = rigid {
+            return Some(RawHit::Rigid {
+                t,
+                obstacle,
                 normal,
             });
         }
-        let g = ground?;
-        let point = origin + dir * g.t;
-        Some(Hit {
-            range_m: g.t,
-            point,
-            class: HitClass::Support,
-            material: self.ground_material(point.x, point.y),
-            normal: Vector3::new(-g.gradient[0], -g.gradient[1], 1.0).normalize(),
+        ground.map(|g| RawHit::Support {
+            t: g.t,
+            gradient: g.gradient,
         })
     }
 
