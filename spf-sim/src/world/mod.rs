@@ -331,6 +331,7 @@ impl World {
     /// [`World::cast_with_canopy_from`] with the opaque hit as found, before its material and
     /// normal are looked up ([`World::resolve`]): a camera pixel seen through grass needs
     /// neither.
+    #[inline]
     pub(crate) fn cast_with_canopy_from_raw(
         &self,
         from: &CastOrigin,
@@ -366,6 +367,7 @@ impl World {
         )
     }
 
+    #[inline]
     fn cast_from(
         &self,
         from: &CastOrigin,
