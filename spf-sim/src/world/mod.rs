@@ -436,10 +436,16 @@ impl World {
     }
 
     /// Dappled light through the crown layer at `p`, 0..1 (1 without crowns).
+    #[inline]
     pub fn crown_visibility(&self, p: &Vector3<f64>) -> f64 {
+        // (The test inlined, the dappling out of line: most worlds have no crowns.)
         if !self.crown_threshold.is_finite() {
             return 1.0;
         }
+        self.dappled(p)
+    }
+
+    fn dappled(&self, p: &Vector3<f64>) -> f64 {
         let tr = &self.desc.obstacles.trees;
         let l = self.sun_dir;
         let zc = self.terrain.height(p.x, p.y) + tr.crown_height_m;
