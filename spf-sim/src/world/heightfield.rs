@@ -300,6 +300,7 @@ impl HeightField {
     }
 
     /// A smooth shading normal: node normals by central differences, bilinearly interpolated.
+    #[inline]
     pub fn smooth_normal(&self, x: f64, y: f64) -> Vector3<f64> {
         let (i, j, u, v) = self.locate(x, y);
         let k = j * self.nx + i;

@@ -180,6 +180,7 @@ impl World {
     }
 
     /// Vegetation state at (x, y).
+    #[inline]
     pub fn vegetation_at(&self, x: f64, y: f64) -> VegetationSample {
         self.vegetation.sample(x, y)
     }
