@@ -24,14 +24,13 @@ pub struct HeightField {
     ny: usize,
     /// Node heights, row-major (`j * nx + i`), metres.
     z: Vec<f32>,
-    /// Per block: maximum node height (f32 rounded up).
-    block_max: Vec<f32>,
-    /// Per block: an upper bounding plane `z ≤ a + b (x − x_0) + c (y − y_0)`, `[a, b, c]`, with
-    /// (x_0, y_0) the grid's corner (`origin`): the least-squares plane of the block's nodes
-    /// raised by their largest residual. Over a cell, plane minus bilinear patch is bilinear, so its minimum
-    /// is at a node: the plane bounds the whole surface of the block, and is far tighter than
-    /// `block_max` on slopes (rays skimming a slope or a canopy skip most of its cells).
-    block_plane: Vec<[f64; 3]>,
+    /// Per block, `[max, a, b, c]` (one look-up for a block's tests): its maximum node height,
+    /// and an upper bounding plane `z ≤ a + b (x − x_0) + c (y − y_0)`, with (x_0, y_0) the
+    /// grid's corner (`origin`): the least-squares plane of the block's nodes raised by their
+    /// largest residual. Over a cell, plane minus bilinear patch is bilinear, so its minimum is
+    /// at a node: the plane bounds the whole surface of the block, and is far tighter than the
+    /// maximum on slopes (rays skimming a slope or a canopy skip most of its cells).
+    blocks: Vec<[f64; 4]>,
     /// Per cell (`j * (nx − 1) + i`): its four node heights `[00, 10, 01, 11]`, one look-up
     /// for a cell's test and patch (their maximum is the bilinear patch's).
     cells: Vec<[f32; 4]>,
@@ -107,7 +106,7 @@ impl HeightField {
                 }
             }
         }
-        let block_plane = (0..bnx * bny)
+        let blocks = (0..bnx * bny)
             .map(|k| {
                 let (bi, bj) = (k % bnx, k / bnx);
                 let [a, b, c] = block_plane(&z, nx, ny, bi, bj, cell_m);
@@ -116,7 +115,7 @@ impl HeightField {
                 let half = BLOCK as f64 / 2.0;
                 let xc = (bi as f64 * BLOCK as f64 + half) * cell_m;
                 let yc = (bj as f64 * BLOCK as f64 + half) * cell_m;
-                [a - b * xc - c * yc, b, c]
+                [f64::from(block_max[k]), a - b * xc - c * yc, b, c]
             })
             .collect();
         let cells: Vec<[f32; 4]> = (0..(ny - 1) * (nx - 1))
@@ -146,8 +145,7 @@ impl HeightField {
             nx,
             ny,
             z,
-            block_max,
-            block_plane,
+            blocks,
             cells,
             node_slope,
             bnx,
@@ -451,11 +449,10 @@ impl HeightField {
         t0: f64,
         t1: f64,
     ) -> Option<(f64, f64)> {
-        let k = bj * self.bnx + bi;
-        if fmin(o.z + d.z * t0, o.z + d.z * t1) > f64::from(self.block_max[k]) {
+        let [top, a, b, c] = self.blocks[bj * self.bnx + bi];
+        if fmin(o.z + d.z * t0, o.z + d.z * t1) > top {
             return None;
         }
-        let [a, b, c] = self.block_plane[k];
         // Height of the ray over the plane, linear in t (the origin's offset from the grid's
         // corner is the same for every block of a walk: computed once).
         let f0 = o.z - a - b * (o.x - self.origin[0]) - c * (o.y - self.origin[1]);
@@ -862,7 +859,7 @@ impl Horizon {
                 ];
                 let hi = [(lo[0] + bsize).min(x_end), (lo[1] + bsize).min(y_end)];
                 if box_distances([origin.x, origin.y], lo, hi).0 >= HORIZON_CELLS_WITHIN_M {
-                    h.cover(lo, hi, f64::from(field.block_max[bj * field.bnx + bi]));
+                    h.cover(lo, hi, field.blocks[bj * field.bnx + bi][0]);
                     continue;
                 }
                 let (i0, j0) = (bi * BLOCK, bj * BLOCK);
@@ -1097,7 +1094,7 @@ mod tests {
                 // Every block touching the node.
                 for bj in j.saturating_sub(1) / BLOCK..=(j / BLOCK).min(hf.bny - 1) {
                     for bi in i.saturating_sub(1) / BLOCK..=(i / BLOCK).min(hf.bnx - 1) {
-                        let [a, b, c] = hf.block_plane[bj * hf.bnx + bi];
+                        let [_, a, b, c] = hf.blocks[bj * hf.bnx + bi];
                         // Relative to the grid's corner (−5, −5).
                         let plane = a + b * (x + 5.0) + c * (y + 5.0);
                         assert!(
