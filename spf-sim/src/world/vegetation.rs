@@ -298,6 +298,9 @@ impl Vegetation {
         let (hx, hy) = (d.x - self.lean[0] * d.z, d.y - self.lean[1] * d.z);
         let horiz = (hx * hx + hy * hy).sqrt();
         let c_unit = 2.0 * self.blade_radius_m * self.n_max * horiz;
+        // The beam's widening relative to the blade radius, per metre (a division per step
+        // saved).
+        let widening = beam_radius_per_m / self.blade_radius_m;
         // Starting above the canopy costs one step: the loop then jumps to the canopy entry.
         let mut t = t_min;
         let mut tau = 0.0;
@@ -332,7 +335,7 @@ impl Vegetation {
             }
             let mut c = c_unit * s_density;
             if beam_radius_per_m > 0.0 {
-                c *= 1.0 + beam_radius_per_m * tm / self.blade_radius_m;
+                c *= 1.0 + widening * tm;
             }
             if c <= 0.0 {
                 t += dt;
