@@ -268,8 +268,7 @@ impl HeightField {
 
     /// The highest node of cell `k` (`j * (nx − 1) + i`).
     fn cell_top(&self, k: usize) -> f64 {
-        let [a, b, c, d] = self.cells[k];
-        f64::from(fmax32(fmax32(a, b), fmax32(c, d)))
+        corners_top(self.cells[k])
     }
 
     /// Height at (x, y), metres (clamped to the border outside the grid).
@@ -522,10 +521,8 @@ impl HeightField {
         t1: f64,
     ) -> Option<CellRoot> {
         let corners = self.cells[j * (self.nx - 1) + i];
-        let [h00, h10, h01, h11] = corners;
-        let hmax = f64::from(fmax32(fmax32(h00, h10), fmax32(h01, h11)));
         let (za, zb) = (o.z + d.z * t0, o.z + d.z * t1);
-        if fmin(za, zb) > hmax {
+        if fmin(za, zb) > corners_top(corners) {
             return None;
         }
         let [a, b, c, dd] = patch_coeffs(corners);
@@ -570,10 +567,13 @@ fn patch_coeffs(corners: [f32; 4]) -> [f64; 4] {
     [h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11]
 }
 
-/// `a.max(b)` for heights known not to be NaN: one instruction.
+/// The highest of a cell's corners (the bilinear patch's maximum), with one-instruction
+/// maxima: heights are not NaN (were one, that cell's patch would have no root either way).
 #[inline(always)]
-fn fmax32(a: f32, b: f32) -> f32 {
-    if b > a { b } else { a }
+fn corners_top(corners: [f32; 4]) -> f64 {
+    let max = |a: f32, b: f32| if b > a { b } else { a };
+    let [h00, h10, h01, h11] = corners;
+    f64::from(max(max(h00, h10), max(h01, h11)))
 }
 
 /// A ray's first root in one cell ([`HeightField::cell_root`]).
