@@ -18,7 +18,7 @@ use nalgebra::Vector3;
 use super::{Vegetation, VegetationHit, VegetationSample, unit_u16};
 use crate::rng::{hash2, mix64, unit_f64};
 use crate::world::heightfield::HeightField;
-use spf_types::float::{max as fmax, min as fmin};
+use spf_types::float::{f64_to_index, max as fmax, min as fmin};
 
 /// Corner of the virtual blade grid (far outside any world), metres.
 const CORNER: f64 = -1.0e4;
@@ -284,8 +284,8 @@ impl Vegetation {
         let strips = if wedge && k_hi > k_lo { KEY_STRIPS } else { 1 };
         let strip_of = |k: f64| -> usize {
             let m = ((k - k_lo) * (strips as f64 / (k_hi - k_lo))).max(0.0);
-            // (Through i64: one conversion; NaN lands in strip 0.)
-            (m as i64 as usize).min(strips - 1)
+            // (NaN lands in strip 0.)
+            f64_to_index(m).min(strips - 1)
         };
         let w_max = prep
             .iter()
